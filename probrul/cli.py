@@ -1,0 +1,181 @@
+"""probrul's command line: parse arguments, call one library function, print, exit.
+
+Every ``ProbrulError`` becomes one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from probrul.errors import ProbrulError
+
+EPILOG_DATA = """examples:
+  probrul data info ../shared/data/femto
+  probrul data info ../shared/data/femto/Bearing1_1.npz --json
+  probrul data info /data/Learning_set/Bearing1_1          # native PRONOSTIA CSV folder
+  probrul data info /data/XJTU-SY/35Hz12kN/Bearing1_1     # native XJTU-SY folder
+"""
+
+EPILOG_FPT = """examples:
+  probrul fpt ../shared/data/femto/Bearing1_1.npz
+  probrul fpt ../shared/data/femto --json
+"""
+
+EPILOG_SIMULATE = """examples:
+  probrul simulate --bearing femto --defect outer --stage spall --width-mm 1.0 --depth-um 20 \\
+      --duration-s 1.0 --seed 0 --out out/outer_spall.npz
+  probrul simulate --bearing xjtu --rpm 2100 --load-n 12000 --defect inner --stage crack \\
+      --width-mm 0.15 --depth-um 5 --out out/inner_crack.npz
+  probrul data info out/outer_spall.npz
+"""
+
+
+def _add_data_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "path",
+        nargs="?",
+        default=None,
+        help="a bearing (.npz, PRONOSTIA or XJTU-SY folder) or a folder of bearings; "
+        "default: $PROBRUL_DATA, else ../shared/data beside the repository",
+    )
+    p.add_argument("--data", dest="data_flag", default=None, help="same as PATH")
+    p.add_argument("--rpm", type=float, default=None, help="override the shaft speed (rev/min)")
+    p.add_argument("--load-n", type=float, default=None, help="override the radial load (N)")
+    p.add_argument(
+        "--window",
+        type=int,
+        default=2560,
+        help="XJTU-SY: samples kept from each 32768-sample file (default 2560)",
+    )
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="probrul",
+        description="Physics-informed probabilistic RUL prediction of rolling bearings.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    data = sub.add_parser("data", help="inspect measured or simulated bearing data")
+    data_sub = data.add_subparsers(dest="data_command", metavar="SUBCOMMAND")
+    info = data_sub.add_parser(
+        "info",
+        help="bearing, condition, snapshots, life and fs of each bearing",
+        epilog=EPILOG_DATA,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_data_args(info)
+    info.set_defaults(handler=_cmd_data_info)
+
+    fpt = sub.add_parser(
+        "fpt",
+        help="first prediction time from kurtosis",
+        epilog=EPILOG_FPT,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_data_args(fpt)
+    fpt.set_defaults(handler=_cmd_fpt)
+
+    sim = sub.add_parser(
+        "simulate",
+        help="simulate vibration of a (damaged) bearing with the 5-DOF model",
+        epilog=EPILOG_SIMULATE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sim.add_argument("--bearing", choices=["femto", "xjtu"], default="femto")
+    sim.add_argument("--rpm", type=float, default=None, help="default: the bearing's condition 1")
+    sim.add_argument("--load-n", type=float, default=None, help="default: the bearing's condition 1")
+    sim.add_argument("--defect", choices=["none", "outer", "inner"], default="none")
+    sim.add_argument("--stage", choices=["crack", "spall"], default="spall")
+    sim.add_argument("--width-mm", type=float, default=0.0, help="circumferential defect width (mm)")
+    sim.add_argument("--depth-um", type=float, default=0.0, help="defect depth (um)")
+    sim.add_argument("--duration-s", type=float, default=0.1, help="length of the signal (s)")
+    sim.add_argument("--noise-g", type=float, default=0.0, help="white measurement noise, std in g")
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--out", required=True, help="output .npz in the shared data layout")
+    sim.set_defaults(handler=_cmd_simulate)
+    return parser
+
+
+def _data_path(args: argparse.Namespace):
+    from probrul.data.readers import resolve_data_path
+
+    return resolve_data_path(args.path or args.data_flag)
+
+
+def _cmd_data_info(args: argparse.Namespace) -> int:
+    from probrul.data.readers import data_info
+
+    rows = data_info(_data_path(args), rpm=args.rpm, load_n=args.load_n, window=args.window)
+    _print_rows(rows, args.json)
+    return 0
+
+
+def _cmd_fpt(args: argparse.Namespace) -> int:
+    from probrul.data.fpt import fpt_rows
+
+    rows = fpt_rows(_data_path(args), rpm=args.rpm, load_n=args.load_n, window=args.window)
+    _print_rows(rows, args.json)
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from probrul.simulate import simulate_to_npz
+
+    path = simulate_to_npz(
+        bearing=args.bearing,
+        rpm=args.rpm,
+        load_n=args.load_n,
+        defect=args.defect,
+        stage=args.stage,
+        width_m=args.width_mm * 1e-3,
+        depth_m=args.depth_um * 1e-6,
+        duration_s=args.duration_s,
+        noise_g=args.noise_g,
+        seed=args.seed,
+        out=args.out,
+    )
+    print(f"wrote {path}")
+    return 0
+
+
+def _print_rows(rows: list[dict], as_json: bool) -> None:
+    """Print a list of flat dicts as JSON (one object if one row) or as an aligned table."""
+    if as_json:
+        print(json.dumps(rows[0] if len(rows) == 1 else rows, indent=2))
+        return
+    if not rows:
+        return
+    cols = list(rows[0])
+    cells = [[_fmt(r.get(c)) for c in cols] for r in rows]
+    widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(cols)]
+    print("  ".join(c.ljust(w) for c, w in zip(cols, widths)))
+    for row in cells:
+        print("  ".join(v.ljust(w) for v, w in zip(row, widths)))
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}" if abs(value) < 1e4 else f"{value:.1f}"
+    return "-" if value is None else str(value)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler = getattr(args, "handler", None)
+    if handler is None:
+        parser.print_help()
+        return 0 if args.command is None else 2
+    try:
+        return handler(args)
+    except ProbrulError as exc:
+        print(f"probrul: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,550 @@
+"""5-DOF bearing dynamic model (eqs. 6-13 of the paper), integrated by fixed-step RK4 in numba.
+
+Degrees of freedom (eq. 6): inner race and shaft ``x_s, y_s``; outer race and pedestal
+``x_p, y_p``; a unit resonator ``y_r`` sprung on the pedestal that stands for the housing's
+high-frequency response. ``+y`` is the direction of the applied radial load (and of gravity),
+so the load zone is centred on the ball angle ``theta = pi/2`` (eq. 8 measures ``theta`` from
+``+x`` towards ``+y``).
+
+Accelerometer channels (returned in g):
+    horizontal = d^2 x_p / dt^2  (outer race / pedestal, x)
+    vertical   = d^2 y_r / dt^2  (unit resonator, y)
+
+How Table III is read (a consistent reading, not the printed one)
+-----------------------------------------------------------------
+1. *The balls carry the load.* Taken literally, eq. 6 ties the shaft to the ground through
+   ``k_s``: the static deflection F_s / k_s is 28.3 um (XJTU-SY, 12 kN) or 9.4 um (PRONOSTIA,
+   4 kN), less than the clearance C_r (30 um, 50 um), so no ball ever touches a race and a defect
+   makes no signal. probrul reads ``k_s, c_s`` as the shaft's flexibility about its *loaded*
+   position: the spring's rest position is the static equilibrium in which the tested bearing's
+   balls carry its share of the load (``load_share`` x F_s, plus the shaft weight), i.e.
+   ``k_s (x_s - x_s0)`` in eq. 6. ``k_s`` still sets the dynamics around that state.
+   ``static_contact_forces`` exposes the equilibrium so tests can check the balance.
+2. *Clearance reduces deformation.* Eq. 10 prints ``+ C_r``; a clearance is a gap the races must
+   close before a ball is compressed, so probrul uses
+   ``delta_j = (x_s - x_p) cos theta_j + (y_s - y_p) sin theta_j - C_r - eta_j``.
+3. *A defect removes material,* so its displacement excitation ``eta`` (eqs. 11-13) is
+   subtracted from ``delta_j``: a ball over a defect is unloaded, then re-loaded as it rolls out,
+   which excites the structure once per ball pass.
+4. *Newton's third law.* The contact force acts as ``-F`` on the inner race and ``+F`` on the
+   outer race in both x and y (eq. 6 prints ``-F_x`` for the outer race).
+
+Defect profiles (angle ``psi`` of a ball past the defect's leading edge, span ``dphi``)
+--------------------------------------------------------------------------------------
+- crack, eqs. 11-12: a tent ``peak * sin(psi) / sin(dphi/2)`` rising to the middle and falling
+  symmetrically, ``peak = min(H_max, depth)`` with ``H_max = d/2 - sqrt((d/2)^2 - (L/2)^2)``
+  (eq. 12): the ball dips until it rests on both edges, or on the bottom if the crack is shallower.
+- spall, eq. 13: rolling-in over ``dphi_r``, bottom at ``depth``, rolling-out over ``dphi_r``,
+  with ``dphi_r`` the arc over which a ball of diameter d descends by the depth:
+  ``sqrt(depth (d - depth)) / R_race``. A spall narrower than ``2 dphi_r`` never reaches bottom.
+Both are ``max(0, min(peak, A sin(psi), A sin(dphi - psi)))``, which also vanishes outside the
+defect, so the kernel needs no branch. Spans are arc lengths over the raceway radius (outer
+``D_o/2``, inner ``D_i/2``). An outer-race defect is fixed (centred in the load zone by
+default); an inner-race defect turns with the shaft and passes the load zone once a revolution.
+
+Numerics: classic RK4 with ``substeps`` internal steps per output sample (step ``1/(fs substeps)``),
+started at the static equilibrium with zero velocity; the first ``settle_s`` seconds are
+discarded. Particles are independent rows of one batch, run in parallel with ``prange``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from probrul.bearings import BearingGeometry
+from probrul.errors import SimulationError
+
+GRAVITY = 9.80665  # m/s^2, also the g of the output unit
+
+# Columns of the per-particle mechanical parameter matrix handed to the kernel.
+MECH_FIELDS = (
+    "mass_shaft",
+    "mass_pedestal",
+    "mass_resonator",
+    "stiffness_shaft",
+    "stiffness_pedestal",
+    "stiffness_resonator",
+    "damping_shaft",
+    "damping_pedestal",
+    "damping_resonator",
+    "contact_stiffness",
+    "radial_clearance",
+    "eccentricity",
+)
+N_STATES = 10  # x_s, y_s, x_p, y_p, y_r and their velocities
+DEFAULT_SUBSTEPS = 4  # 1/102400 s at 25.6 kHz: see tests/models/test_dynamics_convergence.py
+
+
+@dataclass(frozen=True)
+class Defect:
+    """A race defect. ``location``: "none", "outer" or "inner"; ``stage``: "crack" or "spall".
+
+    ``width_m`` is the circumferential width L (m), ``depth_m`` the depth h (m).
+    ``angle_rad`` is where the defect's leading edge sits at t = 0 (default: centred on the
+    load zone). Healthy bearings use ``Defect()``.
+    """
+
+    location: str = "none"
+    stage: str = "spall"
+    width_m: float = 0.0
+    depth_m: float = 0.0
+    angle_rad: float | None = None
+
+
+def mech_matrix(geometry: BearingGeometry, n: int, overrides: dict[str, np.ndarray] | None = None) -> np.ndarray:
+    """(n, len(MECH_FIELDS)) float64 mechanical parameters, Table III values unless overridden.
+
+    ``overrides`` maps a field of ``MECH_FIELDS`` to a scalar or an (n,) array, which is how the
+    ensemble of reference models of eq. 16 perturbs masses, stiffness and damping.
+    """
+    mech = np.empty((n, len(MECH_FIELDS)))
+    for i, name in enumerate(MECH_FIELDS):
+        mech[:, i] = getattr(geometry, name)
+    for name, value in (overrides or {}).items():
+        if name not in MECH_FIELDS:
+            raise SimulationError(f"unknown model parameter {name!r}; valid: {', '.join(MECH_FIELDS)}")
+        mech[:, MECH_FIELDS.index(name)] = value
+    if not np.all(np.isfinite(mech)) or np.any(mech[:, :10] <= 0) or np.any(mech[:, 10:] < 0):
+        raise SimulationError("model parameters must be finite, masses/stiffness/damping/K positive")
+    return mech
+
+
+def race_radius(geometry: BearingGeometry, location: str) -> float:
+    """Radius (m) of the raceway that carries the defect."""
+    return 0.5 * (geometry.inner_race_diameter if location == "inner" else geometry.outer_race_diameter)
+
+
+def defect_profile(
+    geometry: BearingGeometry, location: str, stage: np.ndarray, width_m: np.ndarray, depth_m: np.ndarray
+) -> np.ndarray:
+    """(n, 5) profile constants [span dphi (rad), slope A (m), peak (m), sin dphi, cos dphi].
+
+    ``stage`` is an (n,) array of "crack"/"spall" (or bools, True = spall); widths and depths
+    are (n,) arrays in m. A zero width or depth gives a zero profile.
+    """
+    width = np.asarray(width_m, dtype=float)
+    depth = np.asarray(depth_m, dtype=float)
+    spall = np.asarray(stage) == "spall" if np.asarray(stage).dtype.kind in "US" else np.asarray(stage, bool)
+    spall = np.broadcast_to(spall, width.shape)
+    out = np.zeros(width.shape + (5,))
+    out[..., 4] = 1.0
+    if location == "none":
+        return out
+    radius = race_radius(geometry, location)
+    half_d = 0.5 * geometry.ball_diameter
+    width = np.minimum(width, geometry.ball_diameter * 0.999)  # eq. 12 needs L < d for the crack
+    span = width / radius
+    h_max = half_d - np.sqrt(half_d**2 - (0.5 * width) ** 2)  # eq. 12
+    crack_peak = np.minimum(h_max, depth)
+    depth_c = np.minimum(depth, half_d)
+    roll_in = np.sqrt(depth_c * (geometry.ball_diameter - depth_c)) / radius  # dphi_r of eq. 13
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = np.where(spall, depth / np.sin(roll_in), crack_peak / np.sin(0.5 * span))
+    peak = np.where(spall, depth, crack_peak)
+    active = (width > 0) & (depth > 0)
+    out[..., 0] = np.where(active, span, 0.0)
+    out[..., 1] = np.where(active, slope, 0.0)
+    out[..., 2] = np.where(active, peak, 0.0)
+    out[..., 3] = np.sin(out[..., 0])
+    out[..., 4] = np.cos(out[..., 0])
+    return out
+
+
+def _validate_spall_width(geometry: BearingGeometry, location: str, width_m: np.ndarray) -> None:
+    radius = race_radius(geometry, location)
+    if np.any(np.asarray(width_m) / radius >= 0.5 * math.pi):
+        raise SimulationError(
+            f"defect width up to {np.max(width_m) * 1e3:.2f} mm spans a quarter of the race or more; "
+            "the defect model holds for spans below pi/2"
+        )
+
+
+@njit(cache=True, fastmath=True)
+def _contact_forces(t, u, w, mech, dprof, n, omega_c, omega_d, phase0, cb, sb, fx, fy):
+    """Sum eq. 7 over the balls for n particles; relative displacements u, w (n,) in m.
+
+    Ball angles (eq. 8) and the defect phase are shared by all particles of a batch, so their
+    trigonometry is done once per ball, not once per particle.
+    """
+    cc = math.cos(omega_c * t)
+    sc = math.sin(omega_c * t)
+    # Angle of ball 0 past the defect's leading edge. The profile is written in sin(psi) and
+    # sin(span - psi), which are 2 pi periodic, so psi needs no wrapping.
+    base = omega_c * t - omega_d * t - phase0
+    cbase = math.cos(base)
+    sbase = math.sin(base)
+    nb = cb.shape[0]
+    for p in range(n):
+        fx[p] = 0.0
+        fy[p] = 0.0
+    for j in range(nb):
+        cj = cc * cb[j] - sc * sb[j]
+        sj = sc * cb[j] + cc * sb[j]
+        spsi = sbase * cb[j] + cbase * sb[j]
+        cpsi = cbase * cb[j] - sbase * sb[j]
+        for p in range(n):
+            slope = dprof[p, 1]
+            s_out = dprof[p, 3] * cpsi - dprof[p, 4] * spsi  # sin(span - psi)
+            eta = min(dprof[p, 2], slope * spsi, slope * s_out)
+            eta = max(eta, 0.0)
+            delta = u[p] * cj + w[p] * sj - mech[p, 10] - eta
+            delta = max(delta, 0.0)
+            f = mech[p, 9] * delta * math.sqrt(delta)
+            fx[p] += f * cj
+            fy[p] += f * sj
+
+
+@njit(cache=True, fastmath=True)
+def _rhs(t, y, dy, mech, load, ref, dprof, n, omega_s, omega_c, omega_d, phase0, cb, sb, u, w, fx, fy):
+    """Eq. 6 for n particles: y, dy are (10, n); ref (n, 2) is the shaft spring's rest position.
+
+    u, w, fx, fy are (n,) work buffers, so the integration loop allocates nothing.
+    """
+    for p in range(n):
+        u[p] = y[0, p] - y[2, p]
+        w[p] = y[1, p] - y[3, p]
+    _contact_forces(t, u, w, mech, dprof, n, omega_c, omega_d, phase0, cb, sb, fx, fy)
+    ce = math.cos(omega_s * t)
+    se = math.sin(omega_s * t)
+    for p in range(n):
+        ms = mech[p, 0]
+        mp = mech[p, 1]
+        mr = mech[p, 2]
+        ks = mech[p, 3]
+        kp = mech[p, 4]
+        kr = mech[p, 5]
+        cs = mech[p, 6]
+        cp = mech[p, 7]
+        cr = mech[p, 8]
+        unbalance = mech[p, 11] * ms * omega_s * omega_s
+        xs, ys, xp, yp, yr = y[0, p], y[1, p], y[2, p], y[3, p], y[4, p]
+        vxs, vys, vxp, vyp, vyr = y[5, p], y[6, p], y[7, p], y[8, p], y[9, p]
+        dy[0, p] = vxs
+        dy[1, p] = vys
+        dy[2, p] = vxp
+        dy[3, p] = vyp
+        dy[4, p] = vyr
+        dy[5, p] = (-cs * vxs - ks * (xs - ref[p, 0]) - fx[p] + unbalance * ce) / ms
+        dy[6, p] = (-cs * vys - ks * (ys - ref[p, 1]) - fy[p] + load[p] + ms * GRAVITY + unbalance * se) / ms
+        dy[7, p] = (-cp * vxp - kp * xp + fx[p]) / mp
+        dy[8, p] = (-(cp + cr) * vyp - (kp + kr) * yp + kr * yr + cr * vyr + mp * GRAVITY + fy[p]) / mp
+        dy[9, p] = (-cr * (vyr - vyp) - kr * (yr - yp)) / mr
+
+
+@njit(cache=True)
+def _static_equilibrium(mech_p, load_p, dprof_p, omega_c, omega_d, phase0, cb, sb):
+    """Relative displacement (u, w) at which the balls carry load_p + m_s g, by damped Newton."""
+    K = mech_p[9]
+    cr = mech_p[10]
+    target = load_p + mech_p[0] * GRAVITY
+    nb = cb.shape[0]
+    mech1 = mech_p.reshape(1, -1)
+    dprof1 = dprof_p.reshape(1, -1)
+    fx = np.zeros(1)
+    fy = np.zeros(1)
+    u = np.zeros(1)
+    w = np.zeros(1)
+    w[0] = cr + (target / (K * 0.25 * nb)) ** (2.0 / 3.0)
+    for _ in range(200):
+        _contact_forces(0.0, u, w, mech1, dprof1, 1, omega_c, omega_d, phase0, cb, sb, fx, fy)
+        rx = fx[0]
+        ry = fy[0] - target
+        if abs(rx) < 1e-9 * target and abs(ry) < 1e-9 * target:
+            return u[0], w[0], True
+        # Jacobian of eq. 7 (defect profile held fixed).
+        jxx = 0.0
+        jxy = 0.0
+        jyy = 0.0
+        for j in range(nb):
+            cj = cb[j]  # ball angles at t = 0
+            sj = sb[j]
+            delta = u[0] * cj + w[0] * sj - cr
+            if delta > 0.0:
+                kk = 1.5 * K * math.sqrt(delta)
+                jxx += kk * cj * cj
+                jxy += kk * cj * sj
+                jyy += kk * sj * sj
+        det = jxx * jyy - jxy * jxy
+        if det <= 0.0 or jyy <= 0.0:
+            w[0] += 0.5 * (target / (K * 0.25 * nb)) ** (2.0 / 3.0)
+            continue
+        du = (jyy * rx - jxy * ry) / det
+        dw = (-jxy * rx + jxx * ry) / det
+        u[0] -= du
+        w[0] -= dw
+    return u[0], w[0], False
+
+
+@njit(cache=True, fastmath=True)
+def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase0, cb, sb, h, substeps, n_settle, out):
+    """RK4 over one chunk of particles; writes accelerations in g to out (n, 2, n_samples)."""
+    n = y.shape[1]
+    k1 = np.empty_like(y)
+    k2 = np.empty_like(y)
+    k3 = np.empty_like(y)
+    k4 = np.empty_like(y)
+    tmp = np.empty_like(y)
+    u = np.empty(n)
+    w = np.empty(n)
+    fx = np.empty(n)
+    fy = np.empty(n)
+    n_samples = out.shape[2]
+    total = (n_settle + n_samples) * substeps
+    t = 0.0
+    for step in range(total):
+        _rhs(t, y, k1, mech, load, ref, dprof, n, omega_s, omega_c, omega_d, phase0, cb, sb, u, w, fx, fy)
+        sample = step // substeps - n_settle
+        if sample >= 0 and step % substeps == 0:
+            for p in range(n):
+                out[p, 0, sample] = k1[7, p] / GRAVITY
+                out[p, 1, sample] = k1[9, p] / GRAVITY
+        for i in range(N_STATES):
+            for p in range(n):
+                tmp[i, p] = y[i, p] + 0.5 * h * k1[i, p]
+        _rhs(t + 0.5 * h, tmp, k2, mech, load, ref, dprof, n, omega_s, omega_c, omega_d, phase0, cb, sb, u, w, fx, fy)
+        for i in range(N_STATES):
+            for p in range(n):
+                tmp[i, p] = y[i, p] + 0.5 * h * k2[i, p]
+        _rhs(t + 0.5 * h, tmp, k3, mech, load, ref, dprof, n, omega_s, omega_c, omega_d, phase0, cb, sb, u, w, fx, fy)
+        for i in range(N_STATES):
+            for p in range(n):
+                tmp[i, p] = y[i, p] + h * k3[i, p]
+        _rhs(t + h, tmp, k4, mech, load, ref, dprof, n, omega_s, omega_c, omega_d, phase0, cb, sb, u, w, fx, fy)
+        for i in range(N_STATES):
+            for p in range(n):
+                y[i, p] += h / 6.0 * (k1[i, p] + 2.0 * k2[i, p] + 2.0 * k3[i, p] + k4[i, p])
+        t = (step + 1) * h
+
+
+@njit(cache=True, parallel=True)
+def _simulate_kernel(y0, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase0, cb, sb, h, substeps, n_settle, n_samples, n_chunks):
+    n = y0.shape[1]
+    out = np.empty((n, 2, n_samples))
+    bounds = np.linspace(0, n, n_chunks + 1).astype(np.int64)
+    for c in prange(n_chunks):
+        lo = bounds[c]
+        hi = bounds[c + 1]
+        y = y0[:, lo:hi].copy()
+        part = np.empty((hi - lo, 2, n_samples))
+        _integrate_chunk(y, mech[lo:hi], load[lo:hi], ref[lo:hi], dprof[lo:hi], omega_s, omega_c, omega_d, phase0, cb, sb, h, substeps, n_settle, part)
+        out[lo:hi] = part
+    return out
+
+
+def _kinematics(geometry: BearingGeometry, rpm: float, location: str) -> tuple[float, float]:
+    """Shaft and cage angular speeds (rad/s, eq. 9) and the defect's angular speed."""
+    omega_s = 2.0 * math.pi * rpm / 60.0
+    omega_c = 0.5 * (1.0 - geometry.diameter_ratio) * omega_s  # eq. 9
+    omega_d = omega_s if location == "inner" else 0.0
+    return omega_s, omega_c, omega_d
+
+
+def _default_defect_angle(geometry: BearingGeometry, span: float) -> float:
+    # Centre the defect on the load zone (theta = pi/2) so an outer-race defect is always loaded.
+    return 0.5 * math.pi - 0.5 * span
+
+
+def _check_positive(name: str, value: float) -> float:
+    if not (isinstance(value, (int, float, np.floating)) and math.isfinite(value) and value > 0):
+        raise SimulationError(f"{name} must be a positive finite number, was {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class _Prepared:
+    y0: np.ndarray
+    mech: np.ndarray
+    load: np.ndarray
+    ref: np.ndarray
+    dprof: np.ndarray
+    omega: tuple[float, float, float]
+    phase0: float
+    cb: np.ndarray
+    sb: np.ndarray
+
+
+def _prepare(
+    geometry: BearingGeometry,
+    *,
+    rpm: float,
+    load_n: float,
+    location: str,
+    stage,
+    width_m,
+    depth_m,
+    mech_overrides: dict | None,
+    load_share: float,
+    defect_angle_rad: float | None,
+) -> _Prepared:
+    _check_positive("rpm", rpm)
+    _check_positive("load_n", load_n)
+    if location not in ("none", "outer", "inner"):
+        raise SimulationError(f"defect location must be 'none', 'outer' or 'inner', was {location!r}")
+    width = np.atleast_1d(np.asarray(width_m, dtype=float))
+    depth = np.atleast_1d(np.asarray(depth_m, dtype=float))
+    width, depth = np.broadcast_arrays(width, depth)
+    if not (np.all(np.isfinite(width)) and np.all(np.isfinite(depth))):
+        raise SimulationError("defect width and depth must be finite")
+    if np.any(width < 0) or np.any(depth < 0):
+        raise SimulationError("defect width and depth must be >= 0 (m)")
+    stage_arr = np.broadcast_to(np.asarray(stage), width.shape)
+    if stage_arr.dtype.kind in "US" and not np.all(np.isin(stage_arr, ("crack", "spall"))):
+        raise SimulationError(f"stage must be 'crack' or 'spall', got {sorted(set(stage_arr.tolist()))}")
+    if location != "none":
+        _validate_spall_width(geometry, location, width)
+    n = width.shape[0]
+    mech = mech_matrix(geometry, n, mech_overrides)
+    dprof = defect_profile(geometry, location, stage_arr, width, depth)
+    omega = _kinematics(geometry, rpm, location)
+    span_ref = float(np.max(dprof[:, 0])) if n else 0.0
+    phase0 = _default_defect_angle(geometry, span_ref) if defect_angle_rad is None else float(defect_angle_rad)
+    angles = 2.0 * math.pi * np.arange(geometry.n_balls) / geometry.n_balls
+    cb, sb = np.cos(angles), np.sin(angles)
+    load = np.full(n, load_n * load_share)
+    y0 = np.zeros((N_STATES, n))
+    ref = np.zeros((n, 2))
+    for p in range(n):
+        u, w, ok = _static_equilibrium(mech[p], load[p], dprof[p], omega[1], omega[2], phase0, cb, sb)
+        if not ok:
+            raise SimulationError(f"no static equilibrium found for particle {p} (load {load[p]:.0f} N)")
+        # Pedestal carries its weight plus the contact force; the resonator sits on the pedestal.
+        y_p = (mech[p, 1] * GRAVITY + load[p] + mech[p, 0] * GRAVITY) / mech[p, 4]
+        y0[:, p] = (u, y_p + w, 0.0, y_p, y_p, 0, 0, 0, 0, 0)
+        ref[p] = (u, y_p + w)
+    return _Prepared(y0, mech, load, ref, dprof, omega, phase0, cb, sb)
+
+
+def simulate_batch(
+    geometry: BearingGeometry,
+    *,
+    rpm: float,
+    load_n: float,
+    location: str = "none",
+    stage="spall",
+    width_m=0.0,
+    depth_m=0.0,
+    n_samples: int = 2560,
+    fs_hz: float = 25600.0,
+    substeps: int = DEFAULT_SUBSTEPS,
+    settle_s: float = 0.02,
+    mech_overrides: dict[str, np.ndarray] | None = None,
+    load_share: float = 1.0,
+    defect_angle_rad: float | None = None,
+    n_threads: int | None = None,
+) -> np.ndarray:
+    """Simulate a batch of bearings that share speed, load and defect location.
+
+    Args:
+        geometry: catalogued bearing (``probrul.bearings``).
+        rpm: shaft speed (rev/min). load_n: radial load on the shaft (N).
+        location: "none", "outer" or "inner".
+        stage: "crack"/"spall", scalar or (n,) array (one per particle).
+        width_m, depth_m: (n,) defect width L and depth h in m (scalars broadcast).
+        n_samples: output samples per particle, at ``fs_hz``.
+        substeps: RK4 steps per output sample.
+        settle_s: initial transient discarded (s).
+        mech_overrides: per-particle Table III values, see ``mech_matrix``.
+        load_share: fraction of ``load_n`` the tested bearing carries.
+        defect_angle_rad: leading edge of the defect at t = 0; default centred on the load zone.
+
+    Returns:
+        (n, 2, n_samples) float64 acceleration in g; channel 0 horizontal (x_p), 1 vertical (y_r).
+    """
+    _check_positive("fs_hz", fs_hz)
+    if int(substeps) != substeps or substeps < 1:
+        raise SimulationError(f"substeps must be a positive integer, was {substeps!r}")
+    if int(n_samples) != n_samples or n_samples < 1:
+        raise SimulationError(f"n_samples must be a positive integer, was {n_samples!r}")
+    if not (math.isfinite(settle_s) and settle_s >= 0):
+        raise SimulationError(f"settle_s must be >= 0, was {settle_s!r}")
+    prep = _prepare(
+        geometry,
+        rpm=rpm,
+        load_n=load_n,
+        location=location,
+        stage=stage,
+        width_m=width_m,
+        depth_m=depth_m,
+        mech_overrides=mech_overrides,
+        load_share=load_share,
+        defect_angle_rad=defect_angle_rad,
+    )
+    n = prep.y0.shape[1]
+    threads = numba.get_num_threads() if n_threads is None else int(n_threads)
+    n_chunks = max(1, min(n, threads))
+    h = 1.0 / (fs_hz * substeps)
+    out = _simulate_kernel(
+        prep.y0, prep.mech, prep.load, prep.ref, prep.dprof, *prep.omega, prep.phase0, prep.cb, prep.sb,
+        h, int(substeps), int(round(settle_s * fs_hz)), int(n_samples), n_chunks,
+    )
+    if not np.all(np.isfinite(out)):
+        bad = np.unique(np.nonzero(~np.isfinite(out))[0])
+        raise SimulationError(f"non-finite acceleration for particles {bad[:10].tolist()}; reduce the step (substeps)")
+    return out
+
+
+def simulate_bearing(
+    geometry: BearingGeometry,
+    *,
+    rpm: float,
+    load_n: float,
+    defect: Defect = Defect(),
+    duration_s: float = 0.1,
+    fs_hz: float = 25600.0,
+    **kwargs,
+) -> np.ndarray:
+    """Simulate one bearing for ``duration_s``; returns (2, n_samples) acceleration in g.
+
+    Keyword arguments go to ``simulate_batch`` (substeps, settle_s, mech_overrides, ...).
+    """
+    _check_positive("duration_s", duration_s)
+    return simulate_batch(
+        geometry,
+        rpm=rpm,
+        load_n=load_n,
+        location=defect.location,
+        stage=defect.stage,
+        width_m=defect.width_m,
+        depth_m=defect.depth_m,
+        n_samples=int(round(duration_s * fs_hz)),
+        fs_hz=fs_hz,
+        defect_angle_rad=defect.angle_rad,
+        **kwargs,
+    )[0]
+
+
+def static_contact_forces(
+    geometry: BearingGeometry, *, rpm: float, load_n: float, defect: Defect = Defect(), load_share: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Ball angles (rad) and Hertzian contact loads (N) at the static equilibrium at t = 0.
+
+    Their vector sum balances the tested bearing's share of the load plus the shaft weight.
+    """
+    prep = _prepare(
+        geometry, rpm=rpm, load_n=load_n, location=defect.location, stage=defect.stage,
+        width_m=defect.width_m, depth_m=defect.depth_m, mech_overrides=None, load_share=load_share,
+        defect_angle_rad=defect.angle_rad,
+    )
+    u, w = prep.y0[0, 0] - prep.y0[2, 0], prep.y0[1, 0] - prep.y0[3, 0]
+    angles = np.arctan2(prep.sb, prep.cb)
+    delta = np.maximum(u * prep.cb + w * prep.sb - prep.mech[0, 10], 0.0)
+    return angles, prep.mech[0, 9] * delta**1.5
+
+
+def rhs_single(geometry_prep: _Prepared):
+    """f(t, y) of eq. 6 for the first particle, for reference integrators such as solve_ivp."""
+    p = geometry_prep
+    mech, load, ref, dprof = p.mech[:1], p.load[:1], p.ref[:1], p.dprof[:1]
+    bufs = [np.empty(1) for _ in range(4)]
+
+    def f(t, y):
+        dy = np.empty((N_STATES, 1))
+        _rhs(t, y.reshape(N_STATES, 1), dy, mech, load, ref, dprof, 1, *p.omega, p.phase0, p.cb, p.sb, *bufs)
+        return dy[:, 0]
+
+    return f

@@ -1,0 +1,161 @@
+"""5-DOF model (eqs. 6-13): load path, fault signatures, step convergence, reference solver."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from probrul.bearings import fault_frequencies, get_bearing
+from probrul.errors import SimulationError
+from probrul.models import dynamics
+from probrul.models.dynamics import Defect, simulate_batch, simulate_bearing, static_contact_forces
+from probrul.signal import envelope_spectrum, peak_frequency
+
+FS = 25600.0
+CASES = {"femto": (1800.0, 4000.0), "xjtu": (2100.0, 12000.0)}
+SPALL = dict(stage="spall", width_m=1.0e-3, depth_m=20e-6)
+
+
+def _envelope(name, location, noise_g=0.0, seed=0, **defect):
+    rpm, load = CASES[name]
+    x = simulate_bearing(get_bearing(name), rpm=rpm, load_n=load, defect=Defect(location, **defect), duration_s=1.0)
+    x = x[1] + noise_g * np.random.default_rng(seed).standard_normal(x.shape[1])
+    return envelope_spectrum(x, FS, pad_to=2**17)
+
+
+def _line(freqs, spec, f0, rel=0.02):
+    band = (freqs > f0 * (1 - rel)) & (freqs < f0 * (1 + rel))
+    return spec[band].max()
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+@pytest.mark.parametrize("load_share", [1.0, 0.5])
+def test_balls_carry_the_load(name, load_share):
+    geometry = get_bearing(name)
+    rpm, load = CASES[name]
+    angles, forces = static_contact_forces(geometry, rpm=rpm, load_n=load, load_share=load_share)
+    carried = load * load_share + geometry.mass_shaft * dynamics.GRAVITY
+    assert np.count_nonzero(forces) >= 2
+    assert np.sum(forces * np.sin(angles)) == pytest.approx(carried, rel=1e-6)
+    assert abs(np.sum(forces * np.cos(angles))) < 1e-6 * carried
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_outer_race_spall_peaks_at_bpfo_and_harmonics(name):
+    freqs, spec = _envelope(name, "outer", **SPALL)
+    bpfo = fault_frequencies(get_bearing(name), CASES[name][0]).bpfo
+    for k in (1, 2, 3):
+        assert peak_frequency(freqs, spec, k * bpfo) == pytest.approx(k * bpfo, rel=0.01)
+    # The BPFO line is the strongest component below 3 x BPFO.
+    low = (freqs > 5) & (freqs < 3 * bpfo * 0.98)
+    assert freqs[low][np.argmax(spec[low])] == pytest.approx(bpfo, rel=0.01)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_inner_race_spall_peaks_at_bpfi_with_shaft_sidebands(name):
+    freqs, spec = _envelope(name, "inner", **SPALL)
+    ff = fault_frequencies(get_bearing(name), CASES[name][0])
+    assert peak_frequency(freqs, spec, ff.bpfi, rel_window=0.05) == pytest.approx(ff.bpfi, rel=0.01)
+    floor = np.median(spec[(freqs > 5) & (freqs < 1000)])
+    for side in (ff.bpfi - ff.shaft, ff.bpfi + ff.shaft):
+        assert peak_frequency(freqs, spec, side, rel_window=0.05) == pytest.approx(side, rel=0.01)
+        assert _line(freqs, spec, side) > 20 * floor
+    # The load zone modulates the impacts once per revolution.
+    assert peak_frequency(freqs, spec, ff.shaft) == pytest.approx(ff.shaft, rel=0.01)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_healthy_bearing_has_no_fault_line(name):
+    ff = fault_frequencies(get_bearing(name), CASES[name][0])
+    # A healthy bearing still has the varying-compliance line at BPFO (balls passing the load
+    # zone), 2-3 orders of magnitude below a spall's. At a quarter of PRONOSTIA's healthy RMS
+    # (about 0.4 g) it is lost in the noise while the spall's line stands far above it.
+    noise = 0.1
+    f_h, s_h = _envelope(name, "none", noise_g=noise)
+    f_d, s_d = _envelope(name, "outer", noise_g=noise, **SPALL)
+    floor_h = np.median(s_h[(f_h > 5) & (f_h < 1000)])
+    floor_d = np.median(s_d[(f_d > 5) & (f_d < 1000)])
+    assert _line(f_d, s_d, ff.bpfo) > 30 * floor_d
+    for f0 in (ff.bpfo, ff.bpfi):
+        assert _line(f_h, s_h, f0) < 5 * floor_h
+    assert _line(f_h, s_h, ff.bpfo) < 0.02 * _line(f_d, s_d, ff.bpfo)
+
+
+def test_crack_signal_grows_with_width():
+    geometry = get_bearing("femto")
+    widths = np.array([50e-6, 100e-6, 200e-6])
+    x = simulate_batch(geometry, rpm=1800, load_n=4000, location="outer", stage="crack", width_m=widths, depth_m=13e-6)
+    energy = np.std(x[:, 1], axis=-1)
+    assert np.all(np.diff(energy) > 0)
+
+
+@pytest.mark.parametrize(
+    "location,stage,width,depth",
+    [("outer", "spall", 1e-3, 20e-6), ("inner", "crack", 150e-6, 5e-6), ("none", "spall", 0.0, 0.0)],
+    ids=["outer-spall", "inner-crack", "healthy"],
+)
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_default_step_converged(name, location, stage, width, depth):
+    """Convergence study: the error against 1/1024000 s falls with the step, and the default
+    (1/102400 s) is within 0.2% while one step per sample (1/25600 s) is worse than 0.5%."""
+    rpm, load = CASES[name]
+    kw = dict(rpm=rpm, load_n=load, location=location, stage=stage, width_m=width, depth_m=depth, n_samples=2560)
+    geometry = get_bearing(name)
+    ref = simulate_batch(geometry, substeps=40, **kw)[0]
+    err = {}
+    for sub in (1, 2, dynamics.DEFAULT_SUBSTEPS):
+        x = simulate_batch(geometry, substeps=sub, **kw)[0]
+        err[sub] = np.max(np.linalg.norm(x - ref, axis=1) / np.linalg.norm(ref, axis=1))
+    assert err[1] > err[2] > err[dynamics.DEFAULT_SUBSTEPS]
+    assert err[1] > 0.005
+    assert err[dynamics.DEFAULT_SUBSTEPS] < 0.002
+    # coarse (2 steps per sample) and fine (default) agree within 1%
+    assert err[2] < 0.01
+
+
+@pytest.mark.parametrize("location", ["outer", "inner"])
+def test_rk4_agrees_with_solve_ivp(location):
+    geometry = get_bearing("femto")
+    kw = dict(rpm=1800.0, load_n=4000.0, location=location, stage="spall", width_m=1e-3, depth_m=20e-6)
+    n = 512  # 20 ms
+    ours = simulate_batch(geometry, n_samples=n, settle_s=0.0, **kw)[0]
+    prep = dynamics._prepare(geometry, mech_overrides=None, load_share=1.0, defect_angle_rad=None, **kw)
+    f = dynamics.rhs_single(prep)
+    t = np.arange(n) / FS
+    sol = solve_ivp(f, (0, t[-1]), prep.y0[:, 0], method="DOP853", t_eval=t, rtol=1e-10, atol=1e-13, max_step=1 / FS)
+    acc = np.array([f(ti, yi) for ti, yi in zip(t, sol.y.T)])
+    ref = np.stack([acc[:, 7], acc[:, 9]]) / dynamics.GRAVITY
+    err = np.linalg.norm(ours - ref, axis=1) / np.linalg.norm(ref, axis=1)
+    assert np.all(err < 0.01), err
+
+
+def test_finite_over_prior_range():
+    geometry = get_bearing("femto")
+    widths = np.array([0.0, 50e-6, 200e-6, 1e-3, 3e-3, 5e-3])
+    depths = np.array([1.3e-6, 13e-6, 50e-6])
+    w, d = (a.ravel() for a in np.meshgrid(widths, depths))
+    for location in ("outer", "inner"):
+        for stage in ("crack", "spall"):
+            x = simulate_batch(geometry, rpm=1800, load_n=4000, location=location, stage=stage, width_m=w, depth_m=d, n_samples=1280)
+            assert np.all(np.isfinite(x))
+            assert np.max(np.abs(x)) < 500.0
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (dict(rpm=-1.0), "rpm"),
+        (dict(load_n=float("nan")), "load_n"),
+        (dict(width_m=-1e-3), ">= 0"),
+        (dict(location="cage"), "location"),
+        (dict(stage="dent"), "stage"),
+        (dict(substeps=0), "substeps"),
+        (dict(mech_overrides={"mass_ball": 1.0}), "unknown model parameter"),
+        (dict(mech_overrides={"mass_shaft": -1.0}), "positive"),
+        (dict(width_m=30e-3), "quarter"),
+    ],
+    ids=["rpm", "load", "width", "location", "stage", "substeps", "param-name", "param-sign", "too-wide"],
+)
+def test_bad_input(kwargs, match):
+    base = dict(rpm=1800.0, load_n=4000.0, location="outer", stage="spall", width_m=1e-3, depth_m=1e-5, n_samples=64)
+    with pytest.raises(SimulationError, match=match):
+        simulate_batch(get_bearing("femto"), **{**base, **kwargs})
