@@ -21,6 +21,7 @@ EPILOG_DATA = """examples:
 EPILOG_FPT = """examples:
   probrul fpt ../shared/data/femto/Bearing1_1.npz
   probrul fpt ../shared/data/femto --json
+  probrul fpt ../shared/data/femto --report reports/fpt.md   # table vs the paper + PNGs
 """
 
 EPILOG_SIMULATE = """examples:
@@ -30,6 +31,9 @@ EPILOG_SIMULATE = """examples:
       --width-mm 0.15 --depth-um 5 --out out/inner_crack.npz
   probrul data info out/outer_spall.npz
 """
+
+
+_DEFAULT_WINDOW = 2560  # samples kept per XJTU-SY file (probrul.data.readers.DEFAULT_WINDOW)
 
 
 def _add_data_args(p: argparse.ArgumentParser) -> None:
@@ -46,7 +50,7 @@ def _add_data_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--window",
         type=int,
-        default=2560,
+        default=_DEFAULT_WINDOW,
         help="XJTU-SY: samples kept from each 32768-sample file (default 2560)",
     )
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -77,6 +81,12 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     _add_data_args(fpt)
+    fpt.add_argument(
+        "--report",
+        default=None,
+        metavar="OUT.md",
+        help="also write a markdown report (vs the paper's Table I) and kurtosis PNGs beside it",
+    )
     fpt.set_defaults(handler=_cmd_fpt)
 
     sim = sub.add_parser(
@@ -115,11 +125,29 @@ def _cmd_data_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_fpt(args: argparse.Namespace) -> int:
-    from probrul.data.fpt import fpt_rows
+    kwargs = dict(rpm=args.rpm, load_n=args.load_n, window=args.window)
+    if args.report is None:
+        from probrul.data.fpt import fpt_rows
 
-    rows = fpt_rows(_data_path(args), rpm=args.rpm, load_n=args.load_n, window=args.window)
-    _print_rows(rows, args.json)
+        _print_rows(fpt_rows(_data_path(args), **kwargs), args.json)
+        return 0
+    from probrul.report import write_fpt_report
+
+    command = " ".join(
+        ["probrul fpt", *filter(None, [args.path or args.data_flag]), *_condition_flags(args), "--report", args.report]
+    )
+    results = write_fpt_report(_data_path(args), args.report, command=command, **kwargs)
+    _print_rows([r.row() for r in results], args.json)
+    print(f"wrote {args.report}", file=sys.stderr)
     return 0
+
+
+def _condition_flags(args: argparse.Namespace) -> list[str]:
+    """The data flags that change the result, as typed, so a report can quote its command."""
+    flags = [("--rpm", args.rpm), ("--load-n", args.load_n)]
+    if args.window != _DEFAULT_WINDOW:
+        flags.append(("--window", args.window))
+    return [f"{name} {value:g}" for name, value in flags if value is not None]
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
@@ -159,7 +187,7 @@ def _print_rows(rows: list[dict], as_json: bool) -> None:
 
 def _fmt(value) -> str:
     if isinstance(value, float):
-        return f"{value:.4g}" if abs(value) < 1e4 else f"{value:.1f}"
+        return f"{value:.1f}" if abs(value) >= 1 else f"{value:.4g}"
     return "-" if value is None else str(value)
 
 

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from probrul.atomic import atomic_path
 from probrul.bearings import BearingGeometry
 
 
@@ -65,7 +65,9 @@ class BearingRecord:
         For PRONOSTIA this is n_snapshots x 10 s, the convention of the data README
         (Bearing1_1: 2803 snapshots, 467.2 min).
         """
-        return (float(self.t_s[-1]) + self.snapshot_interval_s) / 60.0
+        # A single snapshot (a simulation) lasts as long as its signal.
+        last = self.snapshot_interval_s or float(self.meta.get("snapshot_duration_s", self.h.shape[1] / self.fs_hz))
+        return (float(self.t_s[-1]) + last) / 60.0
 
 
 def write_npz(record: BearingRecord, path: str | os.PathLike, *, snapshot: np.ndarray | None = None) -> Path:
@@ -86,19 +88,14 @@ def write_npz(record: BearingRecord, path: str | os.PathLike, *, snapshot: np.nd
     }
     if snapshot is None:
         snapshot = np.arange(1, n + 1, dtype=np.int32)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp.npz", dir=path.parent)
-    os.close(fd)
-    try:
+    # np.savez appends ".npz" to names without it, so write through an open file object.
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez_compressed(
-            tmp,
+            fh,
             h=np.asarray(record.h, dtype=np.float32),
             v=np.asarray(record.v, dtype=np.float32),
             snapshot=np.asarray(snapshot, dtype=np.int32),
             t_s=np.asarray(record.t_s, dtype=np.float64),
             meta=np.array(json.dumps(meta)),
         )
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path

@@ -164,64 +164,89 @@ def _validate_spall_width(geometry: BearingGeometry, location: str, width_m: np.
         )
 
 
-@njit(cache=True, fastmath=True)
-def _contact_forces(t, u, w, mech, dprof, n, omega_c, omega_d, phase0, cb, sb, fx, fy):
-    """Sum eq. 7 over the balls for n particles; relative displacements u, w (n,) in m.
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _angles(t, omega_s, omega_c, omega_d, phase0, trig):
+    """cos/sin of the cage angle, of ball 0 past the defect's leading edge, and of the shaft angle.
 
-    Ball angles (eq. 8) and the defect phase are shared by all particles of a batch, so their
-    trigonometry is done once per ball, not once per particle.
+    The defect profile is written in sin(psi) and sin(span - psi), which are 2 pi periodic, so
+    psi needs no wrapping. These six values are shared by every particle of a batch.
     """
-    cc = math.cos(omega_c * t)
-    sc = math.sin(omega_c * t)
-    # Angle of ball 0 past the defect's leading edge. The profile is written in sin(psi) and
-    # sin(span - psi), which are 2 pi periodic, so psi needs no wrapping.
-    base = omega_c * t - omega_d * t - phase0
-    cbase = math.cos(base)
-    sbase = math.sin(base)
+    base = (omega_c - omega_d) * t - phase0
+    trig[0] = math.cos(omega_c * t)
+    trig[1] = math.sin(omega_c * t)
+    trig[2] = math.cos(base)
+    trig[3] = math.sin(base)
+    trig[4] = math.cos(omega_s * t)
+    trig[5] = math.sin(omega_s * t)
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _rotate(src, rot, dst):
+    """Advance the three angles of ``_angles`` by the half step whose cos/sin are in ``rot``."""
+    for k in range(3):
+        c, s = src[2 * k], src[2 * k + 1]
+        dst[2 * k] = c * rot[2 * k] - s * rot[2 * k + 1]
+        dst[2 * k + 1] = s * rot[2 * k] + c * rot[2 * k + 1]
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _contact_forces(trig, u, w, mech, dprof, cb, sb, balls, fx, fy):
+    """Sum eq. 7 over the balls for n particles; u, w (n,) are x_s - x_p, y_s - y_p in m.
+
+    Ball rotations (eq. 8) are shared by every particle, so they are computed once into
+    ``balls`` (4, n_b) and the per-particle loop over balls is a short contiguous reduction
+    that vectorises whatever the batch size.
+    """
+    cc, sc, cbase, sbase = trig[0], trig[1], trig[2], trig[3]
     nb = cb.shape[0]
-    for p in range(n):
-        fx[p] = 0.0
-        fy[p] = 0.0
     for j in range(nb):
-        cj = cc * cb[j] - sc * sb[j]
-        sj = sc * cb[j] + cc * sb[j]
-        spsi = sbase * cb[j] + cbase * sb[j]
-        cpsi = cbase * cb[j] - sbase * sb[j]
-        for p in range(n):
-            slope = dprof[p, 1]
-            s_out = dprof[p, 3] * cpsi - dprof[p, 4] * spsi  # sin(span - psi)
-            eta = min(dprof[p, 2], slope * spsi, slope * s_out)
-            eta = max(eta, 0.0)
-            delta = u[p] * cj + w[p] * sj - mech[p, 10] - eta
-            delta = max(delta, 0.0)
-            f = mech[p, 9] * delta * math.sqrt(delta)
-            fx[p] += f * cj
-            fy[p] += f * sj
+        balls[0, j] = cc * cb[j] - sc * sb[j]  # cos theta_j
+        balls[1, j] = sc * cb[j] + cc * sb[j]  # sin theta_j
+        balls[2, j] = sbase * cb[j] + cbase * sb[j]  # sin psi_j
+        balls[3, j] = cbase * cb[j] - sbase * sb[j]  # cos psi_j
+    for p in range(u.shape[0]):
+        up, wp = u[p], w[p]
+        slope, peak, sspan, cspan = dprof[1, p], dprof[2, p], dprof[3, p], dprof[4, p]
+        clearance, stiffness = mech[10, p], mech[9, p]
+        sx = 0.0
+        sy = 0.0
+        for j in range(nb):
+            cj = balls[0, j]
+            sj = balls[1, j]
+            s_out = sspan * balls[3, j] - cspan * balls[2, j]  # sin(span - psi)
+            eta = max(min(peak, slope * balls[2, j], slope * s_out), 0.0)
+            delta = max(up * cj + wp * sj - clearance - eta, 0.0)
+            f = delta * math.sqrt(delta)
+            sx += f * cj
+            sy += f * sj
+        fx[p] = stiffness * sx
+        fy[p] = stiffness * sy
 
 
-@njit(cache=True, fastmath=True)
-def _rhs(t, y, dy, mech, load, ref, dprof, n, omega_s, omega_c, omega_d, phase0, cb, sb, u, w, fx, fy):
-    """Eq. 6 for n particles: y, dy are (10, n); ref (n, 2) is the shaft spring's rest position.
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _rhs(trig, y, dy, mech, load, ref, dprof, omega_s, cb, sb, balls, u, w, fx, fy):
+    """Eq. 6 for n particles: y, dy are (10, n); ref (2, n) is the shaft spring's rest position.
 
-    u, w, fx, fy are (n,) work buffers, so the integration loop allocates nothing.
+    balls (4, n_b) and u, w, fx, fy (n,) are work buffers: the integration loop allocates nothing.
     """
+    n = y.shape[1]
     for p in range(n):
         u[p] = y[0, p] - y[2, p]
         w[p] = y[1, p] - y[3, p]
-    _contact_forces(t, u, w, mech, dprof, n, omega_c, omega_d, phase0, cb, sb, fx, fy)
-    ce = math.cos(omega_s * t)
-    se = math.sin(omega_s * t)
+    _contact_forces(trig, u, w, mech, dprof, cb, sb, balls, fx, fy)
+    ce = trig[4]
+    se = trig[5]
     for p in range(n):
-        ms = mech[p, 0]
-        mp = mech[p, 1]
-        mr = mech[p, 2]
-        ks = mech[p, 3]
-        kp = mech[p, 4]
-        kr = mech[p, 5]
-        cs = mech[p, 6]
-        cp = mech[p, 7]
-        cr = mech[p, 8]
-        unbalance = mech[p, 11] * ms * omega_s * omega_s
+        ms = mech[0, p]
+        mp = mech[1, p]
+        mr = mech[2, p]
+        ks = mech[3, p]
+        kp = mech[4, p]
+        kr = mech[5, p]
+        cs = mech[6, p]
+        cp = mech[7, p]
+        cr = mech[8, p]
+        unbalance = mech[11, p] * ms * omega_s * omega_s
         xs, ys, xp, yp, yr = y[0, p], y[1, p], y[2, p], y[3, p], y[4, p]
         vxs, vys, vxp, vyp, vyr = y[5, p], y[6, p], y[7, p], y[8, p], y[9, p]
         dy[0, p] = vxs
@@ -229,58 +254,58 @@ def _rhs(t, y, dy, mech, load, ref, dprof, n, omega_s, omega_c, omega_d, phase0,
         dy[2, p] = vxp
         dy[3, p] = vyp
         dy[4, p] = vyr
-        dy[5, p] = (-cs * vxs - ks * (xs - ref[p, 0]) - fx[p] + unbalance * ce) / ms
-        dy[6, p] = (-cs * vys - ks * (ys - ref[p, 1]) - fy[p] + load[p] + ms * GRAVITY + unbalance * se) / ms
+        dy[5, p] = (-cs * vxs - ks * (xs - ref[0, p]) - fx[p] + unbalance * ce) / ms
+        dy[6, p] = (-cs * vys - ks * (ys - ref[1, p]) - fy[p] + load[p] + ms * GRAVITY + unbalance * se) / ms
         dy[7, p] = (-cp * vxp - kp * xp + fx[p]) / mp
         dy[8, p] = (-(cp + cr) * vyp - (kp + kr) * yp + kr * yr + cr * vyr + mp * GRAVITY + fy[p]) / mp
         dy[9, p] = (-cr * (vyr - vyp) - kr * (yr - yp)) / mr
 
 
 @njit(cache=True)
-def _static_equilibrium(mech_p, load_p, dprof_p, omega_c, omega_d, phase0, cb, sb):
+def _static_equilibrium(mech_p, load_p, dprof_p, omega_s, omega_c, omega_d, phase0, cb, sb):
     """Relative displacement (u, w) at which the balls carry load_p + m_s g, by damped Newton."""
     K = mech_p[9]
     cr = mech_p[10]
     target = load_p + mech_p[0] * GRAVITY
     nb = cb.shape[0]
-    mech1 = mech_p.reshape(1, -1)
-    dprof1 = dprof_p.reshape(1, -1)
+    mech1 = mech_p.reshape(-1, 1)
+    dprof1 = dprof_p.reshape(-1, 1)
+    trig = np.empty(6)
+    _angles(0.0, omega_s, omega_c, omega_d, phase0, trig)
+    balls = np.empty((4, nb))
     fx = np.zeros(1)
     fy = np.zeros(1)
     u = np.zeros(1)
     w = np.zeros(1)
-    w[0] = cr + (target / (K * 0.25 * nb)) ** (2.0 / 3.0)
+    step0 = (target / (K * 0.25 * nb)) ** (2.0 / 3.0)
+    w[0] = cr + step0
     for _ in range(200):
-        _contact_forces(0.0, u, w, mech1, dprof1, 1, omega_c, omega_d, phase0, cb, sb, fx, fy)
+        _contact_forces(trig, u, w, mech1, dprof1, cb, sb, balls, fx, fy)
         rx = fx[0]
         ry = fy[0] - target
         if abs(rx) < 1e-9 * target and abs(ry) < 1e-9 * target:
             return u[0], w[0], True
-        # Jacobian of eq. 7 (defect profile held fixed).
+        # Jacobian of eq. 7 with the defect profile held fixed; balls at their t = 0 angles.
         jxx = 0.0
         jxy = 0.0
         jyy = 0.0
         for j in range(nb):
-            cj = cb[j]  # ball angles at t = 0
-            sj = sb[j]
-            delta = u[0] * cj + w[0] * sj - cr
+            delta = u[0] * cb[j] + w[0] * sb[j] - cr
             if delta > 0.0:
                 kk = 1.5 * K * math.sqrt(delta)
-                jxx += kk * cj * cj
-                jxy += kk * cj * sj
-                jyy += kk * sj * sj
+                jxx += kk * cb[j] * cb[j]
+                jxy += kk * cb[j] * sb[j]
+                jyy += kk * sb[j] * sb[j]
         det = jxx * jyy - jxy * jxy
         if det <= 0.0 or jyy <= 0.0:
-            w[0] += 0.5 * (target / (K * 0.25 * nb)) ** (2.0 / 3.0)
+            w[0] += 0.5 * step0
             continue
-        du = (jyy * rx - jxy * ry) / det
-        dw = (-jxy * rx + jxx * ry) / det
-        u[0] -= du
-        w[0] -= dw
+        u[0] -= (jyy * rx - jxy * ry) / det
+        w[0] -= (-jxy * rx + jxx * ry) / det
     return u[0], w[0], False
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase0, cb, sb, h, substeps, n_settle, out):
     """RK4 over one chunk of particles; writes accelerations in g to out (n, 2, n_samples)."""
     n = y.shape[1]
@@ -293,45 +318,58 @@ def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase
     w = np.empty(n)
     fx = np.empty(n)
     fy = np.empty(n)
+    balls = np.empty((4, cb.shape[0]))
+    # Flat views make each RK4 combination one contiguous loop over all states and particles.
+    yf, k1f, k2f, k3f, k4f, tmpf = y.ravel(), k1.ravel(), k2.ravel(), k3.ravel(), k4.ravel(), tmp.ravel()
+    m = yf.shape[0]
+    trig_now = np.empty(6)
+    trig_half = np.empty(6)
+    trig_next = np.empty(6)
+    # Stage times t, t + h/2 (twice), t + h: the angles advance by rotation through h/2, and are
+    # evaluated afresh once per output sample so rounding cannot accumulate.
+    rot = np.empty(6)
+    _angles(0.5 * h, omega_s, omega_c, omega_d, 0.0, rot)
     n_samples = out.shape[2]
     total = (n_settle + n_samples) * substeps
-    t = 0.0
     for step in range(total):
-        _rhs(t, y, k1, mech, load, ref, dprof, n, omega_s, omega_c, omega_d, phase0, cb, sb, u, w, fx, fy)
+        if step % substeps == 0:
+            _angles(step * h, omega_s, omega_c, omega_d, phase0, trig_now)
+        _rotate(trig_now, rot, trig_half)
+        _rotate(trig_half, rot, trig_next)
+        _rhs(trig_now, y, k1, mech, load, ref, dprof, omega_s, cb, sb, balls, u, w, fx, fy)
         sample = step // substeps - n_settle
         if sample >= 0 and step % substeps == 0:
             for p in range(n):
                 out[p, 0, sample] = k1[7, p] / GRAVITY
                 out[p, 1, sample] = k1[9, p] / GRAVITY
-        for i in range(N_STATES):
-            for p in range(n):
-                tmp[i, p] = y[i, p] + 0.5 * h * k1[i, p]
-        _rhs(t + 0.5 * h, tmp, k2, mech, load, ref, dprof, n, omega_s, omega_c, omega_d, phase0, cb, sb, u, w, fx, fy)
-        for i in range(N_STATES):
-            for p in range(n):
-                tmp[i, p] = y[i, p] + 0.5 * h * k2[i, p]
-        _rhs(t + 0.5 * h, tmp, k3, mech, load, ref, dprof, n, omega_s, omega_c, omega_d, phase0, cb, sb, u, w, fx, fy)
-        for i in range(N_STATES):
-            for p in range(n):
-                tmp[i, p] = y[i, p] + h * k3[i, p]
-        _rhs(t + h, tmp, k4, mech, load, ref, dprof, n, omega_s, omega_c, omega_d, phase0, cb, sb, u, w, fx, fy)
-        for i in range(N_STATES):
-            for p in range(n):
-                y[i, p] += h / 6.0 * (k1[i, p] + 2.0 * k2[i, p] + 2.0 * k3[i, p] + k4[i, p])
-        t = (step + 1) * h
+        for i in range(m):
+            tmpf[i] = yf[i] + 0.5 * h * k1f[i]
+        _rhs(trig_half, tmp, k2, mech, load, ref, dprof, omega_s, cb, sb, balls, u, w, fx, fy)
+        for i in range(m):
+            tmpf[i] = yf[i] + 0.5 * h * k2f[i]
+        _rhs(trig_half, tmp, k3, mech, load, ref, dprof, omega_s, cb, sb, balls, u, w, fx, fy)
+        for i in range(m):
+            tmpf[i] = yf[i] + h * k3f[i]
+        _rhs(trig_next, tmp, k4, mech, load, ref, dprof, omega_s, cb, sb, balls, u, w, fx, fy)
+        for i in range(m):
+            yf[i] += h / 6.0 * (k1f[i] + 2.0 * k2f[i] + 2.0 * k3f[i] + k4f[i])
+        trig_now[:] = trig_next
 
 
 @njit(cache=True, parallel=True)
 def _simulate_kernel(y0, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase0, cb, sb, h, substeps, n_settle, n_samples, n_chunks):
+    """Split the particles into n_chunks contiguous blocks, one thread each (field-major inputs)."""
     n = y0.shape[1]
     out = np.empty((n, 2, n_samples))
     bounds = np.linspace(0, n, n_chunks + 1).astype(np.int64)
     for c in prange(n_chunks):
         lo = bounds[c]
         hi = bounds[c + 1]
-        y = y0[:, lo:hi].copy()
         part = np.empty((hi - lo, 2, n_samples))
-        _integrate_chunk(y, mech[lo:hi], load[lo:hi], ref[lo:hi], dprof[lo:hi], omega_s, omega_c, omega_d, phase0, cb, sb, h, substeps, n_settle, part)
+        _integrate_chunk(
+            y0[:, lo:hi].copy(), mech[:, lo:hi].copy(), load[lo:hi].copy(), ref[:, lo:hi].copy(),
+            dprof[:, lo:hi].copy(), omega_s, omega_c, omega_d, phase0, cb, sb, h, substeps, n_settle, part,
+        )
         out[lo:hi] = part
     return out
 
@@ -357,6 +395,8 @@ def _check_positive(name: str, value: float) -> float:
 
 @dataclass(frozen=True)
 class _Prepared:
+    """Kernel inputs: y0 (10, n), mech (12, n), load (n,), ref (2, n), dprof (5, n)."""
+
     y0: np.ndarray
     mech: np.ndarray
     load: np.ndarray
@@ -387,7 +427,9 @@ def _prepare(
         raise SimulationError(f"defect location must be 'none', 'outer' or 'inner', was {location!r}")
     width = np.atleast_1d(np.asarray(width_m, dtype=float))
     depth = np.atleast_1d(np.asarray(depth_m, dtype=float))
-    width, depth = np.broadcast_arrays(width, depth)
+    # The batch size is set by whichever per-particle input is an array (defect or model).
+    shape = np.broadcast_shapes(width.shape, depth.shape, *(np.shape(v) for v in (mech_overrides or {}).values()))
+    width, depth = np.broadcast_to(width, shape), np.broadcast_to(depth, shape)
     if not (np.all(np.isfinite(width)) and np.all(np.isfinite(depth))):
         raise SimulationError("defect width and depth must be finite")
     if np.any(width < 0) or np.any(depth < 0):
@@ -407,16 +449,17 @@ def _prepare(
     cb, sb = np.cos(angles), np.sin(angles)
     load = np.full(n, load_n * load_share)
     y0 = np.zeros((N_STATES, n))
-    ref = np.zeros((n, 2))
+    ref = np.zeros((2, n))
     for p in range(n):
-        u, w, ok = _static_equilibrium(mech[p], load[p], dprof[p], omega[1], omega[2], phase0, cb, sb)
+        u, w, ok = _static_equilibrium(mech[p], load[p], dprof[p], *omega, phase0, cb, sb)
         if not ok:
             raise SimulationError(f"no static equilibrium found for particle {p} (load {load[p]:.0f} N)")
         # Pedestal carries its weight plus the contact force; the resonator sits on the pedestal.
         y_p = (mech[p, 1] * GRAVITY + load[p] + mech[p, 0] * GRAVITY) / mech[p, 4]
         y0[:, p] = (u, y_p + w, 0.0, y_p, y_p, 0, 0, 0, 0, 0)
-        ref[p] = (u, y_p + w)
-    return _Prepared(y0, mech, load, ref, dprof, omega, phase0, cb, sb)
+        ref[:, p] = (u, y_p + w)
+    # Field-major copies for the kernel (see _contact_forces).
+    return _Prepared(y0, np.ascontiguousarray(mech.T), load, ref, np.ascontiguousarray(dprof.T), omega, phase0, cb, sb)
 
 
 def simulate_batch(
@@ -532,19 +575,21 @@ def static_contact_forces(
     )
     u, w = prep.y0[0, 0] - prep.y0[2, 0], prep.y0[1, 0] - prep.y0[3, 0]
     angles = np.arctan2(prep.sb, prep.cb)
-    delta = np.maximum(u * prep.cb + w * prep.sb - prep.mech[0, 10], 0.0)
-    return angles, prep.mech[0, 9] * delta**1.5
+    delta = np.maximum(u * prep.cb + w * prep.sb - prep.mech[10, 0], 0.0)
+    return angles, prep.mech[9, 0] * delta**1.5
 
 
-def rhs_single(geometry_prep: _Prepared):
+def rhs_single(prep: _Prepared):
     """f(t, y) of eq. 6 for the first particle, for reference integrators such as solve_ivp."""
-    p = geometry_prep
-    mech, load, ref, dprof = p.mech[:1], p.load[:1], p.ref[:1], p.dprof[:1]
+    mech, load, ref, dprof = prep.mech[:, :1].copy(), prep.load[:1], prep.ref[:, :1].copy(), prep.dprof[:, :1].copy()
     bufs = [np.empty(1) for _ in range(4)]
+    trig = np.empty(6)
+    balls = np.empty((4, prep.cb.shape[0]))
 
     def f(t, y):
         dy = np.empty((N_STATES, 1))
-        _rhs(t, y.reshape(N_STATES, 1), dy, mech, load, ref, dprof, 1, *p.omega, p.phase0, p.cb, p.sb, *bufs)
+        _angles(t, *prep.omega, prep.phase0, trig)
+        _rhs(trig, y.reshape(N_STATES, 1), dy, mech, load, ref, dprof, prep.omega[0], prep.cb, prep.sb, balls, *bufs)
         return dy[:, 0]
 
     return f

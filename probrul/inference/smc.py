@@ -1,0 +1,339 @@
+"""Sequential importance resampling (SIR) filter: Algorithm 1 of the paper, model-agnostic.
+
+    prior draws --(transition, eq. 14)--> particles at snapshot t
+        --(log_likelihood vs. observation t, eq. 15/16)--> weights --(ESS < threshold N?)-->
+        systematic resampling (the inverse-CDF step 4 of Algorithm 1) --> next snapshot
+
+The filter knows nothing of bearings. A model is any object with the two methods of
+:class:`ParticleModel` (protocol, not inheritance, like pyro ``infer/smcfilter.py``); the
+likelihood is a callable, so the simulator-based likelihood of eqs. 15-16 plugs in unchanged.
+Unlike pyro's ``SMCFilter`` it records, per snapshot, the effective sample size, the
+log-evidence increment ``log sum_i w_{t-1,i} p(y_t | x_t^i)`` (the log mean of the unnormalised
+weights right after a resampling) and whether it resampled.
+
+Randomness comes from torch's global generator, but inside ``torch.random.fork_rng`` with the
+filter's own saved state: the caller's stream is untouched, the same seed gives the same
+numbers, and the generator state is part of the checkpoint. A likelihood that draws random
+numbers must take them from torch's global generator to stay reproducible.
+
+Checkpoints: with ``checkpoint_path`` the filter writes its state (particles, log-weights,
+generator state, history, next snapshot index) atomically after every snapshot, and a run
+given an existing checkpoint resumes after its last completed snapshot, giving the same numbers
+as an uninterrupted run. A finished run's checkpoint resumes to the finished result. The caller
+must pass the same observations; the checkpoint checks times, particle count, seed and
+threshold.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple, Protocol
+
+import numpy as np
+import torch
+
+from probrul.atomic import atomic_path
+from probrul.errors import CalibrationError, ConfigError, DataError
+
+_CHECKPOINT_FORMAT = "probrul-sir-checkpoint-1"
+
+
+class ParticleModel(Protocol):
+    """What the filter needs from a state-space model; states are dicts of tensors (N, ...)."""
+
+    def init_particles(self, num_particles: int) -> dict[str, torch.Tensor]:
+        """Prior draws of the state at the first snapshot, each tensor of shape (N, ...)."""
+
+    def transition(
+        self, state: Mapping[str, torch.Tensor], dt_min: float, t: int
+    ) -> dict[str, torch.Tensor]:
+        """Propagate every particle from snapshot t-1 to snapshot t, ``dt_min`` minutes later."""
+
+
+#: ``log_likelihood(state, observation, step_index) -> (N,)`` log p(y_t | x_t^i), -inf allowed;
+#: or ``-> ((N,), (N, ...))``: the log-likelihood and what it predicted for each particle (e.g.
+#: simulated summaries), which the filter then keeps, resampled, as ``FilterResult.predicted``.
+LogLikelihood = Callable[[Mapping[str, torch.Tensor], Any, int], Any]
+
+
+class StepSummary(NamedTuple):
+    """What the filter passes to ``callback`` after each snapshot."""
+
+    step: int
+    time_min: float
+    ess: float
+    log_evidence_increment: float
+    resampled: bool
+
+
+@dataclass(frozen=True)
+class FilterResult:
+    """History of one filter run over T snapshots with N particles.
+
+    Attributes:
+        times_min: snapshot times (min), shape (T,).
+        particles: state name -> values after resampling, shape (T, N, ...).
+        log_weights: normalised log-weights of ``particles``, shape (T, N); log(1/N) where
+            the step resampled.
+        log_likelihood: log p(y_t | particle), aligned with ``particles``, shape (T, N).
+        ess: effective sample size 1 / sum w^2 before resampling, shape (T,).
+        log_evidence_increments: log p(y_t | y_{<t}) estimates, shape (T,).
+        resampled: whether step t resampled, shape (T,), bool.
+        seed, ess_threshold: the run's settings.
+        predicted: what the likelihood predicted for ``particles``, shape (T, N, ...), or
+            None if it returned log-likelihoods alone.
+    """
+
+    times_min: np.ndarray
+    particles: dict[str, np.ndarray]
+    log_weights: np.ndarray
+    log_likelihood: np.ndarray
+    ess: np.ndarray
+    log_evidence_increments: np.ndarray
+    resampled: np.ndarray
+    seed: int
+    ess_threshold: float
+    predicted: np.ndarray | None = None
+
+    @property
+    def num_particles(self) -> int:
+        return self.log_weights.shape[1]
+
+    @property
+    def log_evidence(self) -> float:
+        """Estimate of log p(y_1, ..., y_T), the sum of the increments."""
+        return float(self.log_evidence_increments.sum())
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Normalised weights of ``particles``, shape (T, N)."""
+        return np.exp(self.log_weights)
+
+    def weighted_mean(self, name: str) -> np.ndarray:
+        """Filtered posterior mean of state ``name`` per snapshot, shape (T, ...)."""
+        values = self.particles[name]
+        w = self.weights.reshape(self.weights.shape + (1,) * (values.ndim - 2))
+        return (w * values).sum(axis=1)
+
+
+def systematic_resample(weights: torch.Tensor, u: float) -> torch.Tensor:
+    """Ancestor indices (N,) for normalised ``weights`` (N,) and one offset u in [0, 1).
+
+    Inverse-CDF lookup at the N evenly spaced points (u + i) / N, as step 4 of Algorithm 1
+    but with one shared uniform, which has lower variance than N independent ones. A
+    zero-weight particle is never chosen.
+    """
+    n = weights.shape[0]
+    cdf = torch.cumsum(weights.to(torch.float64), 0)
+    cdf = cdf / cdf[-1]  # rounding must not leave the last point beyond the CDF
+    points = (u + torch.arange(n, dtype=torch.float64)) / n
+    return torch.searchsorted(cdf, points, right=True).clamp_(max=n - 1)
+
+
+def run_filter(
+    model: ParticleModel,
+    observations: Sequence[Any],
+    times_min: Sequence[float],
+    log_likelihood: LogLikelihood,
+    *,
+    num_particles: int,
+    seed: int,
+    ess_threshold: float = 0.5,
+    checkpoint_path: str | os.PathLike | None = None,
+    callback: Callable[[StepSummary], None] | None = None,
+) -> FilterResult:
+    """Filter ``observations`` (one per snapshot) through ``model``; see the module docstring.
+
+    Args:
+        model: a :class:`ParticleModel`, e.g. ``probrul.models.damage.DamageStateModel``.
+        observations: T observations; ``observations[t]`` goes to ``log_likelihood``.
+        times_min: the T snapshot times (min), strictly increasing.
+        log_likelihood: ``(state, observations[t], t) -> (N,)`` log-likelihoods.
+        num_particles: N >= 2.
+        seed: seeds the filter's random stream.
+        ess_threshold: resample when ESS < ``ess_threshold * N``; in [0, 1]. 1 resamples at
+            every step with unequal weights, as Algorithm 1; 0 never resamples.
+        checkpoint_path: where to checkpoint after each snapshot and resume from.
+        callback: called with a :class:`StepSummary` after each snapshot.
+
+    Raises:
+        ConfigError: bad arguments, or a checkpoint written by a different run.
+        DataError: a checkpoint that cannot be read.
+        CalibrationError: every weight collapsed, or the likelihood returned NaN, +inf or
+            the wrong shape; the message names the snapshot index and time.
+    """
+    times = _check_arguments(observations, times_min, num_particles, ess_threshold)
+    fingerprint = {
+        "num_particles": int(num_particles),
+        "seed": int(seed),
+        "ess_threshold": float(ess_threshold),
+        "times_min": [float(t) for t in times],
+    }
+    path = None if checkpoint_path is None else Path(checkpoint_path)
+    if path is not None and path.exists():
+        run = _load_checkpoint(path, fingerprint)
+    else:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            rng_state = torch.get_rng_state()
+        run = {"next_step": 0, "state": None, "log_weights": None, "rng_state": rng_state,
+               "history": {"particles": {}, "log_weights": [], "log_likelihood": [], "ess": [],
+                           "log_evidence_increments": [], "resampled": [], "predicted": []}}
+
+    n = int(num_particles)
+    state, log_w, hist = run["state"], run["log_weights"], run["history"]
+    rng_state = run["rng_state"]
+    for k in range(run["next_step"], len(times)):
+        with torch.random.fork_rng(devices=[]):
+            torch.set_rng_state(rng_state)
+            if k == 0:
+                state = dict(model.init_particles(n))
+                log_w = torch.full((n,), -math.log(n), dtype=torch.float64)
+            else:
+                state = dict(model.transition(state, float(times[k] - times[k - 1]), k))
+            ll, predicted = _checked_log_likelihood(
+                log_likelihood(state, observations[k], k), n, k, times[k], hist["predicted"]
+            )
+            unnormalised = log_w + ll
+            increment = torch.logsumexp(unnormalised, 0)
+            if not torch.isfinite(increment):
+                raise CalibrationError(_collapse_message(ll, k, times[k]))
+            log_w = unnormalised - increment
+            ess = float(1.0 / torch.exp(2.0 * log_w).sum())
+            resampled = ess < ess_threshold * n
+            if resampled:
+                idx = systematic_resample(torch.exp(log_w), float(torch.rand((), dtype=torch.float64)))
+                state = {name: value[idx] for name, value in state.items()}
+                ll = ll[idx]
+                predicted = None if predicted is None else predicted[idx]
+                log_w = torch.full((n,), -math.log(n), dtype=torch.float64)
+            rng_state = torch.get_rng_state()
+
+        for name, value in state.items():
+            hist["particles"].setdefault(name, []).append(value.detach().clone())
+        hist["log_weights"].append(log_w.clone())
+        hist["log_likelihood"].append(ll.clone())
+        if predicted is not None:
+            hist["predicted"].append(predicted.clone())
+        hist["ess"].append(ess)
+        hist["log_evidence_increments"].append(float(increment))
+        hist["resampled"].append(bool(resampled))
+        if path is not None:
+            _save_checkpoint(path, fingerprint, k + 1, state, log_w, rng_state, hist)
+        if callback is not None:
+            callback(StepSummary(k, float(times[k]), ess, float(increment), bool(resampled)))
+
+    return FilterResult(
+        times_min=times,
+        particles={name: torch.stack(v).numpy() for name, v in hist["particles"].items()},
+        log_weights=torch.stack(hist["log_weights"]).numpy(),
+        log_likelihood=torch.stack(hist["log_likelihood"]).numpy(),
+        ess=np.asarray(hist["ess"], dtype=np.float64),
+        log_evidence_increments=np.asarray(hist["log_evidence_increments"], dtype=np.float64),
+        resampled=np.asarray(hist["resampled"], dtype=bool),
+        seed=int(seed),
+        ess_threshold=float(ess_threshold),
+        predicted=torch.stack(hist["predicted"]).numpy() if hist["predicted"] else None,
+    )
+
+
+def _check_arguments(observations, times_min, num_particles, ess_threshold) -> np.ndarray:
+    times = np.asarray(times_min, dtype=np.float64)
+    if times.ndim != 1 or times.size == 0:
+        raise ConfigError(f"'times_min' must be a non-empty 1-D sequence, had shape {times.shape}")
+    if not np.isfinite(times).all() or (np.diff(times) <= 0).any():
+        raise ConfigError("'times_min' must be finite and strictly increasing (minutes)")
+    if len(observations) != times.size:
+        raise ConfigError(
+            f"got {len(observations)} observations for {times.size} snapshot times; "
+            "pass one observation per time"
+        )
+    if isinstance(num_particles, bool) or not isinstance(num_particles, int) or num_particles < 2:
+        raise ConfigError(f"'num_particles' must be an integer >= 2, was {num_particles!r}")
+    if not (isinstance(ess_threshold, (int, float)) and 0.0 <= ess_threshold <= 1.0):
+        raise ConfigError(f"'ess_threshold' must lie in [0, 1], was {ess_threshold!r}")
+    return times
+
+
+def _checked_log_likelihood(values, n: int, k: int, t: float, earlier: list):
+    """(log-likelihood (N,), predictions (N, ...) or None), checked; ``earlier`` predictions."""
+    where = f"at snapshot {k} (t = {t:g} min)"
+    predicted = None
+    if isinstance(values, tuple):
+        values, predicted = values
+        predicted = torch.as_tensor(predicted, dtype=torch.float64)
+        if predicted.ndim == 0 or predicted.shape[0] != n or (
+            earlier and predicted.shape != earlier[0].shape
+        ):
+            expected = tuple(earlier[0].shape) if earlier else f"({n}, ...)"
+            raise CalibrationError(
+                f"log_likelihood predicted shape {tuple(predicted.shape)} {where}; "
+                f"expected {expected}, one row per particle, the same at every snapshot"
+            )
+    if k > 0 and (predicted is None) == bool(earlier):
+        raise CalibrationError(
+            f"log_likelihood {where} must return predictions at every snapshot or at none"
+        )
+    ll = torch.as_tensor(values, dtype=torch.float64)
+    if ll.shape != (n,):
+        raise CalibrationError(
+            f"log_likelihood returned shape {tuple(ll.shape)} {where}; expected ({n},), "
+            "one value per particle"
+        )
+    bad = torch.isnan(ll) | (ll == math.inf)
+    if bad.any():
+        raise CalibrationError(
+            f"log-likelihood is NaN or +inf for {int(bad.sum())} of {n} particles {where}: "
+            "the likelihood must return a finite number or -inf for every particle"
+        )
+    return ll, predicted
+
+
+def _collapse_message(ll: torch.Tensor, k: int, t: float) -> str:
+    where = f"at snapshot {k} (t = {t:g} min)"
+    if bool(torch.isneginf(ll).all()):
+        who = "every particle's log-likelihood is -inf"
+    else:
+        who = "every particle that still carries weight has log-likelihood -inf"
+    return (
+        f"{who} {where}: the observation lies outside every simulated band; "
+        "widen the priors or the model-form variance (eq. 16)"
+    )
+
+
+def _save_checkpoint(path, fingerprint, next_step, state, log_w, rng_state, hist) -> None:
+    payload = {
+        "format": _CHECKPOINT_FORMAT,
+        "fingerprint": fingerprint,
+        "next_step": next_step,
+        "state": state,
+        "log_weights": log_w,
+        "rng_state": rng_state,
+        "history": hist,
+    }
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
+
+
+def _load_checkpoint(path: Path, fingerprint: dict) -> dict:
+    try:
+        payload = torch.load(path, weights_only=True)
+    except Exception as err:  # torch raises several types for truncated or foreign files
+        raise DataError(
+            f"cannot read filter checkpoint {path}: {err}; delete it to start afresh"
+        ) from None
+    if not isinstance(payload, dict) or payload.get("format") != _CHECKPOINT_FORMAT:
+        raise DataError(f"{path} is not a probrul filter checkpoint; delete it or pass another path")
+    for key, value in fingerprint.items():
+        stored = payload["fingerprint"].get(key)
+        if stored != value:
+            shown = "" if key == "times_min" else f" ({stored!r} != {value!r})"
+            raise ConfigError(
+                f"checkpoint {path} was written by a run with a different {key!r}{shown}; "
+                "pass another checkpoint path or delete it"
+            )
+    return payload

@@ -1,0 +1,290 @@
+"""SIR filter: exactness against a Kalman filter, weight collapse, reproducibility, resuming."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import probrul.inference.smc as smc
+from probrul.errors import CalibrationError, ConfigError, DataError
+from probrul.inference.smc import run_filter, systematic_resample
+from probrul.models.damage import DamageStateModel
+
+# Linear-Gaussian toy: x_0 ~ N(M0, P0), x_t = A x_{t-1} + N(0, Q), y_t = x_t + N(0, R).
+A, Q, R, M0, P0 = 0.9, 0.5, 1.0, 0.0, 1.0
+T_KF, N_KF = 40, 4000
+TIMES_KF = np.arange(T_KF) * 10.0
+
+
+class LinearGaussian:
+    """The toy as a ParticleModel: the same protocol DamageStateModel implements."""
+
+    def init_particles(self, num_particles):
+        return {"x": M0 + math.sqrt(P0) * torch.randn(num_particles, dtype=torch.float64)}
+
+    def transition(self, state, dt_min, t):
+        return {"x": A * state["x"] + math.sqrt(Q) * torch.randn_like(state["x"])}
+
+
+def gaussian_log_likelihood(state, y, t):
+    return torch.distributions.Normal(state["x"], math.sqrt(R)).log_prob(torch.tensor(y))
+
+
+@pytest.fixture(scope="module")
+def kalman():
+    """Observations of one simulated path and the exact filter: means, sds, log evidence."""
+    rng = np.random.default_rng(0)
+    x, ys = M0 + math.sqrt(P0) * rng.standard_normal(), []
+    for t in range(T_KF):
+        if t:
+            x = A * x + math.sqrt(Q) * rng.standard_normal()
+        ys.append(x + math.sqrt(R) * rng.standard_normal())
+    m, p, log_z, means, sds = M0, P0, 0.0, [], []
+    for t, y in enumerate(ys):
+        if t:
+            m, p = A * m, A * A * p + Q
+        s = p + R
+        log_z += -0.5 * (math.log(2 * math.pi * s) + (y - m) ** 2 / s)
+        gain = p / s
+        m, p = m + gain * (y - m), (1 - gain) * p
+        means.append(m)
+        sds.append(math.sqrt(p))
+    return {"ys": ys, "mean": np.array(means), "sd": np.array(sds), "log_z": log_z}
+
+
+def kalman_discrepancy(kalman, ess_threshold):
+    """Worst |mean error| / sd_kf, worst |var / var_kf - 1| over the steps, |log Z error|."""
+    result = run_filter(LinearGaussian(), kalman["ys"], TIMES_KF, gaussian_log_likelihood,
+                        num_particles=N_KF, seed=0, ess_threshold=ess_threshold)
+    mean = result.weighted_mean("x")
+    var = (result.weights * (result.particles["x"] - mean[:, None]) ** 2).sum(axis=1)
+    return (
+        np.max(np.abs(mean - kalman["mean"]) / kalman["sd"]),
+        np.max(np.abs(var / kalman["sd"] ** 2 - 1)),
+        abs(result.log_evidence - kalman["log_z"]),
+    )
+
+
+# Tolerances. The Monte Carlo sd of a filtered mean is about sd_kf / sqrt(N_eff), N_eff ~ 1000
+# here after resampling losses, i.e. 0.03 sd_kf: 0.15 sd_kf is 5 of those, for the worst of 40
+# steps. The relative error of a variance from N_eff draws is about sqrt(2 / N_eff) = 0.045:
+# 0.2 is 4.5 of those. The log evidence estimate has sd about 0.1 at this T and N (20 seeds);
+# 0.4 is 4 sd. Over 20 seeds the worst values were 0.12, 0.14 and 0.26.
+TOL_MEAN, TOL_VAR, TOL_LOG_Z = 0.15, 0.2, 0.4
+
+
+@pytest.mark.parametrize("ess_threshold", [0.5, 1.0], ids=["adaptive", "always"])
+def test_matches_the_kalman_filter(kalman, ess_threshold):
+    mean_err, var_err, log_z_err = kalman_discrepancy(kalman, ess_threshold)
+    assert mean_err < TOL_MEAN
+    assert var_err < TOL_VAR
+    assert log_z_err < TOL_LOG_Z
+
+
+def test_kalman_check_fails_when_resampling_ignores_the_weights(kalman, monkeypatch):
+    monkeypatch.setattr(smc, "systematic_resample", lambda weights, u: torch.arange(len(weights)))
+    mean_err, var_err, log_z_err = kalman_discrepancy(kalman, 0.5)
+    assert mean_err > 10 * TOL_MEAN and log_z_err > 10 * TOL_LOG_Z
+
+
+def test_systematic_resample_counts_are_floor_or_ceil_of_n_w():
+    weights = torch.tensor([0.0, 0.37, 0.0, 0.13, 0.5], dtype=torch.float64)
+    for u in (0.0, 0.3, 0.999):
+        counts = torch.bincount(systematic_resample(weights, u), minlength=5)
+        assert counts[0] == counts[2] == 0  # zero weight is never drawn
+        assert ((counts >= torch.floor(5 * weights)) & (counts <= torch.ceil(5 * weights))).all()
+        assert counts.sum() == 5
+
+
+def damage_problem():
+    """DamageStateModel with a Gaussian likelihood on the width of one prior trajectory."""
+    model = DamageStateModel()
+    times = np.arange(0.0, 120.0, 10.0)
+    truth = model.sample_trajectory(times, seed=99)["width_um"]
+
+    def log_likelihood(state, y, t):
+        return torch.distributions.Normal(state["width_um"], 80.0).log_prob(torch.tensor(y))
+
+    return model, list(truth), times, log_likelihood
+
+
+def assert_same(a, b):
+    assert a.particles.keys() == b.particles.keys()
+    for name in a.particles:
+        np.testing.assert_array_equal(a.particles[name], b.particles[name])
+    for field in ("times_min", "log_weights", "log_likelihood", "ess",
+                  "log_evidence_increments", "resampled", "predicted"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    assert (a.seed, a.ess_threshold) == (b.seed, b.ess_threshold)
+
+
+def test_records_ess_evidence_and_resampling():
+    model, ys, times, log_lik = damage_problem()
+    result = run_filter(model, ys, times, log_lik, num_particles=200, seed=1, ess_threshold=0.5)
+    n_steps = len(times)
+    assert result.ess.shape == result.log_evidence_increments.shape == result.resampled.shape == (n_steps,)
+    assert result.particles["width_rate"].shape == (n_steps, 200, 2)
+    assert result.log_weights.shape == result.log_likelihood.shape == (n_steps, 200)
+    np.testing.assert_array_equal(result.resampled, result.ess < 0.5 * 200)
+    assert result.resampled.any() and not result.resampled.all()
+    np.testing.assert_allclose(result.log_weights[result.resampled], -math.log(200))
+    np.testing.assert_allclose(result.weights.sum(axis=1), 1.0)
+    # right after a resampling the increment is the log mean of the unnormalised weights;
+    # at a step that did not resample itself the stored log-likelihoods are still unpermuted
+    after = np.flatnonzero(result.resampled[:-1] & ~result.resampled[1:]) + 1
+    assert after.size > 0
+    for t in after:
+        expected = float(torch.logsumexp(torch.tensor(result.log_likelihood[t]), 0)) - math.log(200)
+        assert result.log_evidence_increments[t] == pytest.approx(expected)
+    assert result.log_evidence == pytest.approx(result.log_evidence_increments.sum())
+    # the stored log-likelihoods belong to the stored (resampled) particles
+    for t in range(n_steps):
+        state = {name: torch.from_numpy(v[t]) for name, v in result.particles.items()}
+        np.testing.assert_allclose(result.log_likelihood[t], log_lik(state, ys[t], t))
+
+
+def test_same_seed_same_numbers_and_global_rng_untouched():
+    model, ys, times, log_lik = damage_problem()
+    torch.manual_seed(5)
+    expected_next = torch.rand(2)
+    torch.manual_seed(5)
+    a = run_filter(model, ys, times, log_lik, num_particles=50, seed=3)
+    assert torch.equal(torch.rand(2), expected_next)
+    b = run_filter(model, ys, times, log_lik, num_particles=50, seed=3)
+    c = run_filter(model, ys, times, log_lik, num_particles=50, seed=4)
+    assert_same(a, b)
+    assert not np.array_equal(a.particles["width_um"], c.particles["width_um"])
+
+
+def test_weight_collapse_names_the_snapshot():
+    model, ys, times, log_lik = damage_problem()
+
+    def dies_at_3(state, y, t):
+        ll = log_lik(state, y, t)
+        return torch.full_like(ll, -math.inf) if t == 3 else ll
+
+    with pytest.raises(CalibrationError, match=r"every particle's log-likelihood is -inf at "
+                       r"snapshot 3 \(t = 30 min\).*widen the priors"):
+        run_filter(model, ys, times, dies_at_3, num_particles=20, seed=0)
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [(math.nan, r"NaN or \+inf for 1 of 20 particles at snapshot 2 \(t = 20 min\)"),
+     (math.inf, r"NaN or \+inf for 1 of 20 particles at snapshot 2")],
+    ids=["nan", "inf"],
+)
+def test_non_finite_log_likelihood_raises(bad, match):
+    model, ys, times, log_lik = damage_problem()
+
+    def broken(state, y, t):
+        ll = log_lik(state, y, t)
+        if t == 2:
+            ll[0] = bad
+        return ll
+
+    with pytest.raises(CalibrationError, match=match):
+        run_filter(model, ys, times, broken, num_particles=20, seed=0)
+
+
+def test_wrong_likelihood_shape_raises():
+    model, ys, times, _ = damage_problem()
+    with pytest.raises(CalibrationError, match=r"returned shape \(3,\) at snapshot 0 .* expected \(20,\)"):
+        run_filter(model, ys, times, lambda s, y, t: np.zeros(3), num_particles=20, seed=0)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [({"num_particles": 1}, r"'num_particles' must be an integer >= 2"),
+     ({"ess_threshold": 1.5}, r"'ess_threshold' must lie in \[0, 1\]"),
+     ({"observations": [0.0]}, r"got 1 observations for 12 snapshot times"),
+     ({"times_min": np.arange(12.0)[::-1]}, r"strictly increasing")],
+    ids=["particles", "threshold", "count", "times"],
+)
+def test_bad_arguments_raise(kwargs, match):
+    model, ys, times, log_lik = damage_problem()
+    args = {"observations": ys, "times_min": times, "num_particles": 20, **kwargs}
+    with pytest.raises(ConfigError, match=match):
+        run_filter(model, args.pop("observations"), args.pop("times_min"), log_lik, seed=0, **args)
+
+
+class Interrupted(Exception):
+    """Stands in for a killed process."""
+
+
+def with_predictions(log_lik):
+    """The likelihood, also returning what it "predicted": each particle's width and depth."""
+
+    def log_lik_and_prediction(state, y, t):
+        return log_lik(state, y, t), torch.stack([state["width_um"], state["depth_um"]], dim=-1)
+
+    return log_lik_and_prediction
+
+
+def test_predictions_travel_with_their_particles():
+    model, ys, times, log_lik = damage_problem()
+    result = run_filter(model, ys, times, with_predictions(log_lik), num_particles=50, seed=0)
+    assert result.resampled.any()
+    assert result.predicted.shape == (len(times), 50, 2)
+    np.testing.assert_array_equal(result.predicted[..., 0], result.particles["width_um"])
+    np.testing.assert_array_equal(result.predicted[..., 1], result.particles["depth_um"])
+    assert run_filter(model, ys, times, log_lik, num_particles=50, seed=0).predicted is None
+
+
+@pytest.mark.parametrize(
+    "switch_at, match",
+    [(0, r"predicted shape \(3,\) at snapshot 0 .* expected \(20, ...\)"),
+     (2, r"at snapshot 2 \(t = 20 min\) must return predictions at every snapshot or at none")],
+    ids=["shape", "inconsistent"],
+)
+def test_bad_predictions_raise(switch_at, match):
+    model, ys, times, log_lik = damage_problem()
+
+    def likelihood(state, y, t):
+        if switch_at == 0:
+            return log_lik(state, y, t), np.zeros(3)
+        return log_lik(state, y, t) if t >= switch_at else with_predictions(log_lik)(state, y, t)
+
+    with pytest.raises(CalibrationError, match=match):
+        run_filter(model, ys, times, likelihood, num_particles=20, seed=0)
+
+
+@pytest.mark.parametrize("predict", [False, True], ids=["log-lik", "with-predictions"])
+def test_resume_after_interrupt_equals_an_uninterrupted_run(tmp_path, predict):
+    model, ys, times, log_lik = damage_problem()
+    if predict:
+        log_lik = with_predictions(log_lik)
+    settings = {"num_particles": 50, "seed": 11, "ess_threshold": 0.8}
+    uninterrupted = run_filter(model, ys, times, log_lik, **settings)
+
+    calls = []
+
+    def interrupted_at_5(state, y, t):
+        calls.append(t)
+        if t == 5 and calls.count(5) == 1:
+            raise Interrupted
+        return log_lik(state, y, t)
+
+    checkpoint = tmp_path / "filter.ckpt"
+    with pytest.raises(Interrupted):
+        run_filter(model, ys, times, interrupted_at_5, checkpoint_path=checkpoint, **settings)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["filter.ckpt"]  # no temp files
+
+    resumed = run_filter(model, ys, times, interrupted_at_5, checkpoint_path=checkpoint, **settings)
+    assert calls == [0, 1, 2, 3, 4, 5] + list(range(5, len(times)))  # 0-4 were not redone
+    assert_same(resumed, uninterrupted)
+    # a finished checkpoint resumes straight to the finished result
+    assert_same(run_filter(model, ys, times, log_lik, checkpoint_path=checkpoint, **settings),
+                uninterrupted)
+
+
+def test_checkpoint_of_another_run_is_refused(tmp_path):
+    model, ys, times, log_lik = damage_problem()
+    checkpoint = tmp_path / "filter.ckpt"
+    run_filter(model, ys[:3], times[:3], log_lik, num_particles=20, seed=0, checkpoint_path=checkpoint)
+    with pytest.raises(ConfigError, match=r"different 'seed' \(0 != 1\)"):
+        run_filter(model, ys[:3], times[:3], log_lik, num_particles=20, seed=1, checkpoint_path=checkpoint)
+    checkpoint.write_bytes(b"not a checkpoint")
+    with pytest.raises(DataError, match="cannot read filter checkpoint"):
+        run_filter(model, ys[:3], times[:3], log_lik, num_particles=20, seed=0, checkpoint_path=checkpoint)

@@ -1,0 +1,90 @@
+"""Snapshot summaries, eq. 16 model-form variance and the likelihood of eq. 15."""
+
+import numpy as np
+import pytest
+
+from probrul.bearings import get_bearing
+from probrul.errors import ConfigError
+from probrul.models.dynamics import MECH_FIELDS, mech_matrix, simulate_batch
+from probrul.models.likelihood import (
+    SUMMARY_SETS,
+    SummaryNoise,
+    correlation_log_weight,
+    ensemble_overrides,
+    gaussian_log_likelihood,
+    snapshot_summaries,
+)
+
+GEOM = get_bearing("femto")
+SPALL = dict(rpm=1800.0, load_n=4000.0, location="outer", stage="spall", width_m=1e-3, depth_m=20e-6)
+
+
+@pytest.fixture(scope="module")
+def shifted_spalls():
+    """The same spall seen at three ball phases (defect angle shifted within the load zone)."""
+    return np.array([simulate_batch(GEOM, defect_angle_rad=a, **SPALL)[0] for a in (1.25, 1.3, 1.4)])
+
+
+def test_summaries_are_phase_robust_where_raw_correlation_is_not(shifted_spalls):
+    x = shifted_spalls
+    s = snapshot_summaries(x[:, 0], x[:, 1], fs_hz=25600, rpm=1800, geometry=GEOM)
+    corr = np.corrcoef(x[:, 1])[np.triu_indices(3, 1)]
+    assert np.all(np.abs(corr) < 0.5)  # Algorithm 1's score barely tells these apart from noise
+    assert np.ptp(s[:, 1]) < 0.3  # log RMS of the vertical channel agrees within 30%
+    assert np.ptp(s[:, 3]) < 0.2
+
+
+@pytest.mark.parametrize("summary_set", sorted(SUMMARY_SETS))
+def test_summary_shapes_and_order(summary_set, shifted_spalls):
+    x = shifted_spalls
+    s = snapshot_summaries(x[:, 0], x[:, 1], fs_hz=25600, rpm=1800, geometry=GEOM, summary_set=summary_set)
+    assert s.shape == (3, len(SUMMARY_SETS[summary_set]))
+    assert np.all(np.isfinite(s))
+    noise = np.random.default_rng(0).standard_normal((2, 2560))
+    quiet = snapshot_summaries(noise[0] * 0.1, noise[1] * 0.1, fs_hz=25600, rpm=1800, geometry=GEOM, summary_set=summary_set)
+    assert quiet[1] == pytest.approx(np.log(0.1), abs=0.05)  # log RMS of 0.1 g white noise
+    assert quiet[3] == pytest.approx(np.log(3.0), abs=0.15)  # Gaussian kurtosis
+
+
+def test_unknown_summary_set():
+    with pytest.raises(ConfigError, match="unknown summary set"):
+        snapshot_summaries(np.zeros(8), np.zeros(8), fs_hz=1.0, rpm=1.0, geometry=GEOM, summary_set="nope")
+
+
+def test_ensemble_members_perturb_table_iii():
+    members = ensemble_overrides(GEOM, 5, spread=0.1, seed=3)
+    assert set(members) == set(MECH_FIELDS[:9])
+    factors = np.array([members[k] / getattr(GEOM, k) for k in members])
+    assert factors.shape == (9, 5)
+    assert np.all(factors[:, 0] == 1.0)
+    assert np.all((factors > 0.5) & (factors < 2.0)) and np.std(np.log(factors[:, 1:])) > 0.03
+    again = ensemble_overrides(GEOM, 5, spread=0.1, seed=3)
+    assert all(np.array_equal(again[k], members[k]) for k in members)
+    with pytest.raises(ConfigError, match="ensemble size"):
+        ensemble_overrides(GEOM, 0)
+
+
+def test_model_form_variance_widens_the_likelihood():
+    observed = np.array([0.0, 0.0])
+    noise = SummaryNoise(sd=np.array([0.1, 0.1]))
+    tight = np.zeros((1, 4, 2)) + 1.0  # all members agree on a wrong value
+    spread = tight + np.array([-1, 1, -1, 1])[None, :, None] * 1.0  # same mean, gamma = 1
+    assert gaussian_log_likelihood(spread, observed, noise)[0] > gaussian_log_likelihood(tight, observed, noise)[0]
+    exact = -0.5 * 2 * (1.0 / 0.01 + np.log(2 * np.pi * 0.01))
+    assert gaussian_log_likelihood(tight, observed, noise)[0] == pytest.approx(exact)
+
+
+def test_correlation_weight_prefers_the_same_signal(shifted_spalls):
+    obs = shifted_spalls[0, 1]
+    sims = shifted_spalls[:, 1][:, None, :]
+    w = correlation_log_weight(sims, obs)
+    assert w[0] == pytest.approx(0.0, abs=1e-9)
+    assert np.all(w[1:] < w[0])
+
+
+def test_overrides_feed_the_simulator():
+    members = ensemble_overrides(GEOM, 3, spread=0.2, seed=0)
+    mech = mech_matrix(GEOM, 3, members)
+    assert mech[:, 0] == pytest.approx(members["mass_shaft"])
+    x = simulate_batch(GEOM, n_samples=1280, mech_overrides=members, **SPALL)
+    assert np.std(np.std(x[:, 1], axis=-1)) > 0  # members respond differently

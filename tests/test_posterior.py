@@ -1,0 +1,142 @@
+"""ArviZ export of a filter run and atomic NetCDF storage."""
+
+import dataclasses
+
+import arviz as az
+import numpy as np
+import pytest
+import torch
+import xarray as xr
+
+from probrul.errors import ConfigError, DataError
+from probrul.inference.smc import run_filter
+from probrul.models.damage import DamageStateModel
+from probrul.posterior import load_netcdf, save_netcdf, to_inference_data
+
+N, TIMES = 40, np.arange(0.0, 60.0, 10.0)
+SUMMARIES = ["width_um", "depth_um"]
+
+
+@pytest.fixture(scope="module")
+def model():
+    return DamageStateModel()
+
+
+@pytest.fixture(scope="module")
+def result(model):
+    observed = model.sample_trajectory(TIMES, seed=5)["width_um"]
+
+    def log_likelihood(state, y, t):  # also "predicts" the summaries of each particle
+        ll = torch.distributions.Normal(state["width_um"], 60.0).log_prob(torch.tensor(y))
+        return ll, torch.stack([state["width_um"], state["depth_um"]], dim=-1)
+
+    return run_filter(model, list(observed), TIMES, log_likelihood, num_particles=N, seed=2,
+                      ess_threshold=0.6)
+
+
+@pytest.fixture(scope="module")
+def idata(model, result):
+    """Width and depth stand in for signal summaries: observed (T, S), predicted (T, N, S)."""
+    truth = model.sample_trajectory(TIMES, seed=5)
+    observed = np.stack([truth["width_um"], truth["depth_um"]], axis=-1)
+    return to_inference_data(result, observed=observed, summary_names=SUMMARIES,
+                             dims=model.dims, coords=model.coords)
+
+
+def test_layout(idata, result):
+    assert set(idata.groups()) == {"posterior", "posterior_predictive", "log_likelihood",
+                                   "sample_stats", "observed_data"}
+    post = idata.posterior
+    assert set(post.data_vars) == {"width_um", "depth_um", "stage", "width_rate", "depth_rate"}
+    assert post["width_um"].dims == ("chain", "draw", "time_min")
+    assert post["width_rate"].dims == ("chain", "draw", "time_min", "rate_stage")
+    assert list(post["rate_stage"].values) == ["crack", "spall"]
+    np.testing.assert_array_equal(post["time_min"], TIMES)
+    assert post.sizes["chain"] == 1 and post.sizes["draw"] == N
+    assert idata.observed_data["summaries"].dims == ("time_min", "summary")
+    assert idata.posterior_predictive["summaries"].dims == ("chain", "draw", "time_min", "summary")
+    assert idata.log_likelihood["summaries"].dims == ("chain", "draw", "time_min")
+    stats = idata.sample_stats
+    np.testing.assert_array_equal(stats["ess"].isel(chain=0, draw=0), result.ess)
+    np.testing.assert_array_equal(stats["log_marginal_likelihood"].isel(chain=0, draw=3),
+                                  result.log_evidence_increments)
+    np.testing.assert_array_equal(stats["resampled"].isel(chain=0, draw=0), result.resampled)
+    assert idata.attrs["log_evidence"] == pytest.approx(result.log_evidence)
+    assert idata.attrs["num_particles"] == N and idata.attrs["seed"] == 2
+
+
+def test_draws_are_equally_weighted_particles(idata, result):
+    assert result.resampled.any() and not result.resampled.all()  # both cases are exercised
+    draws = idata.posterior["width_um"].values[0]  # (N, T)
+    for t in range(len(TIMES)):
+        if result.resampled[t]:
+            np.testing.assert_array_equal(draws[:, t], result.particles["width_um"][t])
+        else:  # a systematic resample of the weighted particles
+            assert set(draws[:, t]) <= set(result.particles["width_um"][t])
+            sd = result.particles["width_um"][t].std()
+            assert abs(draws[:, t].mean() - result.weighted_mean("width_um")[t]) < 0.5 * sd
+    # predictions (here: the particle's own width) travel with their particle
+    np.testing.assert_array_equal(
+        idata.posterior_predictive["summaries"].sel(summary="width_um").values[0], draws
+    )
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")  # constant stage
+def test_az_summary_works(idata):
+    table = az.summary(idata)
+    assert "width_um[0.0]" in table.index and "width_rate[50.0, spall]" in table.index
+    expected = float(idata.posterior["width_um"].sel(time_min=10.0).mean())
+    assert table.loc["width_um[10.0]", "mean"] == pytest.approx(expected, abs=1e-3)
+
+
+def test_netcdf_round_trip(idata, tmp_path):
+    path = save_netcdf(idata, tmp_path / "calibration.nc")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["calibration.nc"]
+    loaded = load_netcdf(path)
+    assert set(loaded.groups()) == set(idata.groups())
+    for group in idata.groups():
+        xr.testing.assert_identical(loaded[group], idata[group])
+    assert loaded.attrs == idata.attrs
+
+
+def test_failed_write_leaves_old_file_and_no_temp_file(idata, tmp_path, monkeypatch):
+    path = save_netcdf(idata, tmp_path / "calibration.nc")
+    before = path.read_bytes()
+
+    def crash(self, filename, **kwargs):
+        with open(filename, "wb") as f:
+            f.write(b"half a file")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(az.InferenceData, "to_netcdf", crash)
+    with pytest.raises(OSError, match="disk full"):
+        save_netcdf(idata, path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["calibration.nc"]
+    assert path.read_bytes() == before
+
+
+def test_load_missing_file_raises(tmp_path):
+    with pytest.raises(DataError, match="no InferenceData file"):
+        load_netcdf(tmp_path / "missing.nc")
+
+
+def test_without_summaries(result):
+    idata = to_inference_data(dataclasses.replace(result, predicted=None))
+    assert set(idata.groups()) == {"posterior", "log_likelihood", "sample_stats"}
+    # unnamed trailing axes get ArviZ's names, numbered after time_min
+    assert idata.posterior["width_rate"].dims == ("chain", "draw", "time_min", "width_rate_dim_1")
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [({"observed": np.zeros((3, 2))}, r"'observed' must have shape \(T=6, S\), had \(3, 2\)"),
+     ({"predicted": np.zeros((6, 3, 2))}, r"'predicted' must have shape \(T=6, N=40, S\)"),
+     ({"observed": np.zeros((6, 2)), "predicted": np.zeros((6, 40, 3))}, r"'observed' has 2 summaries but 'predicted' has 3"),
+     ({"observed": np.zeros((6, 2)), "summary_names": ["a"]}, r"got 1 summary_names for 2"),
+     ({"variable": "ess"}, r"clashes"),
+     ({"coords": {"time_min": [1]}}, r"set from the result")],
+    ids=["observed", "predicted", "mismatch", "names", "clash", "coords"],
+)
+def test_bad_arguments_raise(result, kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        to_inference_data(result, **kwargs)
