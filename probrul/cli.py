@@ -30,6 +30,18 @@ EPILOG_SIMULATE = """examples:
   probrul simulate --bearing xjtu --rpm 2100 --load-n 12000 --defect inner --stage crack \\
       --width-mm 0.15 --depth-um 5 --out out/inner_crack.npz
   probrul data info out/outer_spall.npz
+  probrul simulate --life --minutes 240 --cadence-s 60 --defect outer --initial-width-um 50 \
+      --initial-depth-um 5 --width-rate 20 60 --depth-rate 10 40 --noise-g 0.4 --seed 1 \
+      --out out/life.npz
+"""
+
+EPILOG_CALIBRATE = """examples:
+  probrul calibrate Bearing1_4 --cadence-s 60 --particles 100 --ensemble 5 --seed 0 \
+      --out out/Bearing1_4.nc
+  probrul calibrate out/life.npz --particles 50 --ensemble 3 --out out/life.nc --json
+  python -c "import arviz as az; print(az.summary(az.from_netcdf('out/Bearing1_4.nc')))"
+
+An interrupted run resumes from OUT.ckpt (written after every snapshot, removed on success).
 """
 
 
@@ -103,10 +115,41 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--width-mm", type=float, default=0.0, help="circumferential defect width (mm)")
     sim.add_argument("--depth-um", type=float, default=0.0, help="defect depth (um)")
     sim.add_argument("--duration-s", type=float, default=0.1, help="length of the signal (s)")
-    sim.add_argument("--noise-g", type=float, default=0.0, help="white measurement noise, std in g")
+    sim.add_argument("--noise-g", type=float, default=None, help="white measurement noise, std in g "
+                     "(default 0, or 0.4 with --life, about PRONOSTIA's healthy level)")
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument("--out", required=True, help="output .npz in the shared data layout")
+    life = sim.add_argument_group("run to failure (--life): a damage trajectory of eq. 14, one snapshot per cadence")
+    life.add_argument("--life", action="store_true", help="simulate a whole life instead of one signal")
+    life.add_argument("--minutes", type=float, default=240.0, help="length of the life (min)")
+    life.add_argument("--cadence-s", type=float, default=60.0, help="time between snapshots (s)")
+    life.add_argument("--initial-width-um", type=float, default=None, help="fix the initial width (else prior)")
+    life.add_argument("--initial-depth-um", type=float, default=None, help="fix the initial depth (else prior)")
+    life.add_argument("--width-rate", type=float, nargs=2, default=None, metavar=("CRACK", "SPALL"),
+                      help="fix the width growth rates (um/min at 1 mm)")
+    life.add_argument("--depth-rate", type=float, nargs=2, default=None, metavar=("CRACK", "SPALL"),
+                      help="fix the depth growth rates (um/min at 1 mm)")
     sim.set_defaults(handler=_cmd_simulate)
+
+    cal = sub.add_parser(
+        "calibrate",
+        help="track a bearing's damage state with the particle filter (eqs. 14-16, Algorithm 1)",
+        epilog=EPILOG_CALIBRATE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_data_args(cal)
+    cal.add_argument("--cadence-s", type=float, default=60.0, help="time between calibrated snapshots (s)")
+    cal.add_argument("--particles", type=int, default=100)
+    cal.add_argument("--ensemble", type=int, default=5, help="reference models T of eq. 16")
+    cal.add_argument("--seed", type=int, default=0)
+    cal.add_argument("--summary-set", default="rms_kurtosis", help="rms_kurtosis or full")
+    cal.add_argument("--likelihood", default="summaries", choices=["summaries", "correlation"],
+                     help="summaries (eqs. 15-16) or Algorithm 1's raw-signal correlation")
+    cal.add_argument("--location", default="outer", choices=["outer", "inner"], help="defect race")
+    cal.add_argument("--ess-threshold", type=float, default=0.5)
+    cal.add_argument("--max-snapshots", type=int, default=None, help="stop after this many updates")
+    cal.add_argument("--out", required=True, help="output netCDF (ArviZ InferenceData)")
+    cal.set_defaults(handler=_cmd_calibrate)
     return parser
 
 
@@ -151,22 +194,84 @@ def _condition_flags(args: argparse.Namespace) -> list[str]:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from probrul.simulate import simulate_to_npz
+    from probrul.data.record import write_npz
+    from probrul.simulate import simulate_life, simulate_to_npz
 
-    path = simulate_to_npz(
+    if not args.life:
+        path = simulate_to_npz(
+            bearing=args.bearing,
+            rpm=args.rpm,
+            load_n=args.load_n,
+            defect=args.defect,
+            stage=args.stage,
+            width_m=args.width_mm * 1e-3,
+            depth_m=args.depth_um * 1e-6,
+            duration_s=args.duration_s,
+            noise_g=args.noise_g or 0.0,
+            seed=args.seed,
+            out=args.out,
+        )
+        print(f"wrote {path}")
+        return 0
+    fixed = {
+        site: value
+        for site, value in (
+            ("initial_width_um", args.initial_width_um),
+            ("initial_depth_um", args.initial_depth_um),
+            ("width_rate", args.width_rate),
+            ("depth_rate", args.depth_rate),
+        )
+        if value is not None
+    }
+    record = simulate_life(
         bearing=args.bearing,
         rpm=args.rpm,
         load_n=args.load_n,
         defect=args.defect,
-        stage=args.stage,
-        width_m=args.width_mm * 1e-3,
-        depth_m=args.depth_um * 1e-6,
-        duration_s=args.duration_s,
-        noise_g=args.noise_g,
+        minutes=args.minutes,
+        cadence_s=args.cadence_s,
+        fixed=fixed,
+        noise_g=0.4 if args.noise_g is None else args.noise_g,
         seed=args.seed,
-        out=args.out,
     )
-    print(f"wrote {path}")
+    print(f"wrote {write_npz(record, args.out)}")
+    return 0
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from probrul.data.readers import load_bearing
+    from probrul.inference.calibrate import CalibrationConfig, calibrate, calibration_inference_data
+    from probrul.posterior import save_netcdf
+
+    config = CalibrationConfig(
+        cadence_s=args.cadence_s,
+        particles=args.particles,
+        ensemble=args.ensemble,
+        seed=args.seed,
+        summary_set=args.summary_set,
+        likelihood=args.likelihood,
+        location=args.location,
+        ess_threshold=args.ess_threshold,
+        max_snapshots=args.max_snapshots,
+    )
+    record = load_bearing(_data_path(args), rpm=args.rpm, load_n=args.load_n, window=args.window)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    checkpoint = out.with_name(out.name + ".ckpt")
+    cal = calibrate(record, config, checkpoint_path=checkpoint, progress=not args.json)
+    save_netcdf(calibration_inference_data(cal), out)
+    checkpoint.unlink(missing_ok=True)
+    row = {
+        "bearing": cal.bearing,
+        "snapshots": int(len(cal.snapshot_index)),
+        "log_evidence": cal.result.log_evidence,
+        "min_ess": float(cal.result.ess.min()),
+        "seconds_per_update": cal.seconds_per_update,
+        "out": str(out),
+    }
+    _print_rows([row], args.json)
     return 0
 
 

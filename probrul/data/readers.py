@@ -34,6 +34,11 @@ _DISCOVERY_DEPTH = 3  # root / Learning_set / Bearing1_1, or root / 35Hz12kN / B
 
 _READERS: tuple[BearingReader, ...] = (NpzReader(), PronostiaReader(), XjtuReader())
 
+# Where each dataset lies under a data root, and the record.dataset its bearings must carry; the
+# two name bearings alike (Bearing1_1), so a bearing is looked up only in its dataset's folders.
+DATASET_FOLDERS: dict[str, tuple[str, ...]] = {"pronostia": ("femto", "pronostia"), "xjtu": ("xjtu",)}
+DATASET_NAMES: dict[str, str] = {"pronostia": "PRONOSTIA", "xjtu": "XJTU-SY"}
+
 
 def resolve_data_path(path: str | os.PathLike | None = None) -> Path:
     """Where to read data from: ``path`` if given, else ``$PROBRUL_DATA``, else ``../shared/data``
@@ -123,6 +128,27 @@ def find_bearing(root: str | os.PathLike, bearing: str) -> Path:
     if len(matches) > 1:
         raise DataError(f"{root}: bearing {bearing!r} is ambiguous ({', '.join(map(str, matches))}); pass its path")
     return matches[0]
+
+
+def locate_bearing(root: str | os.PathLike, dataset: str, bearing: str) -> Path | None:
+    """The path of ``bearing`` of ``dataset`` ("pronostia" or "xjtu") under ``root``, or None.
+
+    Searches ``root/femto`` and ``root/pronostia`` for PRONOSTIA, ``root/xjtu`` for XJTU-SY (each
+    3 levels deep, so ``root/xjtu/XJTU-SY_Bearing_Datasets/35Hz12kN/Bearing1_1`` is found), and
+    keeps only bearings whose record names that dataset. Raises DataError if it is ambiguous.
+    """
+    if dataset not in DATASET_FOLDERS:
+        raise DataError(f"unknown dataset {dataset!r}; choose one of {', '.join(DATASET_FOLDERS)}")
+    matches = [
+        p
+        for folder in DATASET_FOLDERS[dataset]
+        if (Path(root) / folder).is_dir()
+        for reader, p in _discover(Path(root) / folder, _DISCOVERY_DEPTH)
+        if reader.bearing_id(p) == bearing and reader.header(p).dataset == DATASET_NAMES[dataset]
+    ]
+    if len(matches) > 1:
+        raise DataError(f"{root}: {dataset} bearing {bearing!r} is ambiguous ({', '.join(map(str, matches))})")
+    return matches[0] if matches else None
 
 
 def data_info(

@@ -9,7 +9,9 @@ The filter knows nothing of bearings. A model is any object with the two methods
 likelihood is a callable, so the simulator-based likelihood of eqs. 15-16 plugs in unchanged.
 Unlike pyro's ``SMCFilter`` it records, per snapshot, the effective sample size, the
 log-evidence increment ``log sum_i w_{t-1,i} p(y_t | x_t^i)`` (the log mean of the unnormalised
-weights right after a resampling) and whether it resampled.
+weights right after a resampling) and whether it resampled. A likelihood may also return what
+it predicted for each particle (e.g. simulated summaries); those are resampled with the
+particles, so the posterior predictive needs no second simulation.
 
 Randomness comes from torch's global generator, but inside ``torch.random.fork_rng`` with the
 filter's own saved state: the caller's stream is untouched, the same seed gives the same
@@ -145,6 +147,8 @@ def run_filter(
     ess_threshold: float = 0.5,
     checkpoint_path: str | os.PathLike | None = None,
     callback: Callable[[StepSummary], None] | None = None,
+    regularize: Sequence[str] = (),
+    shrinkage: float = 0.98,
 ) -> FilterResult:
     """Filter ``observations`` (one per snapshot) through ``model``; see the module docstring.
 
@@ -159,6 +163,12 @@ def run_filter(
             every step with unequal weights, as Algorithm 1; 0 never resamples.
         checkpoint_path: where to checkpoint after each snapshot and resume from.
         callback: called with a :class:`StepSummary` after each snapshot.
+        regularize: positive state sites to jitter after each resampling with the kernel
+            shrinkage of Liu & West (2001) in log space: ``z <- a z + (1 - a) mean(z) +
+            sqrt(1 - a^2) sd(z) eps``, which keeps the cloud's mean and variance while giving
+            copies of one ancestor distinct values. Without it a sharp likelihood leaves static
+            parameters (growth rates) on a handful of values that nothing moves again.
+        shrinkage: a of that kernel, in (0, 1]; 1 switches the jitter off.
 
     Raises:
         ConfigError: bad arguments, or a checkpoint written by a different run.
@@ -167,7 +177,11 @@ def run_filter(
             the wrong shape; the message names the snapshot index and time.
     """
     times = _check_arguments(observations, times_min, num_particles, ess_threshold)
+    if not 0.0 < shrinkage <= 1.0:
+        raise ConfigError(f"'shrinkage' must lie in (0, 1], was {shrinkage!r}")
     fingerprint = {
+        "regularize": sorted(regularize),
+        "shrinkage": float(shrinkage),
         "num_particles": int(num_particles),
         "seed": int(seed),
         "ess_threshold": float(ess_threshold),
@@ -208,6 +222,7 @@ def run_filter(
             if resampled:
                 idx = systematic_resample(torch.exp(log_w), float(torch.rand((), dtype=torch.float64)))
                 state = {name: value[idx] for name, value in state.items()}
+                state = _liu_west(state, regularize, shrinkage)
                 ll = ll[idx]
                 predicted = None if predicted is None else predicted[idx]
                 log_w = torch.full((n,), -math.log(n), dtype=torch.float64)
@@ -239,6 +254,19 @@ def run_filter(
         ess_threshold=float(ess_threshold),
         predicted=torch.stack(hist["predicted"]).numpy() if hist["predicted"] else None,
     )
+
+
+def _liu_west(state: dict, sites: Sequence[str], a: float) -> dict:
+    """Kernel-shrinkage jitter of the positive ``sites`` in log space (see ``run_filter``)."""
+    out = dict(state)
+    for site in sites:
+        if site not in state:
+            raise ConfigError(f"cannot regularize {site!r}: the state has {sorted(state)}")
+        z = torch.log(state[site].to(torch.float64))
+        mean, sd = z.mean(0, keepdim=True), z.std(0, keepdim=True)
+        z = a * z + (1.0 - a) * mean + math.sqrt(1.0 - a * a) * sd * torch.randn_like(z)
+        out[site] = torch.exp(z).to(state[site].dtype)
+    return out
 
 
 def _check_arguments(observations, times_min, num_particles, ess_threshold) -> np.ndarray:

@@ -114,6 +114,9 @@ class DamageStateModel:
         reference_um: size (um) at which a rate in um/min is the growth speed (> 0).
         ball_diameter_um: d of eq. 12 (um) for the switch rule; default the PRONOSTIA ball of
             Table III (3.5 mm).
+        rate_walk: log-sd per sqrt(minute) of a random walk on the rates (eq. 14 indexes C by
+            time). 0 keeps the rates fixed; a filter needs a little (e.g. 0.02) or its particles
+            collapse onto a few rate values, since nothing else moves the rates.
 
     Raises:
         ConfigError: unknown site, bad prior, prior with negative support or wrong shape,
@@ -127,6 +130,7 @@ class DamageStateModel:
         noise_scale: float = 0.1,
         reference_um: float = 1000.0,
         ball_diameter_um: float | None = None,
+        rate_walk: float = 0.0,
     ) -> None:
         if ball_diameter_um is None:
             ball_diameter_um = round(get_bearing("femto").ball_diameter * 1e6, 6)
@@ -137,6 +141,9 @@ class DamageStateModel:
         ):
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
                 raise ConfigError(f"{name!r} must be a positive number, was {value!r}")
+        if not (isinstance(rate_walk, (int, float)) and np.isfinite(rate_walk) and rate_walk >= 0):
+            raise ConfigError(f"'rate_walk' must be a number >= 0, was {rate_walk!r}")
+        self.rate_walk = float(rate_walk)
         self.noise_scale = float(noise_scale)
         self.reference_um = float(reference_um)
         self.ball_diameter_um = float(ball_diameter_um)
@@ -209,8 +216,15 @@ class DamageStateModel:
         # Spalling is irreversible: the stage only moves forward.
         stage = torch.maximum(state["stage"], self.stage_of(new["width"], new["depth"]))
         pyro.deterministic(f"stage_{t}", stage)
+        rates = {site: state[site] for site in RATE_SITES}
+        if self.rate_walk > 0:
+            walk = dist.LogNormal(torch.tensor(0.0, dtype=width.dtype), self.rate_walk * float(np.sqrt(dt_min)))
+            for site in RATE_SITES:
+                step = pyro.sample(f"{site}_walk_{t}", walk.expand(rates[site].shape).to_event(1))
+                rates[site] = rates[site] * step
         return {
             **state,
+            **rates,
             "width_um": new["width"],
             "depth_um": new["depth"],
             "stage": stage,

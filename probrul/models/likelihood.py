@@ -140,7 +140,8 @@ def gaussian_log_likelihood(sim: np.ndarray, observed: np.ndarray, noise: Summar
         (n_particles,) log-likelihood.
     """
     mean = sim.mean(axis=1)
-    gamma2 = sim.var(axis=1)  # eq. 16: model-form variance of the ensemble
+    # eq. 16: model-form variance of the ensemble; unbiased, since T is a handful of members.
+    gamma2 = sim.var(axis=1, ddof=1) if sim.shape[1] > 1 else np.zeros_like(mean)
     var = noise.sd**2 + gamma2
     resid = observed - mean
     return -0.5 * np.sum(resid**2 / var + np.log(2 * np.pi * var), axis=-1)

@@ -144,6 +144,18 @@ def test_records_ess_evidence_and_resampling():
         np.testing.assert_allclose(result.log_likelihood[t], log_lik(state, ys[t], t))
 
 
+def test_callback_sees_every_snapshot():
+    model, ys, times, log_lik = damage_problem()
+    seen = []
+    result = run_filter(model, ys, times, log_lik, num_particles=20, seed=0, callback=seen.append)
+    assert [s.step for s in seen] == list(range(len(times)))
+    np.testing.assert_array_equal([s.time_min for s in seen], times)
+    np.testing.assert_array_equal([s.ess for s in seen], result.ess)
+    np.testing.assert_array_equal([s.log_evidence_increment for s in seen],
+                                  result.log_evidence_increments)
+    np.testing.assert_array_equal([s.resampled for s in seen], result.resampled)
+
+
 def test_same_seed_same_numbers_and_global_rng_untouched():
     model, ys, times, log_lik = damage_problem()
     torch.manual_seed(5)

@@ -195,3 +195,16 @@ def test_vectorised_over_particles():
     assert (new["width_um"] > state["width_um"]).all()
     assert torch.equal(new["width_rate"], state["width_rate"])
     assert (new["stage"] >= state["stage"]).all()
+
+
+def test_rate_walk_moves_rates_only_when_asked():
+    still = DamageStateModel()
+    state0 = still.init_particles(8)
+    assert torch.equal(still.transition(state0, 10.0, 1)["width_rate"], state0["width_rate"])
+    walking = DamageStateModel(rate_walk=0.05)
+    state = walking.init_particles(64)
+    moved = walking.transition(state, 10.0, 1)
+    ratio = np.log((moved["width_rate"] / state["width_rate"]).numpy())
+    assert ratio.std() == pytest.approx(0.05 * np.sqrt(10.0), rel=0.3)
+    with pytest.raises(ConfigError, match="rate_walk"):
+        DamageStateModel(rate_walk=-1.0)

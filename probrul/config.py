@@ -1,0 +1,474 @@
+"""Task TOML files -> validated, frozen dataclasses (the schema is in docs/tasks.md).
+
+::
+
+    tasks/F1.toml ──tomllib──> dict ──unknown keys, types, ranges──> Task
+    Task ──check_task_data──> bearings missing under the data root
+         ──require_task_data─> {BearingRef: path} or DataError saying where to put the data
+
+Every section has defaults (the paper's, where it gives them: Table IV for [network], Section
+IV-B for [calibration]), so a task file holds only its bearings and what it changes; there is no
+``extends``. Unknown keys are errors naming the file, the section and the nearest valid key.
+
+Bearing ids are ``[dataset:]BearingC_N``: ``pronostia:Bearing1_1`` or ``xjtu:Bearing1_1`` (the two
+datasets number their bearings alike); an unqualified id takes ``[task] dataset``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import re
+import tomllib
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from probrul.data.fpt import FptRule
+from probrul.data.readers import DATASET_FOLDERS, locate_bearing, resolve_data_path
+from probrul.errors import ConfigError, DataError
+from probrul.features.timeseries import N_FEATURES
+
+DATASETS = tuple(DATASET_FOLDERS)  # "pronostia", "xjtu"
+# bearings per operating condition: PRONOSTIA 7, 7, 3 (PHM 2012); XJTU-SY 5 each (Wang et al. 2020)
+_BEARINGS_PER_CONDITION = {"pronostia": {1: 7, 2: 7, 3: 3}, "xjtu": {1: 5, 2: 5, 3: 5}}
+_BEARING_REF = re.compile(r"^(?:(?P<dataset>[a-z]+):)?(?P<bearing>Bearing(?P<c>\d+)_(?P<n>\d+))$")
+_XJTU_LAYOUT = "<root>/xjtu/35Hz12kN/Bearing1_1/1.csv"
+_PRONOSTIA_LAYOUT = "<root>/femto/Bearing1_1.npz or <root>/pronostia/Learning_set/Bearing1_1/acc_00001.csv"
+
+
+def _base_priors():
+    from probrul.models.damage import default_priors  # pyro is only imported if [priors] is used
+
+    return default_priors()
+
+
+# model name -> its default priors (the valid [priors] sites)
+_MODEL_PRIORS = {"base": _base_priors}
+
+
+def _positive(obj, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not value > 0:
+            raise ConfigError(f"{name} must be positive, was {value!r}")
+
+
+@dataclass(frozen=True, order=True)
+class BearingRef:
+    """One bearing of one dataset; ``str()`` gives the id syntax, ``xjtu:Bearing1_1``."""
+
+    dataset: str
+    bearing: str
+
+    def __str__(self) -> str:
+        return f"{self.dataset}:{self.bearing}"
+
+    @classmethod
+    def parse(cls, text: str, default_dataset: str | None = None) -> BearingRef:
+        """``"xjtu:Bearing1_1"``, or ``"Bearing1_1"`` with ``default_dataset``; raises ConfigError."""
+        m = _BEARING_REF.match(text) if isinstance(text, str) else None
+        if m is None:
+            raise ConfigError(
+                f"bearing id {text!r} must look like 'pronostia:Bearing1_1' or 'xjtu:Bearing2_3' "
+                "(or 'Bearing1_1' with [task] dataset set)"
+            )
+        dataset = m.group("dataset") or default_dataset
+        if dataset is None:
+            raise ConfigError(
+                f"bearing {text!r} names no dataset; write 'pronostia:{text}' or 'xjtu:{text}', or set [task] dataset"
+            )
+        if dataset not in DATASETS:
+            raise ConfigError(f"bearing {text!r}: unknown dataset {dataset!r}; choose one of {', '.join(DATASETS)}")
+        c, n = int(m.group("c")), int(m.group("n"))
+        per_condition = _BEARINGS_PER_CONDITION[dataset]
+        if not 1 <= n <= per_condition.get(c, 0):
+            have = ", ".join(f"Bearing{k}_1..{k}_{v}" for k, v in per_condition.items())
+            raise ConfigError(f"bearing {text!r}: {dataset} has {have}")
+        return cls(dataset, m.group("bearing"))
+
+
+@dataclass(frozen=True)
+class FptConfig:
+    """[fpt]: the kurtosis rule (``FptRule`` fields) and optional fixed FPTs (min) by bearing."""
+
+    rule: FptRule = FptRule()
+    # read-only mappings do not hash; hash=False keeps the frozen dataclass hashable
+    fixed_min: Mapping[BearingRef, float] = field(default_factory=lambda: types.MappingProxyType({}), hash=False)
+
+    def fixed(self, ref: BearingRef) -> float | None:
+        """The fixed FPT of ``ref`` in minutes, or None to apply the rule."""
+        return self.fixed_min.get(ref)
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """[calibration]: the particle-filter calibration of Section IV-B.
+
+    Attributes:
+        particles: particles per filter (the paper's 100).
+        ensemble: independent filters, seeds ``seed .. seed + ensemble - 1``.
+        cadence_s: time between calibrated snapshots (s); 60 matches the paper's downsampling.
+        seed: seed of the first filter; default the task's ``seed``.
+        summary_set: snapshot summaries of the likelihood (``probrul.models.likelihood``).
+        model: damage model, "base" (eq. 14); extensions register their names here later.
+    """
+
+    particles: int = 100
+    ensemble: int = 5
+    cadence_s: float = 60.0
+    seed: int | None = None
+    summary_set: str = "rms_kurtosis"
+    model: str = "base"
+
+    def __post_init__(self) -> None:
+        _positive(self, "particles", "ensemble", "cadence_s")
+        if self.model not in _MODEL_PRIORS:
+            raise ConfigError(f"model must be one of {', '.join(_MODEL_PRIORS)}, was {self.model!r}")
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """[network]: Table IV hyperparameters, plus sizes the paper leaves out (probrul's choices).
+
+    Attributes:
+        optimizer, learning_rate, iterations, batch_size, dropout, alpha: Table IV (alpha weighs
+            the adversarial term of eq. 26).
+        gru_hidden: hidden units of the Bayesian GRU (not in the paper).
+        cnn_channels: channels of each Bayesian CNN block (not in the paper).
+        n_features: time-series features kept after ranking (the paper's 16 of 32).
+        image_size: CWT image side in pixels (80).
+    """
+
+    optimizer: str = "adam"
+    learning_rate: float = 5e-4
+    iterations: int = 1000
+    batch_size: int = 256
+    dropout: float = 0.2
+    alpha: float = 0.25
+    gru_hidden: int = 64
+    cnn_channels: tuple[int, ...] = (16, 32)
+    n_features: int = 16
+    image_size: int = 80
+
+    def __post_init__(self) -> None:
+        if self.optimizer != "adam":
+            raise ConfigError(f"optimizer must be 'adam' (Table IV; no other is wired), was {self.optimizer!r}")
+        _positive(self, "learning_rate", "iterations", "batch_size", "gru_hidden", "image_size")
+        if not 0 <= self.dropout < 1:
+            raise ConfigError(f"dropout must be in [0, 1), was {self.dropout!r}")
+        if not self.alpha >= 0:
+            raise ConfigError(f"alpha must be >= 0, was {self.alpha!r}")
+        if not self.cnn_channels or min(self.cnn_channels) < 1:
+            raise ConfigError(
+                f"cnn_channels must be a non-empty list of positive integers, was {list(self.cnn_channels)!r}"
+            )
+        if not 1 <= self.n_features <= N_FEATURES:
+            raise ConfigError(f"n_features must be in 1..{N_FEATURES} (Table II), was {self.n_features!r}")
+
+
+# Table VIII, plus the baselines: name -> (simulation augmentation, eq. 28 physics weights,
+# noisy simulation, biased parameters, adaptation loss).
+VARIANTS: dict[str, tuple[bool, bool, bool, bool, str]] = {
+    "full": (True, True, False, False, "adversarial"),
+    "V1": (False, False, False, False, "adversarial"),
+    "V2": (True, False, False, False, "adversarial"),
+    "V3": (False, True, False, False, "adversarial"),
+    "V4": (True, True, True, False, "adversarial"),
+    "V5": (True, True, False, True, "adversarial"),
+    "V6": (True, True, True, True, "adversarial"),
+    "dann": (False, False, False, False, "adversarial"),
+    "mmd": (False, False, False, False, "mmd"),
+}
+
+
+@dataclass(frozen=True)
+class VariantConfig:
+    """[variant]: the model variant of Table VIII or a baseline.
+
+    Attributes:
+        name: "full" (the proposed model), "V1".."V6", "dann" or "mmd".
+        snr_db: V4 and V6: SNR (dB) of the white noise added to the simulated signals (10).
+        bias: V5 and V6: alpha of theta_alpha = theta + alpha (theta_0 - theta) applied to the
+            calibrated parameters (the paper runs +0.1 and -0.1; one task file per sign).
+    """
+
+    name: str = "full"
+    snr_db: float | None = None
+    bias: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.name not in VARIANTS:
+            raise ConfigError(f"variant name must be one of {', '.join(VARIANTS)}, was {self.name!r}")
+        _, _, noisy, biased, _ = VARIANTS[self.name]
+        for key, applies, default in (("snr_db", noisy, 10.0), ("bias", biased, 0.1)):
+            value = getattr(self, key)
+            if value is not None and not applies:
+                users = [n for n, flags in VARIANTS.items() if flags[2 if key == "snr_db" else 3]]
+                raise ConfigError(f"{key} applies only to variants {', '.join(users)}, not {self.name!r}; remove it")
+            if value is None and applies:
+                object.__setattr__(self, key, default)
+        if self.bias is not None and not (-1 < self.bias < 1 and self.bias != 0):
+            raise ConfigError(f"bias must be in (-1, 1) and not 0, was {self.bias!r}")
+
+    @property
+    def augment(self) -> bool:
+        """Train on calibrated simulations as well as measurements."""
+        return VARIANTS[self.name][0]
+
+    @property
+    def physics_weights(self) -> bool:
+        """Weigh the source discriminators by eq. 28 (else equally)."""
+        return VARIANTS[self.name][1]
+
+    @property
+    def adaptation_loss(self) -> str:
+        """"adversarial" (eq. 25-27) or "mmd" (MMD between source and target features)."""
+        return VARIANTS[self.name][4]
+
+
+@dataclass(frozen=True)
+class Task:
+    """One transfer task: bearings and the settings of every stage.
+
+    Attributes:
+        name: e.g. "F1".
+        path: the TOML file it came from.
+        source: labelled training bearings (Table V "Training").
+        adaptation: unlabelled target bearings seen in training (Table V "Validation").
+        test: target bearings never seen in training.
+        data: data root given by the file (relative to it), None for the default.
+        seed: seed of every random stage unless a section sets its own.
+    """
+
+    name: str
+    path: Path
+    source: tuple[BearingRef, ...]
+    adaptation: tuple[BearingRef, ...]
+    test: tuple[BearingRef, ...]
+    data: Path | None = None
+    fpt: FptConfig = FptConfig()
+    calibration: CalibrationConfig = CalibrationConfig()
+    priors: Mapping[str, Mapping] = field(default_factory=lambda: types.MappingProxyType({}), hash=False)
+    network: NetworkConfig = NetworkConfig()
+    variant: VariantConfig = VariantConfig()
+    seed: int = 0
+
+    @property
+    def bearings(self) -> tuple[BearingRef, ...]:
+        """Every bearing of the task: source, then adaptation, then test."""
+        return self.source + self.adaptation + self.test
+
+    def data_root(self) -> Path:
+        """``data`` if the file gave one, else ``resolve_data_path()`` ($PROBRUL_DATA, ../shared/data)."""
+        return resolve_data_path(self.data)
+
+
+@dataclass(frozen=True)
+class _TaskTable:
+    """The raw [task] table, before bearing ids are parsed."""
+
+    name: str
+    source: tuple[str, ...]
+    test: tuple[str, ...]
+    adaptation: tuple[str, ...] = ()
+    dataset: str | None = None
+    data: str | None = None
+
+
+_TOP_LEVEL = ("task", "fpt", "calibration", "priors", "network", "variant", "seed")
+
+
+def load_task(path: str | Path) -> Task:
+    """Read and validate a task TOML file (schema: docs/tasks.md); raises ConfigError."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such task file; the shipped ones are tasks/A1..A6, B1..B8 and F1..F6.toml") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read the task file ({exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    _reject_unknown(raw, _TOP_LEVEL, path, None)
+    seed = _coerce(raw.get("seed", 0), int, f"{path}: seed")
+    if "task" not in raw:
+        raise ConfigError(f"{path}: no [task] table; it needs at least name, source and test")
+    table = _build(_TaskTable, raw["task"], path, "task")
+    if table.dataset is not None and table.dataset not in DATASETS:
+        raise ConfigError(f"{path}: [task] dataset must be one of {', '.join(DATASETS)}, was {table.dataset!r}")
+    roles = {role: _refs(getattr(table, role), table.dataset, path, role) for role in ("source", "adaptation", "test")}
+    _check_roles(roles, path)
+    calibration = _build(CalibrationConfig, raw.get("calibration", {}), path, "calibration")
+    if calibration.seed is None:
+        calibration = dataclasses.replace(calibration, seed=seed)
+    if "summary_set" in raw.get("calibration", {}):  # the default is valid; skip importing the simulator
+        from probrul.models.likelihood import summary_names
+
+        try:
+            summary_names(calibration.summary_set)
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: [calibration] {exc}") from None
+    priors = _priors(raw.get("priors", {}), calibration.model, path)
+    task_bearings = {ref for refs in roles.values() for ref in refs}
+    return Task(
+        name=table.name,
+        path=path,
+        **roles,
+        data=None if table.data is None else path.parent / Path(table.data).expanduser(),
+        fpt=_fpt(raw.get("fpt", {}), table.dataset, task_bearings, path),
+        calibration=calibration,
+        priors=priors,
+        network=_build(NetworkConfig, raw.get("network", {}), path, "network"),
+        variant=_build(VariantConfig, raw.get("variant", {}), path, "variant"),
+        seed=seed,
+    )
+
+
+def check_task_data(task: Task) -> list[BearingRef]:
+    """The bearings of ``task`` not found under ``task.data_root()`` (empty: all present)."""
+    root = task.data_root()
+    return [ref for ref in task.bearings if locate_bearing(root, ref.dataset, ref.bearing) is None]
+
+
+def require_task_data(task: Task) -> dict[BearingRef, Path]:
+    """The path of every bearing of ``task``; DataError listing the missing ones and where they go."""
+    root = task.data_root()
+    paths = {ref: locate_bearing(root, ref.dataset, ref.bearing) for ref in task.bearings}
+    missing = [ref for ref, p in paths.items() if p is None]
+    if not missing:
+        return paths
+    hints = []
+    if any(ref.dataset == "xjtu" for ref in missing):
+        hints.append(
+            "XJTU-SY is not shipped with probrul (a 4-5 GB zip from its authors, Wang et al., IEEE Trans. "
+            f"Reliab. 2020): unzip it so that {_XJTU_LAYOUT} exists (a symlink <root>/xjtu -> the unzipped "
+            "folder will do)"
+        )
+    if any(ref.dataset == "pronostia" for ref in missing):
+        hints.append(f"PRONOSTIA bearings go in {_PRONOSTIA_LAYOUT}")
+    raise DataError(
+        f"{task.path}: {len(missing)} bearing(s) of task {task.name} not under {root}: "
+        f"{', '.join(map(str, missing))}. " + "; ".join(hints)
+        + ". Then set PROBRUL_DATA=<root> (or [task] data); shared/data is read-only, so make a new "
+        "root holding a femto symlink to it and the xjtu folder."
+    )
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _build(cls, table, path: Path, section: str):
+    """``cls(**table)`` after rejecting unknown keys and wrong types; errors name file and section."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"{path}: [{section}] must be a table, was {type(table).__name__} {table!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    _reject_unknown(table, tuple(fields), path, section)
+    hints = typing.get_type_hints(cls)
+    missing = [n for n, f in fields.items() if n not in table and f.default is dataclasses.MISSING
+               and f.default_factory is dataclasses.MISSING]
+    if missing:
+        raise ConfigError(f"{path}: [{section}] is missing required key(s) {', '.join(missing)}")
+    values = {k: _coerce(v, hints[k], f"{path}: [{section}] {k}") for k, v in table.items()}
+    try:
+        return cls(**values)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: [{section}] {exc}") from None
+
+
+def _reject_unknown(table: dict, valid: tuple[str, ...], path: Path, section: str | None) -> None:
+    for key in table:
+        if key not in valid:
+            close = difflib.get_close_matches(key, valid, n=1)
+            where = f" in [{section}]" if section else ""
+            hint = f" (did you mean {close[0]!r}?)" if close else f"; valid keys: {', '.join(valid)}"
+            raise ConfigError(f"{path}: unknown key {key!r}{where}{hint}")
+
+
+_TYPE_NAMES = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
+_PLURALS = {int: "integers", float: "numbers", str: "strings"}
+
+
+def _coerce(value, hint, where: str):
+    """``value`` as ``hint`` (int, float, str, bool, X | None, tuple[X, ...]); ConfigError if it is not."""
+    args = typing.get_args(hint)
+    if isinstance(hint, types.UnionType):  # X | None: TOML has no null, so a given value is an X
+        return _coerce(value, next(a for a in args if a is not type(None)), where)
+    if typing.get_origin(hint) is tuple:
+        if not isinstance(value, list):
+            raise ConfigError(f"{where} must be a list of {_PLURALS[args[0]]}, was {value!r}")
+        return tuple(_coerce(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
+    ok = (
+        isinstance(value, bool) if hint is bool
+        else isinstance(value, int) and not isinstance(value, bool) if hint is int
+        else isinstance(value, (int, float)) and not isinstance(value, bool) if hint is float
+        else isinstance(value, hint)
+    )
+    if not ok:
+        raise ConfigError(f"{where} must be {_TYPE_NAMES[hint]}, was {type(value).__name__} {value!r}")
+    return float(value) if hint is float else value
+
+
+def _refs(ids: tuple[str, ...], dataset: str | None, path: Path, role: str) -> tuple[BearingRef, ...]:
+    try:
+        return tuple(BearingRef.parse(i, dataset) for i in ids)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: [task] {role}: {exc}") from None
+
+
+def _check_roles(roles: dict[str, tuple[BearingRef, ...]], path: Path) -> None:
+    """Each role non-repeating, source and test non-empty, test disjoint from training bearings."""
+    for role in ("source", "test"):
+        if not roles[role]:
+            raise ConfigError(f"{path}: [task] {role} must list at least one bearing")
+    seen: dict[BearingRef, str] = {}
+    for role, refs in roles.items():
+        for ref in refs:
+            if ref in seen:
+                raise ConfigError(
+                    f"{path}: [task] {ref} is listed in {seen[ref]} and {role}; a bearing has one role "
+                    "(test bearings are never seen in training)"
+                )
+            seen[ref] = role
+
+
+def _fpt(table, dataset: str | None, task_bearings: set[BearingRef], path: Path) -> FptConfig:
+    if not isinstance(table, dict):
+        raise ConfigError(f"{path}: [fpt] must be a table, was {type(table).__name__} {table!r}")
+    rule_table = {k: v for k, v in table.items() if k != "fixed_min"}
+    rule = _build(FptRule, rule_table, path, "fpt") if rule_table else FptRule()
+    fixed_raw = table.get("fixed_min", {})
+    if not isinstance(fixed_raw, dict):
+        raise ConfigError(
+            f'{path}: [fpt] fixed_min must be a table like {{ "xjtu:Bearing1_1" = 78 }}, was {fixed_raw!r}'
+        )
+    fixed = {}
+    for key, minutes in fixed_raw.items():
+        try:
+            ref = BearingRef.parse(key, dataset)
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: [fpt] fixed_min: {exc}") from None
+        if ref not in task_bearings:
+            raise ConfigError(f"{path}: [fpt] fixed_min names {ref}, which is not a bearing of this task")
+        minutes = _coerce(minutes, float, f"{path}: [fpt] fixed_min {key}")
+        if not minutes >= 0:
+            raise ConfigError(f"{path}: [fpt] fixed_min {key} must be >= 0 minutes, was {minutes!r}")
+        fixed[ref] = minutes
+    return FptConfig(rule, types.MappingProxyType(fixed))
+
+
+def _priors(table, model: str, path: Path) -> Mapping[str, Mapping]:
+    """The [priors] table as given, after ``probrul.models.priors.resolve_priors`` accepted it."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"{path}: [priors] must be a table of site = {{ dist = ..., ... }}, was {table!r}")
+    if table:
+        from probrul.models.priors import resolve_priors  # pulls in torch and pyro
+
+        try:
+            resolve_priors(_MODEL_PRIORS[model](), table, nonnegative=True)
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: [priors] {exc}") from None
+    return types.MappingProxyType({site: types.MappingProxyType(dict(spec)) for site, spec in table.items()})
+

@@ -1,0 +1,286 @@
+"""Calibration of a bearing's damage state against its measured vibration (Section III-B).
+
+    record --(every cadence_s)--> snapshots --summaries--> observations y_t
+    DamageStateModel (eq. 14) --particles--> width, depth, stage
+        --5-DOF batch (eqs. 6-13), T ensemble members each (eq. 16), + noise v (eq. 15)-->
+        simulated summaries --Gaussian, var = sd^2 + gamma^2--> weights --> SIR (Algorithm 1)
+
+Each update simulates n_particles x T snapshots in one numba batch. The measurement noise v of
+eq. 15 is white, with the RMS of each channel over the first ``baseline_snapshots`` selected
+snapshots (the healthy start); the summaries' own noise ``sd`` is their spread over the same
+snapshots, floored at ``summary_sd_floor``. Both are read from the data, never tuned by hand.
+
+``likelihood="correlation"`` swaps in Algorithm 1's weight (correlation of raw signals) for
+comparison; it needs no noise model but barely tells damage states apart (see
+``probrul.models.likelihood``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from probrul.data.record import BearingRecord
+from probrul.errors import ConfigError, DataError
+from probrul.inference.smc import FilterResult, StepSummary, run_filter
+from probrul.models.damage import SPALL, DamageStateModel
+from probrul.models.dynamics import simulate_batch
+from probrul.models.likelihood import (
+    SummaryNoise,
+    correlation_log_weight,
+    ensemble_overrides,
+    gaussian_log_likelihood,
+    snapshot_summaries,
+    summary_names,
+)
+
+LIKELIHOODS = ("summaries", "correlation")
+REGULARIZED_SITES = ("width_um", "depth_um", "width_rate", "depth_rate")
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """Settings of one calibration run (defaults: the paper's 100 particles, 60 s cadence).
+
+    ``rate_walk`` and ``noise_scale`` go to :class:`DamageStateModel`; ``ensemble_spread`` is
+    the relative spread of the T reference models of eq. 16; ``shrinkage`` is the Liu-West
+    kernel applied to width, depth and rates after each resampling (1 switches it off).
+    """
+
+    cadence_s: float = 60.0
+    particles: int = 100
+    ensemble: int = 5
+    ensemble_spread: float = 0.1
+    seed: int = 0
+    summary_set: str = "rms_kurtosis"
+    likelihood: str = "summaries"
+    location: str = "outer"
+    ess_threshold: float = 0.5
+    baseline_snapshots: int = 10
+    summary_sd_floor: float = 0.05
+    rate_walk: float = 0.02
+    noise_scale: float = 0.1
+    shrinkage: float = 0.9
+    max_snapshots: int | None = None
+
+    def __post_init__(self):
+        if self.cadence_s <= 0:
+            raise ConfigError(f"cadence_s must be > 0, was {self.cadence_s}")
+        if self.particles < 2:
+            raise ConfigError(f"particles must be >= 2, was {self.particles}")
+        if self.likelihood not in LIKELIHOODS:
+            raise ConfigError(f"likelihood must be one of {LIKELIHOODS}, was {self.likelihood!r}")
+        if self.location not in ("outer", "inner"):
+            raise ConfigError(f"location must be 'outer' or 'inner', was {self.location!r}")
+        if self.baseline_snapshots < 2:
+            raise ConfigError(f"baseline_snapshots must be >= 2, was {self.baseline_snapshots}")
+        summary_names(self.summary_set)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A finished calibration: the filter history plus what it was compared with.
+
+    ``observed`` (T, S) are the measured summaries at ``snapshot_index`` (T,) of the record;
+    ``result.predicted`` (T, N, S) the ensemble-mean simulated summaries of each particle.
+    """
+
+    result: FilterResult
+    observed: np.ndarray
+    summary_names: tuple[str, ...]
+    snapshot_index: np.ndarray
+    noise_g: tuple[float, float]
+    summary_sd: np.ndarray
+    config: CalibrationConfig
+    bearing: str
+    seconds_per_update: float
+    extra: dict = field(default_factory=dict)
+
+
+def select_snapshots(record: BearingRecord, cadence_s: float, max_snapshots: int | None = None) -> np.ndarray:
+    """Indices of the snapshots one ``cadence_s`` apart (the first, then the next at or after
+    each multiple of the cadence); PRONOSTIA at 60 s keeps every sixth snapshot."""
+    t = np.asarray(record.t_s, dtype=float)
+    targets = np.arange(t[0], t[-1] + 1e-9, cadence_s)
+    idx = np.unique(np.searchsorted(t, targets - 1e-6))
+    idx = idx[idx < len(t)]
+    if max_snapshots is not None:
+        idx = idx[:max_snapshots]
+    return idx
+
+
+class SimulatorLikelihood:
+    """``log_likelihood(state, y_t, t)`` for ``run_filter``: eqs. 15-16 through the simulator.
+
+    Returns the (N,) log-likelihood and the (N, S) ensemble-mean summaries it predicted.
+    """
+
+    def __init__(self, record: BearingRecord, config: CalibrationConfig, noise_g, summary_sd, raw_v=None):
+        self.record = record
+        self.config = config
+        self.noise_g = noise_g
+        self.noise = SummaryNoise(sd=np.asarray(summary_sd))
+        self.members = ensemble_overrides(
+            record.geometry, config.ensemble, spread=config.ensemble_spread, seed=config.seed
+        )
+        self.raw_v = raw_v
+        self.n_samples = record.h.shape[1]
+        self.seconds = []
+
+    def simulate(self, state, t: int) -> np.ndarray:
+        """(N, T, 2, n_samples) noisy simulated snapshots of every particle and ensemble member."""
+        cfg = self.config
+        width = state["width_um"].detach().numpy().astype(float) * 1e-6
+        depth = state["depth_um"].detach().numpy().astype(float) * 1e-6
+        spall = state["stage"].detach().numpy() == SPALL
+        n, T = width.shape[0], cfg.ensemble
+        x = simulate_batch(
+            self.record.geometry,
+            rpm=self.record.rpm,
+            load_n=self.record.load_n,
+            location=cfg.location,
+            stage=np.repeat(spall, T),
+            width_m=np.repeat(width, T),
+            depth_m=np.repeat(depth, T),
+            n_samples=self.n_samples,
+            fs_hz=self.record.fs_hz,
+            mech_overrides={k: np.tile(v, n) for k, v in self.members.items()},
+        ).reshape(n, T, 2, self.n_samples)
+        # Measurement noise of eq. 15, from a stream fixed by (seed, snapshot) so a resumed run
+        # draws the same numbers.
+        rng = np.random.default_rng([cfg.seed, t])
+        x += rng.standard_normal(x.shape) * np.asarray(self.noise_g)[None, None, :, None]
+        return x
+
+    def __call__(self, state, observed, t):
+        start = time.perf_counter()
+        x = self.simulate(state, t)
+        rec = self.record
+        sims = snapshot_summaries(
+            x[:, :, 0], x[:, :, 1], fs_hz=rec.fs_hz, rpm=rec.rpm, geometry=rec.geometry,
+            summary_set=self.config.summary_set,
+        )
+        if self.config.likelihood == "correlation":
+            ll = correlation_log_weight(x[:, :, 1], self.raw_v[t])
+        else:
+            ll = gaussian_log_likelihood(sims, observed, self.noise)
+        self.seconds.append(time.perf_counter() - start)
+        return torch.as_tensor(ll, dtype=torch.float64), torch.as_tensor(sims.mean(axis=1))
+
+
+def calibrate(
+    record: BearingRecord,
+    config: CalibrationConfig = CalibrationConfig(),
+    *,
+    priors: dict | None = None,
+    checkpoint_path: str | Path | None = None,
+    progress: bool = True,
+) -> Calibration:
+    """Track ``record``'s damage state with the SIR filter; see the module docstring.
+
+    Args:
+        record: a measured (or ``probrul simulate --life``) bearing.
+        config: cadence, particles, ensemble, seed, summaries, likelihood.
+        priors: overrides of the damage model's priors (Python or TOML form).
+        checkpoint_path: checkpoint after every update; an existing one resumes the run.
+        progress: show a progress bar.
+
+    Raises:
+        DataError: too few snapshots for the noise baseline.
+        CalibrationError: every weight collapsed (the message names the snapshot).
+    """
+    idx = select_snapshots(record, config.cadence_s, config.max_snapshots)
+    if len(idx) < config.baseline_snapshots + 1:
+        raise DataError(
+            f"{record.bearing}: {len(idx)} snapshots at a {config.cadence_s:g} s cadence; the "
+            f"noise baseline needs more than {config.baseline_snapshots} (lower --cadence-s)"
+        )
+    h = record.h[idx].astype(float)
+    v = record.v[idx].astype(float)
+    names = summary_names(config.summary_set)
+    observed = snapshot_summaries(h, v, fs_hz=record.fs_hz, rpm=record.rpm, geometry=record.geometry, summary_set=config.summary_set)
+    base = slice(0, config.baseline_snapshots)
+    noise_g = (float(np.sqrt(np.mean(h[base] ** 2))), float(np.sqrt(np.mean(v[base] ** 2))))
+    summary_sd = np.maximum(observed[base].std(axis=0, ddof=1), config.summary_sd_floor)
+
+    model = DamageStateModel(
+        priors,
+        noise_scale=config.noise_scale,
+        rate_walk=config.rate_walk,
+        ball_diameter_um=record.geometry.ball_diameter * 1e6,
+    )
+    likelihood = SimulatorLikelihood(record, config, noise_g, summary_sd, raw_v=v)
+    times_min = record.t_s[idx] / 60.0
+    bar = _progress_bar(len(idx), record.bearing) if progress else None
+
+    def on_step(step: StepSummary) -> None:
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(t_min=f"{step.time_min:.0f}", ess=f"{step.ess:.0f}")
+
+    try:
+        result = run_filter(
+            model,
+            list(observed),
+            times_min,
+            likelihood,
+            num_particles=config.particles,
+            seed=config.seed,
+            ess_threshold=config.ess_threshold,
+            checkpoint_path=checkpoint_path,
+            callback=on_step,
+            regularize=REGULARIZED_SITES,
+            shrinkage=config.shrinkage,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    per_update = float(np.median(likelihood.seconds)) if likelihood.seconds else float("nan")
+    return Calibration(
+        result=result,
+        observed=observed,
+        summary_names=names,
+        snapshot_index=idx,
+        noise_g=noise_g,
+        summary_sd=summary_sd,
+        config=config,
+        bearing=record.bearing,
+        seconds_per_update=per_update,
+        extra={"model_dims": model.dims, "model_coords": model.coords},
+    )
+
+
+def calibration_inference_data(cal: Calibration):
+    """ArviZ InferenceData of a calibration, with the run's settings in its attributes."""
+    from probrul.posterior import to_inference_data
+
+    idata = to_inference_data(
+        cal.result,
+        observed=cal.observed,
+        summary_names=cal.summary_names,
+        dims=cal.extra["model_dims"],
+        coords=cal.extra["model_coords"],
+        seed=cal.config.seed,
+    )
+    attrs = {f"config_{k}": ("none" if v is None else v) for k, v in asdict(cal.config).items()}
+    attrs.update(
+        bearing=cal.bearing,
+        noise_g_h=cal.noise_g[0],
+        noise_g_v=cal.noise_g[1],
+        seconds_per_update=cal.seconds_per_update,
+    )
+    for group in idata.groups():
+        getattr(idata, group).attrs.update(attrs)
+    idata.observed_data["snapshot_index"] = ("time_min", cal.snapshot_index)
+    idata.observed_data["summary_sd"] = ("summary", cal.summary_sd)
+    return idata
+
+
+def _progress_bar(total: int, label: str):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=f"calibrate {label}", unit="snapshot", leave=False)

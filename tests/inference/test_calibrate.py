@@ -1,0 +1,151 @@
+"""Calibration end to end: a simulated life with known damage is tracked inside its 90% band."""
+
+import arviz as az
+import numpy as np
+import pytest
+
+from probrul.cli import main
+from probrul.data.readers import load_bearing
+from probrul.errors import CalibrationError, ConfigError, DataError
+from probrul.inference import calibrate as calibrate_module
+from probrul.inference.calibrate import CalibrationConfig, calibrate, select_snapshots
+from probrul.simulate import simulate_life
+
+FAST = dict(particles=100, ensemble=2)
+
+
+@pytest.fixture(scope="module")
+def life():
+    """30 min of a crack that turns into a spall after about 10 min."""
+    return simulate_life(
+        minutes=30,
+        cadence_s=60,
+        fixed={"initial_width_um": 120.0, "initial_depth_um": 5.0, "width_rate": [40.0, 60.0], "depth_rate": [10.0, 30.0]},
+        seed=3,
+    )
+
+
+@pytest.fixture(scope="module")
+def tracked(life):
+    return calibrate(life, CalibrationConfig(**FAST), progress=False)
+
+
+def _inside(truth, samples, level=0.9):
+    lo, hi = np.quantile(samples, [(1 - level) / 2, (1 + level) / 2], axis=1)
+    return (truth >= lo) & (truth <= hi)
+
+
+@pytest.mark.parametrize(
+    "site,coverage",
+    # Depth is barely identified while the defect is a crack: the ball never reaches the bottom,
+    # so the signal depends on the width alone (eqs. 11-12) and depth only on the stage bound.
+    [("width_um", 0.8), ("depth_um", 0.5)],
+)
+def test_truth_inside_the_90_percent_band(life, tracked, site, coverage):
+    truth = np.asarray(life.meta["truth"][site])
+    assert np.asarray(life.meta["truth"]["spall"]).any()
+    inside = _inside(truth, tracked.result.particles[site])
+    assert inside.mean() >= coverage
+
+
+def test_calibrated_simulation_follows_the_measured_rms(tracked):
+    measured = tracked.observed[:, 1]
+    simulated = tracked.result.predicted[:, :, 1].mean(axis=1)
+    assert np.corrcoef(measured, simulated)[0, 1] > 0.95
+
+
+def test_prior_without_regularization_loses_track(life, tracked):
+    plain = calibrate(life, CalibrationConfig(**FAST, shrinkage=1.0, rate_walk=0.0), progress=False)
+    assert plain.result.log_evidence < tracked.result.log_evidence
+
+
+def test_same_seed_same_numbers(life):
+    cfg = CalibrationConfig(particles=8, ensemble=1, max_snapshots=12)
+    a = calibrate(life, cfg, progress=False)
+    b = calibrate(life, cfg, progress=False)
+    np.testing.assert_array_equal(a.result.particles["width_um"], b.result.particles["width_um"])
+    np.testing.assert_array_equal(a.result.predicted, b.result.predicted)
+
+
+def test_interrupted_run_resumes(life, tmp_path, monkeypatch):
+    cfg = CalibrationConfig(particles=8, ensemble=1, max_snapshots=14)
+    whole = calibrate(life, cfg, progress=False)
+    original = calibrate_module.SimulatorLikelihood.__call__
+
+    def dies_at_12(self, state, observed, t):
+        if t == 12:
+            raise KeyboardInterrupt
+        return original(self, state, observed, t)
+
+    ckpt = tmp_path / "run.ckpt"
+    monkeypatch.setattr(calibrate_module.SimulatorLikelihood, "__call__", dies_at_12)
+    with pytest.raises(KeyboardInterrupt):
+        calibrate(life, cfg, checkpoint_path=ckpt, progress=False)
+    monkeypatch.setattr(calibrate_module.SimulatorLikelihood, "__call__", original)
+    resumed = calibrate(life, cfg, checkpoint_path=ckpt, progress=False)
+    np.testing.assert_array_equal(resumed.result.particles["depth_um"], whole.result.particles["depth_um"])
+    np.testing.assert_array_equal(resumed.result.ess, whole.result.ess)
+
+
+def test_cadence_selection(life):
+    assert select_snapshots(life, 60.0).tolist() == list(range(31))
+    assert select_snapshots(life, 180.0).tolist() == list(range(0, 31, 3))
+    assert len(select_snapshots(life, 60.0, max_snapshots=5)) == 5
+
+
+def test_collapse_is_reported_with_the_snapshot(life, monkeypatch):
+    sharp = calibrate_module.gaussian_log_likelihood
+    calls = []
+
+    def impossible_at_snapshot_11(sim, observed, noise):
+        calls.append(1)  # one call per snapshot, in order
+        ll = sharp(sim, observed, noise)
+        return ll - np.inf if len(calls) == 12 else ll
+
+    monkeypatch.setattr(calibrate_module, "gaussian_log_likelihood", impossible_at_snapshot_11)
+    with pytest.raises(CalibrationError, match=r"snapshot 11 \(t = 11 min\)"):
+        calibrate(life, CalibrationConfig(particles=4, ensemble=1, max_snapshots=14), progress=False)
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (dict(particles=1), "particles"),
+        (dict(likelihood="mse"), "likelihood"),
+        (dict(location="cage"), "location"),
+        (dict(summary_set="all"), "summary set"),
+        (dict(cadence_s=0), "cadence"),
+    ],
+    ids=["particles", "likelihood", "location", "summaries", "cadence"],
+)
+def test_bad_config(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        CalibrationConfig(**kwargs)
+
+
+def test_too_few_snapshots(life):
+    with pytest.raises(DataError, match="noise baseline"):
+        calibrate(life, CalibrationConfig(cadence_s=600), progress=False)
+
+
+def test_cli_writes_netcdf_that_arviz_reads(tmp_path, life, capsys):
+    from probrul.data.record import write_npz
+
+    data = write_npz(life, tmp_path / "life.npz")
+    out = tmp_path / "cal.nc"
+    argv = ["calibrate", str(data), "--particles", "8", "--ensemble", "1", "--max-snapshots", "12", "--out", str(out), "--json"]
+    assert main(argv) == 0
+    assert '"snapshots": 12' in capsys.readouterr().out
+    idata = az.from_netcdf(out)
+    assert {"posterior", "posterior_predictive", "observed_data", "sample_stats"} <= set(idata.groups())
+    assert idata.posterior["width_um"].dims == ("chain", "draw", "time_min")
+    assert len(az.summary(idata, var_names=["depth_um"])) == 12
+    assert not (tmp_path / "cal.nc.ckpt").exists()
+    assert main([*argv[:-1], "--likelihood", "correlation"]) == 0
+    assert load_bearing(data).n_snapshots == 31
+
+
+def test_cli_missing_data_exits_2(tmp_path, capsys):
+    assert main(["calibrate", str(tmp_path / "nope.npz"), "--out", str(tmp_path / "x.nc")]) == 2
+    assert "nope.npz" in capsys.readouterr().err
+    assert not (tmp_path / "x.nc").exists()
