@@ -9,11 +9,9 @@ Case: PRONOSTIA bearing, 1800 rpm, 4000 N, outer-race spall 1 mm x 20 um, one 0.
 from __future__ import annotations
 
 import argparse
-import math
 import platform
 import sys
 import time
-from pathlib import Path
 
 import numba
 import numpy as np
@@ -126,15 +124,9 @@ def main(argv=None) -> int:
     text = "\n".join(lines + [""] + summary)
     print(text)
     if args.write:
-        path = Path(args.write)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        section = f"## Simulator\n\nCommand: `python benchmarks/bench_simulator.py --write {args.write}`\n\n{text}\n"
-        old = path.read_text() if path.exists() else "# Benchmarks\n\n"
-        start = old.find("## Simulator")
-        if start >= 0:
-            end = old.find("\n## ", start + 1)
-            old = old[:start] + (old[end + 1 :] if end >= 0 else "")
-        path.write_text(old.rstrip() + "\n\n" + section)
+        from benchmarks_common import replace_section
+
+        replace_section(args.write, "Simulator", f"python benchmarks/bench_simulator.py --write {args.write}", text)
     return 0
 
 

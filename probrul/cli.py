@@ -150,6 +150,19 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--max-snapshots", type=int, default=None, help="stop after this many updates")
     cal.add_argument("--out", required=True, help="output netCDF (ArviZ InferenceData)")
     cal.set_defaults(handler=_cmd_calibrate)
+
+    rep = sub.add_parser(
+        "calibration-report",
+        help="measured vs calibrated-simulation RMS of calibration netCDFs (Figs. 8-9)",
+        epilog="example:\n  probrul calibration-report out/calibration/Bearing1_*.nc --out reports/calibration/README.md",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    rep.add_argument("runs", nargs="+", help="netCDF files written by probrul calibrate")
+    rep.add_argument("--data", default=None, help="data root holding the bearings (default as for PATH)")
+    rep.add_argument("--out", required=True, help="markdown report; PNGs go beside it")
+    rep.add_argument("--command", default=None, help="the commands that made the runs, quoted in the report")
+    rep.add_argument("--json", action="store_true", help="print the scores as JSON")
+    rep.set_defaults(handler=_cmd_calibration_report)
     return parser
 
 
@@ -272,6 +285,28 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         "out": str(out),
     }
     _print_rows([row], args.json)
+    return 0
+
+
+def _cmd_calibration_report(args: argparse.Namespace) -> int:
+    from probrul.calibration_report import write_calibration_report
+    from probrul.data.readers import resolve_data_path
+
+    command = args.command or " ".join(["probrul calibration-report", *args.runs, "--out", args.out])
+    fits = write_calibration_report(args.runs, args.out, data_root=resolve_data_path(args.data), command=command)
+    rows = [
+        {
+            "bearing": f.bearing,
+            "likelihood": f.likelihood,
+            "fpt_min": f.fpt_min,
+            "corr_v": f.correlation["v"],
+            "corr_h": f.correlation["h"],
+            "rel_error_v": f.relative_error["v"],
+            "seconds_per_update": f.seconds_per_update,
+        }
+        for f in fits
+    ]
+    _print_rows(rows, args.json)
     return 0
 
 

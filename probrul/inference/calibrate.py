@@ -272,6 +272,7 @@ def calibration_inference_data(cal: Calibration):
         noise_g_h=cal.noise_g[0],
         noise_g_v=cal.noise_g[1],
         seconds_per_update=cal.seconds_per_update,
+        log_evidence=cal.result.log_evidence,
     )
     for group in idata.groups():
         getattr(idata, group).attrs.update(attrs)

@@ -152,7 +152,8 @@ class FittedBDDN:
         f, v = self.net.check_inputs(features, images)
         out = torch.empty(num_samples, f.shape[0])
         self.net.eval()
-        with torch.no_grad(), torch.random.fork_rng(), pyro.get_param_store().scope(self.param_state):
+        scope = pyro.get_param_store().scope(self.param_state)
+        with torch.no_grad(), torch.random.fork_rng(), scope, pyro.validation_enabled(False):
             torch.manual_seed(seed)
             for s in range(num_samples):
                 draw = {name: value.detach() for name, value in self.guide().items()}
@@ -301,7 +302,8 @@ def fit_bddn(
     adversarial = spec.adaptation == "adversarial"
     names = ("loss", "regression", "domain", "noise_scale")
     history: dict[str, list] = {k: [] for k in names} | {"bce": []}
-    with torch.random.fork_rng(), pyro.get_param_store().scope() as state:
+    # inputs are checked above; Pyro's own validation would cost about a third of each step
+    with torch.random.fork_rng(), pyro.get_param_store().scope() as state, pyro.validation_enabled(False):
         torch.manual_seed(seed)
         batches = torch.Generator().manual_seed(seed)
         guide = _make_guide(net, init_scale)

@@ -23,7 +23,10 @@ Choices the paper leaves open (probrul's):
   patches, 80 -> 20), each later one a 3x3 convolution of stride 2, each with ReLU, then a 5x5
   average pool and a Bayesian linear map. This costs a small fraction of a stride-1 + max-pool
   net (``benchmarks/bench_bddn.py``); CWT moduli are smooth at the 4-pixel scale.
-  ``channels_last`` was measured and gave nothing on CPU for these shapes, so it is not used.
+  Convolutions run ``channels_last`` (about 2x faster on CPU, measured): the drawn kernel is
+  restrided with ``.to(memory_format=...)``; ``.contiguous(memory_format=...)`` would leave a
+  one-input-channel kernel's strides as they are (both layouts fit it) and oneDNN would fall
+  back to the slow NCHW path.
 - Priors: ``prior="iid"`` (default) is Normal(0, prior_scale) for every weight and bias;
   ``"fan_in"`` is Normal(0, prior_scale / sqrt(fan_in)) for weights (a prior draw of the network
   is then a sensible function), or pass ``prior(kind, shape) -> distribution`` with batch shape
@@ -185,7 +188,8 @@ class BayesConv2d(PyroModule):
         self.bias = PyroSample(prior("bias", torch.Size([out_channels])).to_event(1))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return F.conv2d(x, self.weight, self.bias, stride=self.stride, padding=self.padding)
+        weight = self.weight.to(memory_format=torch.channels_last)  # see the module docstring
+        return F.conv2d(x, weight, self.bias, stride=self.stride, padding=self.padding)
 
 
 class BayesGRU(PyroModule):
@@ -239,7 +243,7 @@ class BayesCNN(PyroModule):
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         x = images
         for block in self.blocks:
-            x = F.relu(block(x))
+            x = F.relu(block(x))  # channels_last from the first block on
         return F.relu(self.linear(self.pool(x).flatten(1)))
 
 

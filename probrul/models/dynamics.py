@@ -38,8 +38,8 @@ Defect profiles (angle ``psi`` of a ball past the defect's leading edge, span ``
   with ``dphi_r`` the arc over which a ball of diameter d descends by the depth:
   ``sqrt(depth (d - depth)) / R_race``. A spall narrower than ``2 dphi_r`` never reaches bottom.
 Both are ``max(0, min(peak, A sin(psi), A sin(dphi - psi)))``, which also vanishes outside the
-defect, so the kernel needs no branch. Spans are arc lengths over the raceway radius (outer
-``D_o/2``, inner ``D_i/2``). An outer-race defect is fixed (centred in the load zone by
+defect, so the kernel needs no branch. Spans are arc lengths over the contact raceway radius
+``(D_m +- d)/2`` (see ``race_radius``). An outer-race defect is fixed (centred in the load zone by
 default); an inner-race defect turns with the shaft and passes the load zone once a revolution.
 
 Numerics: classic RK4 with ``substeps`` internal steps per output sample (step ``1/(fs substeps)``),
@@ -115,8 +115,13 @@ def mech_matrix(geometry: BearingGeometry, n: int, overrides: dict[str, np.ndarr
 
 
 def race_radius(geometry: BearingGeometry, location: str) -> float:
-    """Radius (m) of the raceway that carries the defect."""
-    return 0.5 * (geometry.inner_race_diameter if location == "inner" else geometry.outer_race_diameter)
+    """Radius (m) of the raceway where the balls touch it: (D_m +- d) / 2.
+
+    Derived rather than read from Table III's race diameters, which for XJTU-SY (39.80/29.30 mm)
+    are not the contact diameters (D_m +- d = 42.47/26.63 mm); for PRONOSTIA both agree.
+    """
+    sign = -1.0 if location == "inner" else 1.0
+    return 0.5 * (geometry.pitch_diameter + sign * geometry.ball_diameter)
 
 
 def defect_profile(

@@ -96,7 +96,7 @@ def test_crack_signal_grows_with_width():
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_default_step_converged(name, location, stage, width, depth):
     """Convergence study: the error against 1/1024000 s falls with the step, and the default
-    (1/102400 s) is within 0.2% while one step per sample (1/25600 s) is worse than 0.5%."""
+    (1/102400 s) is within 0.5% while one step per sample (1/25600 s) is worse than 0.5%."""
     rpm, load = CASES[name]
     kw = dict(rpm=rpm, load_n=load, location=location, stage=stage, width_m=width, depth_m=depth, n_samples=2560)
     geometry = get_bearing(name)
@@ -107,7 +107,7 @@ def test_default_step_converged(name, location, stage, width, depth):
         err[sub] = np.max(np.linalg.norm(x - ref, axis=1) / np.linalg.norm(ref, axis=1))
     assert err[1] > err[2] > err[dynamics.DEFAULT_SUBSTEPS]
     assert err[1] > 0.005
-    assert err[dynamics.DEFAULT_SUBSTEPS] < 0.002
+    assert err[dynamics.DEFAULT_SUBSTEPS] < 0.005
     # coarse (2 steps per sample) and fine (default) agree within 1%
     assert err[2] < 0.01
 

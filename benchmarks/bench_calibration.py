@@ -1,0 +1,86 @@
+"""Wall time of one calibration update (N particles x T ensemble members) on real data.
+
+    python benchmarks/bench_calibration.py [--particles 100] [--ensemble 5] [--write reports/benchmarks.md]
+
+One update = simulate N x T snapshots of 0.1 s, add measurement noise, summarise, weigh: the
+work between two PRONOSTIA snapshots (10 s apart). The baseline, in the same process, runs the
+same N x T simulations one call each on one thread, as a straightforward loop would.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numba
+import numpy as np
+import torch
+
+from probrul.data.readers import find_bearing, load_bearing, resolve_data_path
+from probrul.inference.calibrate import CalibrationConfig, SimulatorLikelihood, select_snapshots
+from probrul.models.dynamics import simulate_batch
+from probrul.models.likelihood import snapshot_summaries
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--particles", type=int, default=100)
+    parser.add_argument("--ensemble", type=int, default=5)
+    parser.add_argument("--bearing", default="Bearing1_1")
+    parser.add_argument("--write", default=None)
+    args = parser.parse_args(argv)
+
+    record = load_bearing(find_bearing(resolve_data_path(None), args.bearing))
+    cfg = CalibrationConfig(particles=args.particles, ensemble=args.ensemble)
+    idx = select_snapshots(record, cfg.cadence_s)
+    k = idx[len(idx) // 2]
+    obs = snapshot_summaries(record.h[k], record.v[k], fs_hz=record.fs_hz, rpm=record.rpm, geometry=record.geometry)
+    like = SimulatorLikelihood(record, cfg, noise_g=(0.4, 0.4), summary_sd=np.full(obs.shape, 0.1))
+    rng = np.random.default_rng(0)
+    n = args.particles
+    state = {
+        "width_um": torch.as_tensor(rng.uniform(100, 1500, n)),
+        "depth_um": torch.as_tensor(rng.uniform(5, 40, n)),
+        "stage": torch.as_tensor(rng.integers(0, 2, n)),
+    }
+    like(state, obs, 0)  # compile or load the numba cache
+    times = []
+    for t in range(3):
+        t0 = time.perf_counter()
+        like(state, obs, t)
+        times.append(time.perf_counter() - t0)
+    update = min(times)
+
+    # Baseline: the same simulations, one call per particle and member, one thread.
+    members = like.members
+    t0 = time.perf_counter()
+    for i in range(n):
+        for j in range(args.ensemble):
+            simulate_batch(
+                record.geometry, rpm=record.rpm, load_n=record.load_n, location=cfg.location,
+                stage=bool(state["stage"][i] == 1), width_m=float(state["width_um"][i]) * 1e-6,
+                depth_m=float(state["depth_um"][i]) * 1e-6, n_samples=record.h.shape[1],
+                mech_overrides={key: v[j] for key, v in members.items()}, n_threads=1,
+            )
+    serial = time.perf_counter() - t0
+
+    lines = [
+        f"| path | one update ({n} particles x {args.ensemble} members) | ratio |",
+        "|---|---|---|",
+        f"| one simulate call per particle and member, 1 thread | {serial:.2f} s | 1x |",
+        f"| batched update, {numba.get_num_threads()} threads (SimulatorLikelihood) | {update:.2f} s | {serial / update:.1f}x |",
+        "",
+        f"Goal: one update <= 2 s on 2 cores (PRONOSTIA snapshots are 10 s apart): {'met' if update <= 2 else 'missed'}.",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if args.write:
+        from benchmarks_common import replace_section
+
+        replace_section(args.write, "Calibration update", f"python benchmarks/bench_calibration.py --write {args.write}", text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
