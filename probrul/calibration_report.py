@@ -83,7 +83,7 @@ def calibration_fit(nc_path: str | os.PathLike, *, data_path: str | os.PathLike,
         n_after_fpt=int(after.sum()),
         seconds_per_update=float(attrs["seconds_per_update"]),
         min_ess=float(idata.sample_stats["ess"].values[0, 0].min()),
-        log_evidence=float(attrs["log_evidence"]),
+        log_evidence=float(idata.sample_stats["log_marginal_likelihood"].values[0, 0].sum()),
         width_um=quant("width_um"),
         depth_um=quant("depth_um"),
     )

@@ -82,6 +82,7 @@ def simulate_life(
     seed: int = 0,
     fs_hz: float = 25600.0,
     n_samples: int = 2560,
+    effects=None,
 ) -> BearingRecord:
     """A run-to-failure record: one damage trajectory of eq. 14, simulated snapshot by snapshot.
 
@@ -89,11 +90,17 @@ def simulate_life(
     ``width_rate``/``depth_rate`` as [crack, spall] um/min); the rest are drawn from ``priors``
     with ``seed``. Each snapshot is ``n_samples`` long, with white noise of std ``noise_g``
     (g). The true trajectory is kept in ``meta["truth"]``.
+
+    ``effects`` hides effects the base model lacks: ``["slip=0.03", "extra_resonance=4500,0.02"]``
+    (syntax: ``probrul.models.extensions.EFFECT_SYNTAX``) or a parsed ``EffectSpec``. They run
+    through the model variants of ``probrul.models.extensions`` with their sites fixed, the same
+    code the calibration runs; the fixed values are kept in ``meta["truth"]["effects"]``.
     """
     import pyro
     import torch
 
     from probrul.models.damage import SPALL, DamageStateModel
+    from probrul.models.extensions import EffectSpec, ExtendedDamageModel, parse_effects
 
     if not (minutes > 0 and cadence_s > 0):
         raise SimulationError(f"--minutes and --cadence-s must be > 0, were {minutes!r}, {cadence_s!r}")
@@ -103,9 +110,16 @@ def simulate_life(
     rpm0, load0 = DEFAULT_CONDITION[bearing]
     rpm = rpm0 if rpm is None else rpm
     load_n = load0 if load_n is None else load_n
-    model = DamageStateModel(priors, ball_diameter_um=geometry.ball_diameter * 1e6)
+    spec = effects if isinstance(effects, EffectSpec) else parse_effects(effects or [])
+    variant = spec.variant
     times_min = np.arange(0.0, minutes + 1e-9, cadence_s / 60.0)
+    if variant.effects:
+        defect = variant.location if any(e.location() for e in variant.effects) else defect
+        model = ExtendedDamageModel(variant, times_min, priors, ball_diameter_um=geometry.ball_diameter * 1e6)
+    else:
+        model = DamageStateModel(priors, ball_diameter_um=geometry.ball_diameter * 1e6)
     data = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in (fixed or {}).items()}
+    data.update({k: torch.tensor(v, dtype=torch.float64) for k, v in spec.fixed.items()})
     unknown = set(data) - set(model.priors)
     if unknown:
         raise SimulationError(f"cannot fix {sorted(unknown)}; sites are {sorted(model.priors)}")
@@ -114,6 +128,8 @@ def simulate_life(
         traj = pyro.poutine.condition(model.model, data=data)(times_min)
     truth = {k: v.detach().numpy() for k, v in traj.items()}
     # Every snapshot of the trajectory is one particle of a single batch.
+    rows = {site: np.full(len(times_min), float(value)) for site, value in spec.fixed.items()}
+    factor = variant.cage_speed_factor(rows, np.random.default_rng([seed, 1])) if variant.effects else None
     x = simulate_batch(
         geometry,
         rpm=rpm,
@@ -124,7 +140,10 @@ def simulate_life(
         depth_m=truth["depth_um"] * 1e-6,
         n_samples=n_samples,
         fs_hz=fs_hz,
+        cage_speed_factor=factor,
     )
+    if variant.effects:
+        x = variant.postprocess(x, rows, fs_hz)
     x = x + noise_g * np.random.default_rng(seed).standard_normal(x.shape)
     return BearingRecord(
         dataset="simulated",
@@ -149,6 +168,7 @@ def simulate_life(
                 "spall": (truth["stage"] == SPALL).tolist(),
                 "width_rate": truth["width_rate"].tolist(),
                 "depth_rate": truth["depth_rate"].tolist(),
+                "effects": {"names": [e.name for e in variant.effects], **spec.fixed},
             },
         },
     )

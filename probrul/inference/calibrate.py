@@ -13,6 +13,14 @@ snapshots, floored at ``summary_sd_floor``. Both are read from the data, never t
 ``likelihood="correlation"`` swaps in Algorithm 1's weight (correlation of raw signals) for
 comparison; it needs no noise model but barely tells damage states apart (see
 ``probrul.models.likelihood``).
+
+``model`` picks a model variant of ``probrul.models.extensions`` ("base" is the paper's); an
+extension's static sites (slip ratio, resonance, change point) become particle states,
+regularized like the rates. ``model_variance="pooled"`` and ``summary_sd_method="robust"`` are
+the noise model that model criticism uses with many summaries (``probrul.models.likelihood``);
+``record_set`` keeps every particle's and member's summaries of that set at every snapshot, as
+the filter saw them before weighting (the one-step-ahead predictive that
+``probrul.inference.criticism`` checks), in ``Calibration.extra["recorded"]``.
 """
 
 from __future__ import annotations
@@ -29,16 +37,20 @@ from probrul.errors import ConfigError, DataError
 from probrul.inference.smc import FilterResult, StepSummary, run_filter
 from probrul.models.damage import SPALL, DamageStateModel
 from probrul.models.dynamics import simulate_batch
+from probrul.models.extensions import ExtendedDamageModel, get_variant
 from probrul.models.likelihood import (
     SummaryNoise,
     correlation_log_weight,
     ensemble_overrides,
     gaussian_log_likelihood,
+    robust_summary_sd,
     snapshot_summaries,
     summary_names,
 )
 
 LIKELIHOODS = ("summaries", "correlation")
+MODEL_VARIANCES = ("particle", "pooled")
+SUMMARY_SD_METHODS = ("std", "robust")
 REGULARIZED_SITES = ("width_um", "depth_um", "width_rate", "depth_rate")
 
 
@@ -47,8 +59,10 @@ class CalibrationConfig:
     """Settings of one calibration run (defaults: the paper's 100 particles, 60 s cadence).
 
     ``rate_walk`` and ``noise_scale`` go to :class:`DamageStateModel`; ``ensemble_spread`` is
-    the relative spread of the T reference models of eq. 16; ``shrinkage`` is the Liu-West
+    the relative spread of the T reference models of eq. 16; ``jump_rate`` allows sudden
+    damage events (see :class:`DamageStateModel`); ``shrinkage`` is the Liu-West
     kernel applied to width, depth and rates after each resampling (1 switches it off).
+    ``model``, ``model_variance``, ``summary_sd_method`` and ``record_set``: module docstring.
     """
 
     cadence_s: float = 60.0
@@ -61,11 +75,17 @@ class CalibrationConfig:
     location: str = "outer"
     ess_threshold: float = 0.5
     baseline_snapshots: int = 10
-    summary_sd_floor: float = 0.05
+    summary_sd_floor: float = 0.1
     rate_walk: float = 0.02
     noise_scale: float = 0.1
     shrinkage: float = 0.9
+    min_log_sd: float = 0.05
+    jump_rate: float = 0.01
     max_snapshots: int | None = None
+    model: str = "base"
+    model_variance: str = "particle"
+    summary_sd_method: str = "std"
+    record_set: str | None = None
 
     def __post_init__(self):
         if self.cadence_s <= 0:
@@ -79,6 +99,13 @@ class CalibrationConfig:
         if self.baseline_snapshots < 2:
             raise ConfigError(f"baseline_snapshots must be >= 2, was {self.baseline_snapshots}")
         summary_names(self.summary_set)
+        get_variant(self.model)
+        if self.model_variance not in MODEL_VARIANCES:
+            raise ConfigError(f"model_variance must be one of {MODEL_VARIANCES}, was {self.model_variance!r}")
+        if self.summary_sd_method not in SUMMARY_SD_METHODS:
+            raise ConfigError(f"summary_sd_method must be one of {SUMMARY_SD_METHODS}, was {self.summary_sd_method!r}")
+        if self.record_set is not None:
+            summary_names(self.record_set)
 
 
 @dataclass(frozen=True)
@@ -117,11 +144,15 @@ class SimulatorLikelihood:
     """``log_likelihood(state, y_t, t)`` for ``run_filter``: eqs. 15-16 through the simulator.
 
     Returns the (N,) log-likelihood and the (N, S) ensemble-mean summaries it predicted.
+    ``recorded`` collects, per call, the (N, T, C) summaries of ``config.record_set``.
     """
 
     def __init__(self, record: BearingRecord, config: CalibrationConfig, noise_g, summary_sd, raw_v=None):
         self.record = record
         self.config = config
+        self.variant = get_variant(config.model)
+        self.location = config.location if not self.variant.effects else self.variant.location
+        self.recorded: list[np.ndarray] = []
         self.noise_g = noise_g
         self.noise = SummaryNoise(sd=np.asarray(summary_sd))
         self.members = ensemble_overrides(
@@ -138,18 +169,25 @@ class SimulatorLikelihood:
         depth = state["depth_um"].detach().numpy().astype(float) * 1e-6
         spall = state["stage"].detach().numpy() == SPALL
         n, T = width.shape[0], cfg.ensemble
+        # Extension sites, one row per simulated (particle, member).
+        rows = {site: np.repeat(state[site].detach().numpy().astype(float), T) for site in self.variant.sites}
+        factor = self.variant.cage_speed_factor(rows, np.random.default_rng([cfg.seed, t, 1])) if rows else None
         x = simulate_batch(
             self.record.geometry,
             rpm=self.record.rpm,
             load_n=self.record.load_n,
-            location=cfg.location,
+            location=self.location,
             stage=np.repeat(spall, T),
             width_m=np.repeat(width, T),
             depth_m=np.repeat(depth, T),
             n_samples=self.n_samples,
             fs_hz=self.record.fs_hz,
             mech_overrides={k: np.tile(v, n) for k, v in self.members.items()},
-        ).reshape(n, T, 2, self.n_samples)
+            cage_speed_factor=factor,
+        )
+        if self.variant.effects:
+            x = self.variant.postprocess(x, rows, self.record.fs_hz)
+        x = x.reshape(n, T, 2, self.n_samples)
         # Measurement noise of eq. 15, from a stream fixed by (seed, snapshot) so a resumed run
         # draws the same numbers.
         rng = np.random.default_rng([cfg.seed, t])
@@ -160,14 +198,21 @@ class SimulatorLikelihood:
         start = time.perf_counter()
         x = self.simulate(state, t)
         rec = self.record
-        sims = snapshot_summaries(
-            x[:, :, 0], x[:, :, 1], fs_hz=rec.fs_hz, rpm=rec.rpm, geometry=rec.geometry,
-            summary_set=self.config.summary_set,
-        )
+        kw = dict(fs_hz=rec.fs_hz, rpm=rec.rpm, geometry=rec.geometry)
+        names = summary_names(self.config.summary_set)
+        record_set = self.config.record_set
+        if record_set is not None:
+            recorded = snapshot_summaries(x[:, :, 0], x[:, :, 1], summary_set=record_set, **kw)
+            self.recorded.append(recorded)
+            have = summary_names(record_set)
+        if record_set is not None and set(names) <= set(have):
+            sims = recorded[..., [have.index(n) for n in names]]
+        else:
+            sims = snapshot_summaries(x[:, :, 0], x[:, :, 1], summary_set=self.config.summary_set, **kw)
         if self.config.likelihood == "correlation":
             ll = correlation_log_weight(x[:, :, 1], self.raw_v[t])
         else:
-            ll = gaussian_log_likelihood(sims, observed, self.noise)
+            ll = gaussian_log_likelihood(sims, observed, self.noise, pooled=self.config.model_variance == "pooled")
         self.seconds.append(time.perf_counter() - start)
         return torch.as_tensor(ll, dtype=torch.float64), torch.as_tensor(sims.mean(axis=1))
 
@@ -190,9 +235,12 @@ def calibrate(
         progress: show a progress bar.
 
     Raises:
+        ConfigError: ``record_set`` with a checkpoint (a resumed run would miss snapshots).
         DataError: too few snapshots for the noise baseline.
         CalibrationError: every weight collapsed (the message names the snapshot).
     """
+    if config.record_set is not None and checkpoint_path is not None:
+        raise ConfigError("record_set keeps every snapshot in memory; run it without a checkpoint_path")
     idx = select_snapshots(record, config.cadence_s, config.max_snapshots)
     if len(idx) < config.baseline_snapshots + 1:
         raise DataError(
@@ -205,16 +253,27 @@ def calibrate(
     observed = snapshot_summaries(h, v, fs_hz=record.fs_hz, rpm=record.rpm, geometry=record.geometry, summary_set=config.summary_set)
     base = slice(0, config.baseline_snapshots)
     noise_g = (float(np.sqrt(np.mean(h[base] ** 2))), float(np.sqrt(np.mean(v[base] ** 2))))
-    summary_sd = np.maximum(observed[base].std(axis=0, ddof=1), config.summary_sd_floor)
+    if config.summary_sd_method == "robust":
+        summary_sd = robust_summary_sd(observed[base], config.summary_sd_floor)
+    else:
+        summary_sd = np.maximum(observed[base].std(axis=0, ddof=1), config.summary_sd_floor)
 
-    model = DamageStateModel(
-        priors,
+    times_min = record.t_s[idx] / 60.0
+    damage_kwargs = dict(
         noise_scale=config.noise_scale,
         rate_walk=config.rate_walk,
+        jump_rate=config.jump_rate,
+        # Growth stops at one ball spacing (a longer defect always holds a ball) and at the
+        # ball radius in depth: beyond these the race has failed and the model has no more to say.
+        max_width_um=np.pi * record.geometry.pitch_diameter / record.geometry.n_balls * 1e6,
+        max_depth_um=0.5 * record.geometry.ball_diameter * 1e6,
         ball_diameter_um=record.geometry.ball_diameter * 1e6,
     )
+    if config.model == "base":
+        model = DamageStateModel(priors, **damage_kwargs)
+    else:
+        model = ExtendedDamageModel(config.model, times_min, priors, **damage_kwargs)
     likelihood = SimulatorLikelihood(record, config, noise_g, summary_sd, raw_v=v)
-    times_min = record.t_s[idx] / 60.0
     bar = _progress_bar(len(idx), record.bearing) if progress else None
 
     def on_step(step: StepSummary) -> None:
@@ -233,8 +292,9 @@ def calibrate(
             ess_threshold=config.ess_threshold,
             checkpoint_path=checkpoint_path,
             callback=on_step,
-            regularize=REGULARIZED_SITES,
+            regularize=REGULARIZED_SITES + get_variant(config.model).sites,
             shrinkage=config.shrinkage,
+            min_log_sd=config.min_log_sd,
         )
     finally:
         if bar is not None:
@@ -250,7 +310,16 @@ def calibrate(
         config=config,
         bearing=record.bearing,
         seconds_per_update=per_update,
-        extra={"model_dims": model.dims, "model_coords": model.coords},
+        extra={
+            "model_dims": model.dims,
+            "model_coords": model.coords,
+            "model": config.model,
+            **(
+                {"recorded": np.stack(likelihood.recorded), "record_names": summary_names(config.record_set)}
+                if config.record_set is not None
+                else {}
+            ),
+        },
     )
 
 

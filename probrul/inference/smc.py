@@ -149,6 +149,7 @@ def run_filter(
     callback: Callable[[StepSummary], None] | None = None,
     regularize: Sequence[str] = (),
     shrinkage: float = 0.98,
+    min_log_sd: float = 0.0,
 ) -> FilterResult:
     """Filter ``observations`` (one per snapshot) through ``model``; see the module docstring.
 
@@ -169,6 +170,8 @@ def run_filter(
             copies of one ancestor distinct values. Without it a sharp likelihood leaves static
             parameters (growth rates) on a handful of values that nothing moves again.
         shrinkage: a of that kernel, in (0, 1]; 1 switches the jitter off.
+        min_log_sd: floor on sd(z) in that kernel, so a cloud that collapsed onto one ancestor
+            (ESS near 1) spreads again instead of staying a single point.
 
     Raises:
         ConfigError: bad arguments, or a checkpoint written by a different run.
@@ -182,6 +185,7 @@ def run_filter(
     fingerprint = {
         "regularize": sorted(regularize),
         "shrinkage": float(shrinkage),
+        "min_log_sd": float(min_log_sd),
         "num_particles": int(num_particles),
         "seed": int(seed),
         "ess_threshold": float(ess_threshold),
@@ -222,7 +226,7 @@ def run_filter(
             if resampled:
                 idx = systematic_resample(torch.exp(log_w), float(torch.rand((), dtype=torch.float64)))
                 state = {name: value[idx] for name, value in state.items()}
-                state = _liu_west(state, regularize, shrinkage)
+                state = _liu_west(state, regularize, shrinkage, min_log_sd)
                 ll = ll[idx]
                 predicted = None if predicted is None else predicted[idx]
                 log_w = torch.full((n,), -math.log(n), dtype=torch.float64)
@@ -256,14 +260,14 @@ def run_filter(
     )
 
 
-def _liu_west(state: dict, sites: Sequence[str], a: float) -> dict:
+def _liu_west(state: dict, sites: Sequence[str], a: float, min_sd: float = 0.0) -> dict:
     """Kernel-shrinkage jitter of the positive ``sites`` in log space (see ``run_filter``)."""
     out = dict(state)
     for site in sites:
         if site not in state:
             raise ConfigError(f"cannot regularize {site!r}: the state has {sorted(state)}")
         z = torch.log(state[site].to(torch.float64))
-        mean, sd = z.mean(0, keepdim=True), z.std(0, keepdim=True)
+        mean, sd = z.mean(0, keepdim=True), z.std(0, keepdim=True).clamp(min=min_sd)
         z = a * z + (1.0 - a) * mean + math.sqrt(1.0 - a * a) * sd * torch.randn_like(z)
         out[site] = torch.exp(z).to(state[site].dtype)
     return out

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import pickle
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,7 +65,7 @@ from tqdm.auto import tqdm
 from probrul.atomic import atomic_path
 from probrul.errors import ConfigError, DataError, ProbrulError
 from probrul.inference.mmd import mmd2
-from probrul.models.bddn import BDDN, BDDNConfig, BDDNOutput, Discriminator, grad_reverse, init_loc
+from probrul.models.bddn import BDDN, BDDNConfig, BDDNOutput, Discriminator, _as_float32, grad_reverse, init_loc
 
 _FORMAT = "probrul-bddn-1"
 
@@ -116,7 +117,7 @@ VARIANTS: dict[str, Variant] = {
 Callback = Callable[[int, Mapping[str, float]], bool | None]
 
 
-@dataclass
+@dataclass(eq=False)
 class FittedBDDN:
     """A trained BDDN: network sizes, the guide's parameters, discriminators and history.
 
@@ -126,7 +127,8 @@ class FittedBDDN:
         region_weights: (K,) discriminator weights used (uniform unless physics-weighted).
         history: per-iteration arrays "loss", "regression", "domain", "noise_scale" and
             "bce" (iterations, K) (empty for "mmd").
-        settings: alpha, iterations, batch_size, lr, seed, kl_weight, init_scale.
+        settings: alpha, iterations (asked), iterations_run (fewer if the callback stopped it),
+            batch_size, lr, seed, kl_weight, init_scale.
     """
 
     config: BDDNConfig
@@ -139,7 +141,9 @@ class FittedBDDN:
     discriminators: nn.ModuleList = field(repr=False)
     param_state: dict = field(repr=False)
 
-    def predict(self, features, images, num_samples: int = 200, *, seed: int = 0, chunk_size: int = 1024, clip: bool = True) -> np.ndarray:
+    def predict(
+        self, features, images, num_samples: int = 200, *, seed: int = 0, chunk_size: int = 1024, clip: bool = True
+    ) -> np.ndarray:
         """Posterior predictive draws of normalised RUL, shape (num_samples, n).
 
         Each draw takes one network from the guide and adds Gaussian observation noise of that
@@ -195,7 +199,7 @@ class FittedBDDN:
         path = Path(path)
         try:
             blob = torch.load(path, weights_only=True)
-        except (OSError, RuntimeError, EOFError) as err:
+        except (OSError, RuntimeError, EOFError, pickle.UnpicklingError) as err:
             raise DataError(f"cannot read fitted BDDN {path}: {err}") from None
         if not isinstance(blob, dict) or blob.get("format") != _FORMAT:
             raise DataError(f"{path} is not a fitted BDDN (format {_FORMAT!r}); write it with FittedBDDN.save")
@@ -272,23 +276,31 @@ def fit_bddn(
     if variant not in VARIANTS:
         raise ConfigError(f"variant must be one of {', '.join(VARIANTS)}, was {variant!r}")
     spec = VARIANTS[variant]
-    _check_hyper(alpha=alpha, iterations=iterations, batch_size=batch_size, lr=lr, kl_weight=kl_weight, init_scale=init_scale)
+    _check_hyper(
+        alpha=alpha, iterations=iterations, batch_size=batch_size, lr=lr, kl_weight=kl_weight, init_scale=init_scale
+    )
     regions, target_f, target_v = _check_data(source, target)
     weights = _check_weights(region_weights, spec, variant, len(regions))
-    if spec.pooled:
-        regions = [tuple(torch.cat(parts) for parts in zip(*regions))]
-    n_regions = len(regions)
-    n_target_batch = batch_size // 2
-    if batch_size - n_target_batch < n_regions:
-        raise ConfigError(f"batch_size must be at least {2 * n_regions} for {n_regions} source regions, was {batch_size}")
-
     f0, v0 = regions[0][0], regions[0][1]
     if config is None:
+        if f0.ndim != 3 or v0.ndim != 4:
+            raise DataError(
+                f"source[0]: features must be (n, L, F) and images (n, C, S, S), got {tuple(f0.shape)} and {tuple(v0.shape)}"
+            )
         config = BDDNConfig(n_features=f0.shape[2], in_channels=v0.shape[1], seq_len=f0.shape[1], image_size=v0.shape[2])
     net = BDDN(config)
     for k, (f, v, _) in enumerate(regions):
         _named(lambda: net.check_inputs(f, v), f"source[{k}]")
     _named(lambda: net.check_inputs(target_f, target_v), "target")
+    if spec.pooled:
+        regions = [tuple(torch.cat(parts) for parts in zip(*regions))]
+    n_regions = len(regions)
+    n_target_batch = batch_size // 2
+    if batch_size - n_target_batch < n_regions:
+        raise ConfigError(
+            f"batch_size must be at least {2 * n_regions - 1} for {n_regions} source regions (one source row each, "
+            f"half the batch target), was {batch_size}"
+        )
 
     # stratified source batch: b_k rows of region k, each standing for N_k / b_k samples
     n_source_batch = batch_size - n_target_batch
@@ -343,8 +355,8 @@ def fit_bddn(
                 break
         bar.close()
     settings = dict(
-        alpha=float(alpha), iterations=int(iterations), batch_size=int(batch_size), lr=float(lr), seed=int(seed),
-        kl_weight=float(kl_weight), init_scale=float(init_scale),
+        alpha=float(alpha), iterations=int(iterations), iterations_run=len(history["loss"]), batch_size=int(batch_size),
+        lr=float(lr), seed=int(seed), kl_weight=float(kl_weight), init_scale=float(init_scale),
     )
     return FittedBDDN(
         config=config,
@@ -459,17 +471,19 @@ def _check_data(source, target) -> tuple[list[tuple[torch.Tensor, ...]], torch.T
         raise DataError("source must be a non-empty list of (features, images, rul) regions")
     regions = []
     for k, region in enumerate(source):
-        if not (isinstance(region, tuple) and len(region) == 3):
+        if not (isinstance(region, (tuple, list)) and len(region) == 3):
             raise DataError(f"source[{k}] must be a (features, images, rul) tuple or SourceRegion")
-        f, v, y = (_tensor(x, f"source[{k}].{n}") for x, n in zip(region, ("features", "images", "rul")))
+        f, v, y = (_as_float32(x, f"source[{k}].{n}") for x, n in zip(region, ("features", "images", "rul")))
         if y.ndim != 1 or len(y) != len(f) or len(y) == 0:
             raise DataError(f"source[{k}].rul must have shape ({len(f)},), one label per row, got {tuple(y.shape)}")
         if not bool(((y >= 0) & (y <= 1)).all()):
-            raise DataError(f"source[{k}].rul must be the normalised RUL in [0, 1], got range [{float(y.min())}, {float(y.max())}]")
+            raise DataError(
+                f"source[{k}].rul must be the normalised RUL in [0, 1], got range [{float(y.min())}, {float(y.max())}]"
+            )
         regions.append((f, v, y))
-    if not (isinstance(target, tuple) and len(target) == 2):
+    if not (isinstance(target, (tuple, list)) and len(target) == 2):
         raise DataError("target must be a (features, images) tuple")
-    target_f, target_v = _tensor(target[0], "target.features"), _tensor(target[1], "target.images")
+    target_f, target_v = _as_float32(target[0], "target.features"), _as_float32(target[1], "target.images")
     if len(target_f) == 0:
         raise DataError("target holds no rows")
     return regions, target_f, target_v
@@ -492,16 +506,6 @@ def _check_weights(region_weights, spec: Variant, variant: str, n_regions: int) 
     if not bool(torch.isfinite(w).all() & (w >= 0).all()) or abs(float(w.sum()) - 1.0) > 1e-4:
         raise ConfigError(f"region_weights must be finite, >= 0 and sum to 1 (pass w / w.sum()), was {w.tolist()}")
     return w
-
-
-def _tensor(x, name: str) -> torch.Tensor:
-    try:
-        t = torch.as_tensor(x, dtype=torch.float32)
-    except (TypeError, ValueError, RuntimeError):
-        raise DataError(f"{name} must be a numeric array, was {type(x).__name__}") from None
-    if not bool(torch.isfinite(t).all()):
-        raise DataError(f"{name} holds NaN or inf")
-    return t
 
 
 def _named(check: Callable[[], Any], name: str) -> None:

@@ -72,7 +72,7 @@ import torch
 
 from probrul.bearings import get_bearing
 from probrul.errors import ConfigError
-from probrul.models.priors import Prior, log_uniform, resolve_priors
+from probrul.models.priors import Prior, log_uniform, prior_from_spec, resolve_priors
 
 CRACK, SPALL = 0, 1
 STAGES = ("crack", "spall")
@@ -117,6 +117,14 @@ class DamageStateModel:
         rate_walk: log-sd per sqrt(minute) of a random walk on the rates (eq. 14 indexes C by
             time). 0 keeps the rates fixed; a filter needs a little (e.g. 0.02) or its particles
             collapse onto a few rate values, since nothing else moves the rates.
+        jump_rate: rate (1/min) of sudden damage events, e.g. a piece of the race breaking out:
+            at each step, with probability 1 - exp(-jump_rate dt), the width grows by a
+            LogUniform(``jump_width_um``) increment and the depth by a LogUniform(``jump_depth_um``)
+            one. 0 (default) is eq. 14 alone. Real PRONOSTIA lives end with RMS jumps of 4x
+            within a minute, faster than the Section IV-B rates let a crack of a few hundred um
+            grow, and a healthy stretch leaves the particles no way to know the defect's size.
+        jump_width_um, jump_depth_um: (low, high) bounds of the jump increments (um).
+        max_width_um, max_depth_um: sizes at which growth stops (a failed race); default none.
 
     Raises:
         ConfigError: unknown site, bad prior, prior with negative support or wrong shape,
@@ -131,6 +139,11 @@ class DamageStateModel:
         reference_um: float = 1000.0,
         ball_diameter_um: float | None = None,
         rate_walk: float = 0.0,
+        jump_rate: float = 0.0,
+        jump_width_um: tuple[float, float] = (50.0, 2000.0),
+        jump_depth_um: tuple[float, float] = (1.0, 50.0),
+        max_width_um: float = float("inf"),
+        max_depth_um: float = float("inf"),
     ) -> None:
         if ball_diameter_um is None:
             ball_diameter_um = round(get_bearing("femto").ball_diameter * 1e6, 6)
@@ -144,6 +157,15 @@ class DamageStateModel:
         if not (isinstance(rate_walk, (int, float)) and np.isfinite(rate_walk) and rate_walk >= 0):
             raise ConfigError(f"'rate_walk' must be a number >= 0, was {rate_walk!r}")
         self.rate_walk = float(rate_walk)
+        if not (isinstance(jump_rate, (int, float)) and np.isfinite(jump_rate) and jump_rate >= 0):
+            raise ConfigError(f"'jump_rate' must be a number >= 0, was {jump_rate!r}")
+        self.jump_rate = float(jump_rate)
+        if not (max_width_um > 0 and max_depth_um > 0):
+            raise ConfigError(f"max_width_um and max_depth_um must be > 0, were {max_width_um!r}, {max_depth_um!r}")
+        self.max_um = {"width": float(max_width_um), "depth": float(max_depth_um)}
+        self._jumps = {}
+        for name, bounds in (("width_um", jump_width_um), ("depth_um", jump_depth_um)):
+            self._jumps[name] = prior_from_spec(f"jump_{name}", {"dist": "LogUniform", "low": bounds[0], "high": bounds[1]})
         self.noise_scale = float(noise_scale)
         self.reference_um = float(reference_um)
         self.ball_diameter_um = float(ball_diameter_um)
@@ -205,6 +227,11 @@ class DamageStateModel:
             raise ConfigError(f"'dt_min' must be a positive number of minutes, was {dt_min!r}")
         spall = state["stage"] == SPALL
         width, depth = state["width_um"], state["depth_um"]
+        if self.jump_rate > 0:
+            p_jump = torch.full(width.shape, 1.0 - float(np.exp(-self.jump_rate * dt_min)), dtype=width.dtype)
+            jumped = pyro.sample(f"jump_{t}", dist.Bernoulli(p_jump))
+            width = width + jumped * pyro.sample(f"jump_width_um_{t}", self._jumps["width_um"].expand(width.shape))
+            depth = depth + jumped * pyro.sample(f"jump_depth_um_{t}", self._jumps["depth_um"].expand(depth.shape))
         s = self.noise_scale
         noise = dist.LogNormal(torch.tensor(-0.5 * s * s, dtype=width.dtype), s)
         new = {}
@@ -212,7 +239,8 @@ class DamageStateModel:
             rates = state[rate_site]
             c = torch.where(spall, rates[..., SPALL], rates[..., CRACK]) / self.reference_um
             m = pyro.sample(f"{name}_noise_{t}", noise.expand(size.shape))
-            new[name] = pyro.deterministic(f"{name}_um_{t}", size + c * size * m * dt_min)  # eq. 14
+            grown = torch.clamp(size + c * size * m * dt_min, max=self.max_um[name])  # eq. 14
+            new[name] = pyro.deterministic(f"{name}_um_{t}", grown)
         # Spalling is irreversible: the stage only moves forward.
         stage = torch.maximum(state["stage"], self.stage_of(new["width"], new["depth"]))
         pyro.deterministic(f"stage_{t}", stage)

@@ -187,43 +187,76 @@ def _angles(t, omega_s, omega_c, omega_d, phase0, trig):
 
 @njit(cache=True, fastmath=True, error_model="numpy")
 def _rotate(src, rot, dst):
-    """Advance the three angles of ``_angles`` by the half step whose cos/sin are in ``rot``."""
-    for k in range(3):
-        c, s = src[2 * k], src[2 * k + 1]
-        dst[2 * k] = c * rot[2 * k] - s * rot[2 * k + 1]
-        dst[2 * k + 1] = s * rot[2 * k] + c * rot[2 * k + 1]
+    """Advance the three angles of ``_angles`` by the half step whose cos/sin are in ``rot``.
+
+    ``src``, ``rot``, ``dst`` are (G, 6): one row per cage-speed group (see ``_group_angles``).
+    """
+    for g in range(src.shape[0]):
+        for k in range(3):
+            c, s = src[g, 2 * k], src[g, 2 * k + 1]
+            dst[g, 2 * k] = c * rot[g, 2 * k] - s * rot[g, 2 * k + 1]
+            dst[g, 2 * k + 1] = s * rot[g, 2 * k] + c * rot[g, 2 * k + 1]
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _group_angles(t, omega_s, omega_c, omega_d, phase0, trig):
+    """``_angles`` for each cage speed ``omega_c`` (G,) into the rows of ``trig`` (G, 6).
+
+    G is 1 (every particle turns at the cage speed of eq. 9) or the number of particles (a
+    per-particle cage speed, e.g. rolling-element slip, ``probrul.models.extensions``).
+    """
+    for g in range(omega_c.shape[0]):
+        _angles(t, omega_s, omega_c[g], omega_d, phase0, trig[g])
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
 def _contact_forces(trig, u, w, mech, dprof, cb, sb, balls, fx, fy):
     """Sum eq. 7 over the balls for n particles; u, w (n,) are x_s - x_p, y_s - y_p in m.
 
-    Ball rotations (eq. 8) are shared by every particle, so they are computed once into
-    ``balls`` (4, n_b) and the per-particle loop over balls is a short contiguous reduction
-    that vectorises whatever the batch size.
+    ``trig`` is (G, 6): G = 1 when every particle's cage turns at one speed, G = n when each
+    particle has its own (particle p in row p). With one group the ball rotations (eq. 8) are
+    shared by every particle, so they are computed once into ``balls`` (4, n_b) and the
+    per-particle loop over balls is a short contiguous reduction that vectorises whatever the
+    batch size; with n groups they are rotated inline, per particle.
     """
-    cc, sc, cbase, sbase = trig[0], trig[1], trig[2], trig[3]
     nb = cb.shape[0]
-    for j in range(nb):
-        balls[0, j] = cc * cb[j] - sc * sb[j]  # cos theta_j
-        balls[1, j] = sc * cb[j] + cc * sb[j]  # sin theta_j
-        balls[2, j] = sbase * cb[j] + cbase * sb[j]  # sin psi_j
-        balls[3, j] = cbase * cb[j] - sbase * sb[j]  # cos psi_j
+    shared = trig.shape[0] == 1
+    if shared:
+        cc, sc, cbase, sbase = trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3]
+        for j in range(nb):
+            balls[0, j] = cc * cb[j] - sc * sb[j]  # cos theta_j
+            balls[1, j] = sc * cb[j] + cc * sb[j]  # sin theta_j
+            balls[2, j] = sbase * cb[j] + cbase * sb[j]  # sin psi_j
+            balls[3, j] = cbase * cb[j] - sbase * sb[j]  # cos psi_j
     for p in range(u.shape[0]):
         up, wp = u[p], w[p]
         slope, peak, sspan, cspan = dprof[1, p], dprof[2, p], dprof[3, p], dprof[4, p]
         clearance, stiffness = mech[10, p], mech[9, p]
         sx = 0.0
         sy = 0.0
-        for j in range(nb):
-            cj = balls[0, j]
-            sj = balls[1, j]
-            s_out = sspan * balls[3, j] - cspan * balls[2, j]  # sin(span - psi)
-            eta = max(min(peak, slope * balls[2, j], slope * s_out), 0.0)
-            delta = max(up * cj + wp * sj - clearance - eta, 0.0)
-            f = delta * math.sqrt(delta)
-            sx += f * cj
-            sy += f * sj
+        if shared:
+            for j in range(nb):
+                cj = balls[0, j]
+                sj = balls[1, j]
+                s_out = sspan * balls[3, j] - cspan * balls[2, j]  # sin(span - psi)
+                eta = max(min(peak, slope * balls[2, j], slope * s_out), 0.0)
+                delta = max(up * cj + wp * sj - clearance - eta, 0.0)
+                f = delta * math.sqrt(delta)
+                sx += f * cj
+                sy += f * sj
+        else:
+            cc, sc, cbase, sbase = trig[p, 0], trig[p, 1], trig[p, 2], trig[p, 3]
+            for j in range(nb):
+                cj = cc * cb[j] - sc * sb[j]
+                sj = sc * cb[j] + cc * sb[j]
+                spsi = sbase * cb[j] + cbase * sb[j]
+                cpsi = cbase * cb[j] - sbase * sb[j]
+                s_out = sspan * cpsi - cspan * spsi
+                eta = max(min(peak, slope * spsi, slope * s_out), 0.0)
+                delta = max(up * cj + wp * sj - clearance - eta, 0.0)
+                f = delta * math.sqrt(delta)
+                sx += f * cj
+                sy += f * sj
         fx[p] = stiffness * sx
         fy[p] = stiffness * sy
 
@@ -232,15 +265,16 @@ def _contact_forces(trig, u, w, mech, dprof, cb, sb, balls, fx, fy):
 def _rhs(trig, y, dy, mech, load, ref, dprof, omega_s, cb, sb, balls, u, w, fx, fy):
     """Eq. 6 for n particles: y, dy are (10, n); ref (2, n) is the shaft spring's rest position.
 
-    balls (4, n_b) and u, w, fx, fy (n,) are work buffers: the integration loop allocates nothing.
+    balls (4, n_b) and u, w, fx, fy (n,) are work buffers: the integration loop allocates
+    nothing. The shaft angle (trig columns 4, 5) is the same in every cage-speed group.
     """
     n = y.shape[1]
     for p in range(n):
         u[p] = y[0, p] - y[2, p]
         w[p] = y[1, p] - y[3, p]
     _contact_forces(trig, u, w, mech, dprof, cb, sb, balls, fx, fy)
-    ce = trig[4]
-    se = trig[5]
+    ce = trig[0, 4]
+    se = trig[0, 5]
     for p in range(n):
         ms = mech[0, p]
         mp = mech[1, p]
@@ -275,8 +309,8 @@ def _static_equilibrium(mech_p, load_p, dprof_p, omega_s, omega_c, omega_d, phas
     nb = cb.shape[0]
     mech1 = mech_p.reshape(-1, 1)
     dprof1 = dprof_p.reshape(-1, 1)
-    trig = np.empty(6)
-    _angles(0.0, omega_s, omega_c, omega_d, phase0, trig)
+    trig = np.empty((1, 6))  # at t = 0 the angles do not depend on the speeds
+    _angles(0.0, omega_s, omega_c, omega_d, phase0, trig[0])
     balls = np.empty((4, nb))
     fx = np.zeros(1)
     fy = np.zeros(1)
@@ -312,7 +346,10 @@ def _static_equilibrium(mech_p, load_p, dprof_p, omega_s, omega_c, omega_d, phas
 
 @njit(cache=True, fastmath=True, error_model="numpy")
 def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase0, cb, sb, h, substeps, n_settle, out):
-    """RK4 over one chunk of particles; writes accelerations in g to out (n, 2, n_samples)."""
+    """RK4 over one chunk of particles; writes accelerations in g to out (n, 2, n_samples).
+
+    ``omega_c`` (G,) holds one cage speed (G = 1) or one per particle of the chunk (G = n).
+    """
     n = y.shape[1]
     k1 = np.empty_like(y)
     k2 = np.empty_like(y)
@@ -323,22 +360,23 @@ def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase
     w = np.empty(n)
     fx = np.empty(n)
     fy = np.empty(n)
+    n_groups = omega_c.shape[0]
     balls = np.empty((4, cb.shape[0]))
     # Flat views make each RK4 combination one contiguous loop over all states and particles.
     yf, k1f, k2f, k3f, k4f, tmpf = y.ravel(), k1.ravel(), k2.ravel(), k3.ravel(), k4.ravel(), tmp.ravel()
     m = yf.shape[0]
-    trig_now = np.empty(6)
-    trig_half = np.empty(6)
-    trig_next = np.empty(6)
+    trig_now = np.empty((n_groups, 6))
+    trig_half = np.empty((n_groups, 6))
+    trig_next = np.empty((n_groups, 6))
     # Stage times t, t + h/2 (twice), t + h: the angles advance by rotation through h/2, and are
     # evaluated afresh once per output sample so rounding cannot accumulate.
-    rot = np.empty(6)
-    _angles(0.5 * h, omega_s, omega_c, omega_d, 0.0, rot)
+    rot = np.empty((n_groups, 6))
+    _group_angles(0.5 * h, omega_s, omega_c, omega_d, 0.0, rot)
     n_samples = out.shape[2]
     total = (n_settle + n_samples) * substeps
     for step in range(total):
         if step % substeps == 0:
-            _angles(step * h, omega_s, omega_c, omega_d, phase0, trig_now)
+            _group_angles(step * h, omega_s, omega_c, omega_d, phase0, trig_now)
         _rotate(trig_now, rot, trig_half)
         _rotate(trig_half, rot, trig_next)
         _rhs(trig_now, y, k1, mech, load, ref, dprof, omega_s, cb, sb, balls, u, w, fx, fy)
@@ -358,22 +396,27 @@ def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase
         _rhs(trig_next, tmp, k4, mech, load, ref, dprof, omega_s, cb, sb, balls, u, w, fx, fy)
         for i in range(m):
             yf[i] += h / 6.0 * (k1f[i] + 2.0 * k2f[i] + 2.0 * k3f[i] + k4f[i])
-        trig_now[:] = trig_next
+        trig_now[:, :] = trig_next
 
 
 @njit(cache=True, parallel=True)
 def _simulate_kernel(y0, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase0, cb, sb, h, substeps, n_settle, n_samples, n_chunks):
-    """Split the particles into n_chunks contiguous blocks, one thread each (field-major inputs)."""
+    """Split the particles into n_chunks contiguous blocks, one thread each (field-major inputs).
+
+    ``omega_c`` is (1,) (shared cage speed) or (n,) (one per particle, split with the chunks).
+    """
     n = y0.shape[1]
+    per_particle = omega_c.shape[0] > 1
     out = np.empty((n, 2, n_samples))
     bounds = np.linspace(0, n, n_chunks + 1).astype(np.int64)
     for c in prange(n_chunks):
         lo = bounds[c]
         hi = bounds[c + 1]
         part = np.empty((hi - lo, 2, n_samples))
+        oc = omega_c[lo:hi].copy() if per_particle else omega_c.copy()
         _integrate_chunk(
             y0[:, lo:hi].copy(), mech[:, lo:hi].copy(), load[lo:hi].copy(), ref[:, lo:hi].copy(),
-            dprof[:, lo:hi].copy(), omega_s, omega_c, omega_d, phase0, cb, sb, h, substeps, n_settle, part,
+            dprof[:, lo:hi].copy(), omega_s, oc, omega_d, phase0, cb, sb, h, substeps, n_settle, part,
         )
         out[lo:hi] = part
     return out
@@ -400,7 +443,11 @@ def _check_positive(name: str, value: float) -> float:
 
 @dataclass(frozen=True)
 class _Prepared:
-    """Kernel inputs: y0 (10, n), mech (12, n), load (n,), ref (2, n), dprof (5, n)."""
+    """Kernel inputs: y0 (10, n), mech (12, n), load (n,), ref (2, n), dprof (5, n).
+
+    ``omega`` is (shaft, cage of eq. 9, defect) in rad/s; ``omega_cage`` the cage speeds the
+    kernel runs, (1,) or (n,) rad/s (``cage_speed_factor`` times eq. 9).
+    """
 
     y0: np.ndarray
     mech: np.ndarray
@@ -411,6 +458,7 @@ class _Prepared:
     phase0: float
     cb: np.ndarray
     sb: np.ndarray
+    omega_cage: np.ndarray | None = None
 
 
 def _prepare(
@@ -425,6 +473,7 @@ def _prepare(
     mech_overrides: dict | None,
     load_share: float,
     defect_angle_rad: float | None,
+    cage_speed_factor=None,
 ) -> _Prepared:
     _check_positive("rpm", rpm)
     _check_positive("load_n", load_n)
@@ -432,8 +481,12 @@ def _prepare(
         raise SimulationError(f"defect location must be 'none', 'outer' or 'inner', was {location!r}")
     width = np.atleast_1d(np.asarray(width_m, dtype=float))
     depth = np.atleast_1d(np.asarray(depth_m, dtype=float))
-    # The batch size is set by whichever per-particle input is an array (defect or model).
-    shape = np.broadcast_shapes(width.shape, depth.shape, *(np.shape(v) for v in (mech_overrides or {}).values()))
+    factor = None if cage_speed_factor is None else np.atleast_1d(np.asarray(cage_speed_factor, dtype=float))
+    # The batch size is set by whichever per-particle input is an array (defect, model, cage speed).
+    shape = np.broadcast_shapes(
+        width.shape, depth.shape, *(np.shape(v) for v in (mech_overrides or {}).values()),
+        *(() if factor is None else (factor.shape,)),
+    )
     width, depth = np.broadcast_to(width, shape), np.broadcast_to(depth, shape)
     if not (np.all(np.isfinite(width)) and np.all(np.isfinite(depth))):
         raise SimulationError("defect width and depth must be finite")
@@ -448,6 +501,15 @@ def _prepare(
     mech = mech_matrix(geometry, n, mech_overrides)
     dprof = defect_profile(geometry, location, stage_arr, width, depth)
     omega = _kinematics(geometry, rpm, location)
+    if factor is None:
+        omega_cage = np.array([omega[1]])
+    else:
+        if not (np.all(np.isfinite(factor)) and np.all(factor > 0) and np.all(factor < 2)):
+            raise SimulationError(
+                f"cage_speed_factor must lie in (0, 2) (1 = the cage speed of eq. 9), got "
+                f"{float(np.min(factor)):g}..{float(np.max(factor)):g}"
+            )
+        omega_cage = omega[1] * (np.broadcast_to(factor, (n,)).copy() if factor.size > 1 else factor.copy())
     span_ref = float(np.max(dprof[:, 0])) if n else 0.0
     phase0 = _default_defect_angle(geometry, span_ref) if defect_angle_rad is None else float(defect_angle_rad)
     angles = 2.0 * math.pi * np.arange(geometry.n_balls) / geometry.n_balls
@@ -464,7 +526,9 @@ def _prepare(
         y0[:, p] = (u, y_p + w, 0.0, y_p, y_p, 0, 0, 0, 0, 0)
         ref[:, p] = (u, y_p + w)
     # Field-major copies for the kernel (see _contact_forces).
-    return _Prepared(y0, np.ascontiguousarray(mech.T), load, ref, np.ascontiguousarray(dprof.T), omega, phase0, cb, sb)
+    return _Prepared(
+        y0, np.ascontiguousarray(mech.T), load, ref, np.ascontiguousarray(dprof.T), omega, phase0, cb, sb, omega_cage
+    )
 
 
 def simulate_batch(
@@ -484,6 +548,7 @@ def simulate_batch(
     load_share: float = 1.0,
     defect_angle_rad: float | None = None,
     n_threads: int | None = None,
+    cage_speed_factor=None,
 ) -> np.ndarray:
     """Simulate a batch of bearings that share speed, load and defect location.
 
@@ -499,6 +564,9 @@ def simulate_batch(
         mech_overrides: per-particle Table III values, see ``mech_matrix``.
         load_share: fraction of ``load_n`` the tested bearing carries.
         defect_angle_rad: leading edge of the defect at t = 0; default centred on the load zone.
+        cage_speed_factor: None (the cage turns at the speed of eq. 9), or a scalar or (n,) array
+            in (0, 2) multiplying it: ``1 - s`` for a rolling-element slip ratio s, which lowers
+            BPFO, BSF and FTF by the factor and moves BPFI towards the shaft rate.
 
     Returns:
         (n, 2, n_samples) float64 acceleration in g; channel 0 horizontal (x_p), 1 vertical (y_r).
@@ -521,14 +589,16 @@ def simulate_batch(
         mech_overrides=mech_overrides,
         load_share=load_share,
         defect_angle_rad=defect_angle_rad,
+        cage_speed_factor=cage_speed_factor,
     )
     n = prep.y0.shape[1]
     threads = numba.get_num_threads() if n_threads is None else int(n_threads)
     n_chunks = max(1, min(n, threads))
     h = 1.0 / (fs_hz * substeps)
+    omega_s, _, omega_d = prep.omega
     out = _simulate_kernel(
-        prep.y0, prep.mech, prep.load, prep.ref, prep.dprof, *prep.omega, prep.phase0, prep.cb, prep.sb,
-        h, int(substeps), int(round(settle_s * fs_hz)), int(n_samples), n_chunks,
+        prep.y0, prep.mech, prep.load, prep.ref, prep.dprof, omega_s, prep.omega_cage, omega_d, prep.phase0,
+        prep.cb, prep.sb, h, int(substeps), int(round(settle_s * fs_hz)), int(n_samples), n_chunks,
     )
     if not np.all(np.isfinite(out)):
         bad = np.unique(np.nonzero(~np.isfinite(out))[0])
@@ -588,12 +658,13 @@ def rhs_single(prep: _Prepared):
     """f(t, y) of eq. 6 for the first particle, for reference integrators such as solve_ivp."""
     mech, load, ref, dprof = prep.mech[:, :1].copy(), prep.load[:1], prep.ref[:, :1].copy(), prep.dprof[:, :1].copy()
     bufs = [np.empty(1) for _ in range(4)]
-    trig = np.empty(6)
+    trig = np.empty((1, 6))
     balls = np.empty((4, prep.cb.shape[0]))
+    omega_c = prep.omega[1] if prep.omega_cage is None else float(prep.omega_cage[0])
 
     def f(t, y):
         dy = np.empty((N_STATES, 1))
-        _angles(t, *prep.omega, prep.phase0, trig)
+        _angles(t, prep.omega[0], omega_c, prep.omega[2], prep.phase0, trig[0])
         _rhs(trig, y.reshape(N_STATES, 1), dy, mech, load, ref, dprof, prep.omega[0], prep.cb, prep.sb, balls, *bufs)
         return dy[:, 0]
 

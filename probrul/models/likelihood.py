@@ -12,12 +12,40 @@ summaries of each snapshot that do not depend on the phase instead:
 - ``env_bpfo_v``, ``env_bpfi_v`` (set ``full``): log envelope-spectrum amplitude summed over the
   first three orders of BPFO / BPFI.
 
+Set ``criticism`` (model criticism, ``probrul.inference.criticism``) keeps the four RMS/kurtosis
+summaries and adds summaries that carry the signatures of the model extensions
+(``probrul.models.extensions``), all from the vertical channel:
+
+- ``bandfrac_<k>_v``: log of the share of the signal energy in band k of ``N_FRACTION_BANDS``
+  equal bands over 0-12.8 kHz (an extra structural resonance moves energy between bands);
+- ``env_order_bpfo_v``, ``env_order_bpfi_v`` (and, for checks only, ``env_order_bsf_v``,
+  ``env_order_ftf_v``): frequency of the largest envelope-spectrum line in a window around
+  BPFO / BPFI / BSF / FTF, in shaft orders, located to a fraction of a bin by zero padding
+  (``ENVELOPE_PAD`` x) and parabolic interpolation of the log amplitude (as
+  ``probrul.signal.peak_frequency``); rolling-element slip lowers the BPFO order by 1 - s.
+  Windows are ``ORDER_WINDOWS`` (relative to the nominal order), wide enough for a 10 % slip;
+- ``env_ratio_v``: log of the largest envelope line in the BPFI window over that in the BPFO
+  window (which race carries the defect);
+- ``env_sideband_v``: log of the mean envelope amplitude at the located BPFI line +- the shaft
+  rate over the line's own amplitude (an inner-race defect is modulated once per revolution).
+
+The set ``criticism_checks`` adds the BSF and FTF orders, which the checks test but the
+likelihood leaves out (a peak frequency with no line under it is uniform noise in its window).
+
 Measurement equation (eq. 15): X(t) = F[theta(t)] + v(t). The simulated signal gets the
 measurement noise v (white, std ``noise_g`` estimated from the healthy start of the measured
 life) before it is summarised, so a simulation is compared with data on the data's terms.
 Summaries then get a Gaussian error whose variance is ``summary_sd**2 + gamma**2``, where
 gamma^2 (eq. 16) is the spread of the T reference models of the ensemble (masses, stiffness,
 damping perturbed around Table III) at the same damage state.
+
+With ``pooled=True`` gamma^2 is the mean of the particles' ensemble variances instead of each
+particle's own. With T = 2 members a particle's variance is a chi-square with one degree of
+freedom, often near zero: particles whose two members happen to agree win by their small
+variance alone, the weights degenerate and the filter loses the track (observed with the
+``full`` set on simulated lives: widths at a third of the truth after 30 min). Pooling keeps
+eq. 16's model-form variance but estimates it from the whole cloud. :func:`robust_summary_sd`
+is the matching estimate of ``summary_sd`` (see there).
 
 ``correlation_log_weight`` keeps Algorithm 1's weight as an option for comparison.
 """
@@ -49,6 +77,23 @@ SUMMARY_SETS: dict[str, tuple[str, ...]] = {
     ),
 }
 N_BANDS = 4
+N_FRACTION_BANDS = 8
+ENVELOPE_PAD = 8
+# Search windows of the envelope peak orders, relative to the nominal fault order.
+ORDER_WINDOWS = {"bpfo": (0.86, 1.05), "bpfi": (0.95, 1.12), "bsf": (0.9, 1.1), "ftf": (0.85, 1.15)}
+_ENVELOPE_ORDER_NAMES = tuple(f"env_order_{k}_v" for k in ORDER_WINDOWS)
+SUMMARY_SETS["criticism"] = (
+    "log_rms_h",
+    "log_rms_v",
+    "kurtosis_h",
+    "kurtosis_v",
+    *(f"bandfrac_{k}_v" for k in range(N_FRACTION_BANDS)),
+    "env_order_bpfo_v",
+    "env_order_bpfi_v",
+    "env_ratio_v",
+    "env_sideband_v",
+)
+SUMMARY_SETS["criticism_checks"] = SUMMARY_SETS["criticism"] + ("env_order_bsf_v", "env_order_ftf_v")
 
 
 def summary_names(summary_set: str) -> tuple[str, ...]:
@@ -78,23 +123,85 @@ def snapshot_summaries(
         "kurtosis_h": lambda: np.log(kurtosis(h) + tiny),
         "kurtosis_v": lambda: np.log(kurtosis(v) + tiny),
     }
-    out = [cols[n]() for n in names if n in cols]
+    out = {n: cols[n]() for n in names if n in cols}
     if any(n.startswith("band_") for n in names):
         spec = np.abs(np.fft.rfft(v - v.mean(axis=-1, keepdims=True), axis=-1)) ** 2
         edges = np.linspace(0, spec.shape[-1], N_BANDS + 1).astype(int)
         total = v.shape[-1] ** 2
-        out += [np.log(spec[..., a:b].sum(axis=-1) / total + tiny) for a, b in zip(edges[:-1], edges[1:])]
-    if any(n.startswith("env_") for n in names):
+        for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+            out[f"band_{k}_v"] = np.log(spec[..., a:b].sum(axis=-1) / total + tiny)
+    if "env_bpfo_v" in names or "env_bpfi_v" in names:
         ff = fault_frequencies(geometry, rpm)
         freqs, env = envelope_spectrum(v, fs_hz)
         df = freqs[1] - freqs[0]
-        for f0 in (ff.bpfo, ff.bpfi):
+        for name, f0 in (("env_bpfo_v", ff.bpfo), ("env_bpfi_v", ff.bpfi)):
             amp = 0.0
             for k in (1, 2, 3):
                 idx = np.abs(freqs - k * f0) <= max(df, 0.01 * k * f0)
                 amp = amp + env[..., idx].max(axis=-1)
-            out.append(np.log(amp + tiny))
-    return np.stack(out, axis=-1)
+            out[name] = np.log(amp + tiny)
+    if any(n.startswith("bandfrac_") for n in names):
+        spec = np.abs(np.fft.rfft(v - v.mean(axis=-1, keepdims=True), axis=-1)) ** 2
+        edges = np.linspace(0, spec.shape[-1], N_FRACTION_BANDS + 1).astype(int)
+        total = spec.sum(axis=-1) + tiny
+        for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+            out[f"bandfrac_{k}_v"] = np.log(spec[..., a:b].sum(axis=-1) / total + tiny)
+    if any(n in names for n in (*_ENVELOPE_ORDER_NAMES, "env_ratio_v", "env_sideband_v")):
+        out.update(_envelope_order_summaries(v, fs_hz, rpm, geometry))
+    return np.stack([out[n] for n in names], axis=-1)
+
+
+def _envelope_order_summaries(v: np.ndarray, fs_hz: float, rpm: float, geometry: BearingGeometry) -> dict:
+    """The ``env_order_*``, ``env_ratio_v`` and ``env_sideband_v`` columns, each (...,)."""
+    ff = fault_frequencies(geometry, rpm)
+    shaft = ff.shaft
+    n = v.shape[-1]
+    freqs, env = envelope_spectrum(v, fs_hz, pad_to=ENVELOPE_PAD * n)
+    df = freqs[1] - freqs[0]
+    log_env = np.log(env + 1e-300)
+    out, peaks = {}, {}
+    for key, (lo, hi) in ORDER_WINDOWS.items():
+        f0 = getattr(ff, key)
+        idx = np.nonzero((freqs >= lo * f0) & (freqs <= hi * f0))[0]
+        k = idx[0] + np.argmax(env[..., idx], axis=-1)
+        a = np.take_along_axis(log_env, (k - 1)[..., None], -1)[..., 0]
+        b = np.take_along_axis(log_env, k[..., None], -1)[..., 0]
+        c = np.take_along_axis(log_env, (k + 1)[..., None], -1)[..., 0]
+        denom = a - 2 * b + c
+        with np.errstate(divide="ignore", invalid="ignore"):
+            shift = np.where(denom < 0, 0.5 * (a - c) / denom, 0.0)
+        out[f"env_order_{key}_v"] = (freqs[k] + np.clip(shift, -0.5, 0.5) * df) / shaft
+        peaks[key] = (k, b)
+    out["env_ratio_v"] = peaks["bpfi"][1] - peaks["bpfo"][1]
+    k, line = peaks["bpfi"]
+    step = int(round(shaft / df))
+    half = max(1, ENVELOPE_PAD // 2)  # +- half a bin of the unpadded spectrum
+    side = 0.0
+    for centre in (k - step, k + step):
+        lo = np.clip(centre - half, 0, env.shape[-1] - 1)
+        window = np.stack([np.take_along_axis(env, np.clip(lo + j, 0, env.shape[-1] - 1)[..., None], -1)[..., 0]
+                           for j in range(2 * half + 1)], axis=-1)
+        side = side + 0.5 * window.max(axis=-1)
+    out["env_sideband_v"] = np.log(side + 1e-12) - line
+    return out
+
+
+def robust_summary_sd(baseline: np.ndarray, floor: float | np.ndarray) -> np.ndarray:
+    """Noise sd of each summary from its baseline snapshots (B, S), robust to trend and outliers.
+
+    ``1.4826 MAD(diff) / sqrt(2)``: the median absolute first difference ignores a slow trend
+    (a defect already growing during the baseline inflates the plain std) and a few outlying
+    snapshots, and is the sd for Gaussian noise. It can still be too small for summaries whose
+    noise is heavy-tailed (an envelope peak with no line under it jumps across its window) or
+    that later carry model-form error the baseline does not show, so it is floored at
+    ``floor`` (scalar or (S,)); the pooled eq. 16 variance carries the state-dependent part.
+    """
+    baseline = np.asarray(baseline, dtype=float)
+    if baseline.ndim != 2 or baseline.shape[0] < 2:
+        raise ConfigError(f"the summary baseline needs >= 2 snapshots, had shape {baseline.shape}")
+    d = np.diff(baseline, axis=0)
+    mad = np.median(np.abs(d - np.median(d, axis=0)), axis=0)
+    return np.maximum(1.4826 * mad / np.sqrt(2.0), floor)
 
 
 def ensemble_overrides(
@@ -128,21 +235,35 @@ class SummaryNoise:
     sd: np.ndarray
 
 
-def gaussian_log_likelihood(sim: np.ndarray, observed: np.ndarray, noise: SummaryNoise) -> np.ndarray:
+def predictive_moments(sim: np.ndarray, noise: SummaryNoise, *, pooled: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Mean (N, S) and variance (N, S) of the eqs. 15-16 predictive of each particle's summaries.
+
+    ``sim`` is (N, T, S); the variance is ``sd^2 + gamma^2``, gamma^2 per particle, or its mean
+    over particles with ``pooled`` (module docstring).
+    """
+    mean = sim.mean(axis=1)
+    # eq. 16: model-form variance of the ensemble; unbiased, since T is a handful of members.
+    gamma2 = sim.var(axis=1, ddof=1) if sim.shape[1] > 1 else np.zeros_like(mean)
+    if pooled:
+        gamma2 = np.broadcast_to(gamma2.mean(axis=0), mean.shape)
+    return mean, noise.sd**2 + gamma2
+
+
+def gaussian_log_likelihood(
+    sim: np.ndarray, observed: np.ndarray, noise: SummaryNoise, *, pooled: bool = False
+) -> np.ndarray:
     """Eqs. 15-16 on summaries: log N(observed | mean_T sim, sd^2 + gamma^2), summed over summaries.
 
     Args:
         sim: (n_particles, T, n_summaries) summaries of each particle's T ensemble members.
         observed: (n_summaries,) summaries of the measured snapshot.
         noise: observation noise of each summary.
+        pooled: gamma^2 pooled over particles (module docstring); False is eq. 16 per particle.
 
     Returns:
         (n_particles,) log-likelihood.
     """
-    mean = sim.mean(axis=1)
-    # eq. 16: model-form variance of the ensemble; unbiased, since T is a handful of members.
-    gamma2 = sim.var(axis=1, ddof=1) if sim.shape[1] > 1 else np.zeros_like(mean)
-    var = noise.sd**2 + gamma2
+    mean, var = predictive_moments(sim, noise, pooled=pooled)
     resid = observed - mean
     return -0.5 * np.sum(resid**2 / var + np.log(2 * np.pi * var), axis=-1)
 

@@ -54,9 +54,12 @@ def test_calibrated_simulation_follows_the_measured_rms(tracked):
     assert np.corrcoef(measured, simulated)[0, 1] > 0.95
 
 
-def test_prior_without_regularization_loses_track(life, tracked):
-    plain = calibrate(life, CalibrationConfig(**FAST, shrinkage=1.0, rate_walk=0.0), progress=False)
-    assert plain.result.log_evidence < tracked.result.log_evidence
+def test_plain_sir_covers_the_truth_less_often(life, tracked):
+    """Without the Liu-West kernel, rate walk and jumps (bare eq. 14 SIR) the cloud collapses
+    onto a few ancestors and the width band misses the truth more often."""
+    plain = calibrate(life, CalibrationConfig(**FAST, shrinkage=1.0, rate_walk=0.0, jump_rate=0.0), progress=False)
+    truth = np.asarray(life.meta["truth"]["width_um"])
+    assert _inside(truth, plain.result.particles["width_um"]).mean() < _inside(truth, tracked.result.particles["width_um"]).mean()
 
 
 def test_same_seed_same_numbers(life):
@@ -97,9 +100,9 @@ def test_collapse_is_reported_with_the_snapshot(life, monkeypatch):
     sharp = calibrate_module.gaussian_log_likelihood
     calls = []
 
-    def impossible_at_snapshot_11(sim, observed, noise):
+    def impossible_at_snapshot_11(sim, observed, noise, **kwargs):
         calls.append(1)  # one call per snapshot, in order
-        ll = sharp(sim, observed, noise)
+        ll = sharp(sim, observed, noise, **kwargs)
         return ll - np.inf if len(calls) == 12 else ll
 
     monkeypatch.setattr(calibrate_module, "gaussian_log_likelihood", impossible_at_snapshot_11)

@@ -33,9 +33,9 @@ def one_thread():
 
 
 def _region(n, seed):
-    """Windows of 8 snapshots of 16 uniform features; RUL = feature 0 of the last snapshot."""
+    """Windows of 4 snapshots of 16 uniform features; RUL = feature 0 of the last snapshot."""
     g = torch.Generator().manual_seed(seed)
-    features = torch.rand(n, 8, 16, generator=g)
+    features = torch.rand(n, 4, 16, generator=g)
     images = 0.1 * torch.rand(n, 1, 80, 80, generator=g)
     return SourceRegion(features, images, features[:, -1, 0].clone())
 
@@ -46,7 +46,7 @@ def toy():
 
 
 def test_elbo_loss_equals_trace_elbo():
-    net = BDDN(BDDNConfig())
+    net = BDDN(BDDNConfig(seq_len=4))
     net.eval()  # no dropout: both estimators then draw the same numbers in the same order
     r = _region(6, 0)
     scale = torch.full((6,), 2.0)
@@ -70,7 +70,7 @@ def test_zero_weight_discriminator_gets_no_gradient():
     total.backward()
     assert all(p.grad is not None and bool(p.grad.abs().sum() > 0) for p in discs[0].parameters())
     assert all(p.grad is None for p in discs[1].parameters())
-    assert bce[1] == 0 and 0 < float(bce[0]) == pytest.approx(float(total))
+    assert bce[1] == 0 and 0 < float(bce[0]) == pytest.approx(float(total.detach()))
     # the feature extractor receives the reversed gradient of what D_0 minimises
     fused_plain = fused.detach().clone().requires_grad_()
     logit_s, logit_t = discs[0](fused_plain[:6][region == 0]), discs[0](fused_plain[6:])
@@ -84,7 +84,7 @@ def test_zero_weight_discriminator_gets_no_gradient():
 
 def test_fit_learns_a_known_function_with_calibrated_intervals(toy):
     source, target = toy
-    fit = fit_bddn(source, target, variant="V1", iterations=120, batch_size=32, lr=1e-2, seed=0, progress=False)
+    fit = fit_bddn(source, target, variant="V1", iterations=100, batch_size=32, lr=1e-2, seed=0, progress=False)
     test = _region(64, 4)
     y = test.rul.numpy()
     samples = fit.predict(test.features, test.images, num_samples=100)
@@ -95,7 +95,7 @@ def test_fit_learns_a_known_function_with_calibrated_intervals(toy):
     lower, upper = interval_from_samples(samples, 0.9)
     assert picp(y, lower, upper) > 0.5
     assert 0.02 < float(np.mean(upper - lower)) < 1.0
-    assert fit.history["loss"].shape == (120,) and fit.history["bce"].shape == (120, 2)
+    assert fit.history["loss"].shape == (100,) and fit.history["bce"].shape == (100, 2)
 
 
 def test_same_seed_same_fit_and_caller_state_untouched(toy):
@@ -171,7 +171,7 @@ def test_variants_agree_with_task_config():
         ({"variant": "V1", "region_weights": [0.5, 0.5]}, ConfigError, "uniformly; pass region_weights=None"),
         ({"variant": "V3", "region_weights": [1.0]}, ConfigError, "one weight per source region"),
         ({"variant": "V3", "region_weights": [0.5, 0.6]}, ConfigError, "sum to 1"),
-        ({"variant": "V1", "batch_size": 3}, ConfigError, "batch_size must be at least 4"),
+        ({"variant": "V1", "batch_size": 2}, ConfigError, "batch_size must be at least 3"),
         ({"variant": "V1", "lr": 0.0}, ConfigError, "lr must be positive"),
     ],
     ids=["unknown-variant", "missing-weights", "weights-for-uniform", "weights-length", "weights-sum", "batch", "lr"],
@@ -187,7 +187,7 @@ def test_fit_rejects_bad_data(toy):
     f, v, y = source[0]
     with pytest.raises(DataError, match=r"rul must be the normalised RUL in \[0, 1\]"):
         fit_bddn([SourceRegion(f, v, y * 3)], target, variant="V1", iterations=1, progress=False)
-    with pytest.raises(DataError, match=r"target: features must have shape \(n, 8, 16\)"):
-        fit_bddn(source, (target[0][:, :5], target[1]), variant="V1", iterations=1, progress=False)
+    with pytest.raises(DataError, match=r"target: features must have shape \(n, 4, 16\)"):
+        fit_bddn(source, (target[0][:, :3], target[1]), variant="V1", iterations=1, progress=False)
     with pytest.raises(DataError, match="one label per row"):
         fit_bddn([SourceRegion(f, v, y[:-1])], target, variant="V1", iterations=1, progress=False)

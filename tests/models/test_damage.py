@@ -208,3 +208,18 @@ def test_rate_walk_moves_rates_only_when_asked():
     assert ratio.std() == pytest.approx(0.05 * np.sqrt(10.0), rel=0.3)
     with pytest.raises(ConfigError, match="rate_walk"):
         DamageStateModel(rate_walk=-1.0)
+
+
+def test_jumps_add_to_width_and_depth_together():
+    torch.manual_seed(0)
+    model = DamageStateModel(jump_rate=0.5)
+    state = model.init_particles(2000)
+    moved = model.transition(state, 1.0, 1)
+    no_jump = DamageStateModel().transition(state, 1.0, 1)
+    dw = (moved["width_um"] - no_jump["width_um"]).numpy()
+    dd = (moved["depth_um"] - no_jump["depth_um"]).numpy()
+    jumped = dw > 40.0  # jumps add at least 50 um; eq. 14's noise moves a few um
+    assert jumped.mean() == pytest.approx(1 - np.exp(-0.5), abs=0.05)
+    assert np.all(dd[jumped] > 0.9) and np.all(dw[jumped] < 2100)
+    with pytest.raises(ConfigError, match="jump_rate"):
+        DamageStateModel(jump_rate=-0.1)

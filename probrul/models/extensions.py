@@ -1,0 +1,455 @@
+"""Model extensions for criticism: variants of the base model (eqs. 6-16), each with its own priors.
+
+The base model (``"base"``) is the paper's: a defect on the outer race, the cage turning at the
+kinematic speed of eq. 9, the 5-DOF structure of eq. 6, and eq. 14 growth with one rate per
+stage. Each extension relaxes one of these, adds static sample sites with their own priors, and
+is calibrated by the same SIR filter (the sites become particle states, Liu-West regularized):
+
+=====================  =========================================  ==============================
+variant                what changes                               extra sites (default prior)
+=====================  =========================================  ==============================
+``slip``               cage speed x (1 - s) in eqs. 8-9: BPFO,    ``slip_ratio`` s: Uniform(0,
+                       BSF and FTF drop by 1 - s (rolling-element  0.1)
+                       slip, or a speed below the nominal one)
+``inner_race``         the defect is on the inner race            none
+``extra_resonance``    the sensor reads a housing mode (f_n,      ``resonance_hz``: LogUniform(1e3,
+                       zeta) driven by the model's acceleration   1.2e4); ``resonance_damping``:
+                                                                  LogUniform(0.005, 0.1)
+``growth_change``      eq. 14 rates x kappa from time tau on      ``change_time_min`` tau:
+                                                                  Uniform(first, last snapshot);
+                                                                  ``growth_factor`` kappa:
+                                                                  LogUniform(0.2, 5)
+=====================  =========================================  ==============================
+
+Details:
+
+- ``slip``: the cage angle of eq. 8 advances at ``(1 - s) omega_c`` (``cage_speed_factor`` of
+  ``probrul.models.dynamics.simulate_batch``). ``jitter`` (a fixed setting, default 0) adds a
+  snapshot-to-snapshot random speed deviation: each simulated snapshot draws its factor
+  ``1 - s + jitter * N(0, 1)``, which smears the fault lines across snapshots.
+- ``extra_resonance``: the accelerometer sits on a part of the housing with a mode of natural
+  frequency f_n and damping ratio zeta, base-excited by the simulated acceleration a(t) of each
+  channel; it reads the mode's absolute acceleration, the transmissibility
+  ``H(s) = (2 zeta w s + w^2) / (s^2 + 2 zeta w s + w^2)`` applied to a (unity below f_n, a
+  peak of about 1 / (2 zeta) at f_n, a roll-off above). H is discretised by the bilinear
+  transform, prewarped so that the peak stays at f_n, and run as a biquad per snapshot from rest.
+- ``growth_change``: the step of eq. 14 from snapshot t-1 to t uses ``kappa C`` when
+  ``time[t-1] >= tau`` (both rates, both stages); the rate random walk acts on the base rates.
+  tau is in the record's minutes.
+
+Variants compose: the truth generator of ``probrul simulate --life --effect`` builds one variant
+from several effects with fixed site values (``pyro.poutine.condition``) and runs the same code
+the filter runs, so an extension can recover exactly what was hidden.
+
+    >>> variant = get_variant("slip")
+    >>> variant.sites, variant.location
+    (('slip_ratio',), 'outer')
+    >>> sorted(variant_priors("growth_change", horizon_min=(0.0, 40.0)))
+    ['change_time_min', 'growth_factor']
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pyro
+import pyro.distributions as dist
+import torch
+from numba import njit
+
+from probrul.errors import ConfigError, SimulationError
+from probrul.models.damage import RATE_SITES, DamageStateModel
+from probrul.models.priors import Prior, log_uniform, resolve_priors
+
+F64 = torch.float64
+
+
+def _uniform(low: float, high: float) -> Prior:
+    return dist.Uniform(torch.tensor(low, dtype=F64), torch.tensor(high, dtype=F64))
+
+
+@dataclass(frozen=True)
+class Effect:
+    """One departure from the base model; a :class:`ModelVariant` is a tuple of them.
+
+    Subclasses override the hooks they need. ``state`` is a dict of (n,) tensors or arrays, one
+    row per simulated particle (or per snapshot of a simulated life).
+    """
+
+    name = "effect"
+    sites: tuple[str, ...] = ()
+
+    def priors(self, horizon_min: tuple[float, float]) -> dict[str, Prior]:
+        """Default priors of the extra sites; ``horizon_min`` = (first, last) snapshot time."""
+        return {}
+
+    def location(self) -> str | None:
+        """Defect race, or None to keep the configured one."""
+        return None
+
+    def cage_speed_factor(self, state: Mapping, rng: np.random.Generator) -> np.ndarray | None:
+        """(n,) factors on the cage speed of eq. 9, or None."""
+        return None
+
+    def rate_multiplier(self, state: Mapping, time_min: float) -> torch.Tensor | None:
+        """(n,) factors on the eq. 14 rates of the step that starts at ``time_min``, or None."""
+        return None
+
+    def postprocess(self, x: np.ndarray, state: Mapping, fs_hz: float) -> np.ndarray:
+        """x (n, ..., 2, n_samples) accelerations (g) -> what the sensor reads."""
+        return x
+
+
+@dataclass(frozen=True)
+class Slip(Effect):
+    """Rolling-element slip: cage speed x (1 - ``slip_ratio``), optional per-snapshot jitter."""
+
+    name = "slip"
+    sites: tuple[str, ...] = ("slip_ratio",)
+    jitter: float = 0.0
+
+    def __post_init__(self):
+        if not (math.isfinite(self.jitter) and 0 <= self.jitter < 0.2):
+            raise ConfigError(f"slip jitter must lie in [0, 0.2), was {self.jitter!r}")
+
+    def priors(self, horizon_min):
+        return {"slip_ratio": _uniform(0.0, 0.1)}
+
+    def cage_speed_factor(self, state, rng):
+        s = _numpy(state["slip_ratio"])
+        factor = 1.0 - s
+        if self.jitter > 0:
+            factor = factor + self.jitter * rng.standard_normal(factor.shape)
+        return np.clip(factor, 0.5, 1.5)
+
+
+@dataclass(frozen=True)
+class InnerRace(Effect):
+    """The defect is on the inner race (it turns with the shaft; eqs. 11-13 on ``D_i``)."""
+
+    name = "inner_race"
+
+    def location(self):
+        return "inner"
+
+
+@dataclass(frozen=True)
+class ExtraResonance(Effect):
+    """A base-excited housing mode between the structure of eq. 6 and the sensor."""
+
+    name = "extra_resonance"
+    sites: tuple[str, ...] = ("resonance_hz", "resonance_damping")
+
+    def priors(self, horizon_min):
+        return {"resonance_hz": log_uniform(1000.0, 12000.0), "resonance_damping": log_uniform(0.005, 0.1)}
+
+    def postprocess(self, x, state, fs_hz):
+        f = _numpy(state["resonance_hz"])
+        zeta = _numpy(state["resonance_damping"])
+        return base_excited_response(x, f, zeta, fs_hz)
+
+
+@dataclass(frozen=True)
+class GrowthChange(Effect):
+    """Eq. 14 rates multiplied by ``growth_factor`` from ``change_time_min`` on."""
+
+    name = "growth_change"
+    sites: tuple[str, ...] = ("change_time_min", "growth_factor")
+
+    def priors(self, horizon_min):
+        first, last = horizon_min
+        return {"change_time_min": _uniform(float(first), float(last)), "growth_factor": log_uniform(0.2, 5.0)}
+
+    def rate_multiplier(self, state, time_min):
+        tau = state["change_time_min"]
+        kappa = state["growth_factor"]
+        return torch.where(torch.as_tensor(time_min, dtype=kappa.dtype) >= tau, kappa, torch.ones_like(kappa))
+
+
+EFFECTS: dict[str, type[Effect]] = {cls.name: cls for cls in (Slip, InnerRace, ExtraResonance, GrowthChange)}
+
+
+@dataclass(frozen=True)
+class ModelVariant:
+    """A named model: the base model plus ``effects`` (none for ``"base"``)."""
+
+    name: str
+    effects: tuple[Effect, ...] = ()
+    description: str = ""
+
+    @property
+    def sites(self) -> tuple[str, ...]:
+        """The extra static sample sites, in effect order."""
+        return tuple(s for e in self.effects for s in e.sites)
+
+    @property
+    def location(self) -> str:
+        """The defect race this variant imposes ("outer" unless an effect moves it)."""
+        return next((e.location() for e in self.effects if e.location() is not None), "outer")
+
+    def priors(self, horizon_min: tuple[float, float]) -> dict[str, Prior]:
+        out: dict[str, Prior] = {}
+        for e in self.effects:
+            out.update(e.priors(horizon_min))
+        return out
+
+    def cage_speed_factor(self, state: Mapping, rng: np.random.Generator) -> np.ndarray | None:
+        factors = [f for e in self.effects if (f := e.cage_speed_factor(state, rng)) is not None]
+        return None if not factors else np.prod(np.stack(factors), axis=0)
+
+    def rate_multiplier(self, state: Mapping, time_min: float) -> torch.Tensor | None:
+        mults = [m for e in self.effects if (m := e.rate_multiplier(state, time_min)) is not None]
+        return None if not mults else torch.stack(mults).prod(0)
+
+    def postprocess(self, x: np.ndarray, state: Mapping, fs_hz: float) -> np.ndarray:
+        for e in self.effects:
+            x = e.postprocess(x, state, fs_hz)
+        return x
+
+
+VARIANTS: dict[str, ModelVariant] = {
+    "base": ModelVariant("base", (), "the paper's model: outer-race defect, eq. 9 kinematics, eq. 14 growth"),
+    "slip": ModelVariant("slip", (Slip(),), "rolling-element slip / speed deviation: cage speed x (1 - s)"),
+    "inner_race": ModelVariant("inner_race", (InnerRace(),), "the defect on the inner race instead of the outer"),
+    "extra_resonance": ModelVariant(
+        "extra_resonance", (ExtraResonance(),), "an extra structural resonance (f_n, zeta) before the sensor"
+    ),
+    "growth_change": ModelVariant(
+        "growth_change", (GrowthChange(),), "a change point tau after which the growth rates multiply by kappa"
+    ),
+}
+EXTENSIONS = tuple(name for name in VARIANTS if name != "base")
+
+
+def get_variant(name: str) -> ModelVariant:
+    """The registered model variant ``name`` (``"base"`` or one of :data:`EXTENSIONS`)."""
+    try:
+        return VARIANTS[name]
+    except KeyError:
+        raise ConfigError(f"unknown model {name!r}; choose one of {', '.join(VARIANTS)}") from None
+
+
+def variant_priors(name: str, horizon_min: tuple[float, float] = (0.0, 1000.0)) -> dict[str, Prior]:
+    """Default priors of every site of model ``name``: the damage model's and the extension's."""
+    from probrul.models.damage import default_priors
+
+    return {**default_priors(), **get_variant(name).priors(horizon_min)}
+
+
+class ExtendedDamageModel:
+    """Eq. 14 (``DamageStateModel``) with a variant's static sites and rate hook.
+
+    Same protocol as ``DamageStateModel`` (``init_particles``, ``transition``, ``model``), so
+    the filter and ``simulate_life`` use it unchanged. ``times_min`` are the snapshot times the
+    filter will step through (the growth change needs the absolute time of each step); they
+    also set the default change-time prior.
+
+    Args:
+        variant: a :class:`ModelVariant` or its registered name.
+        times_min: (T,) snapshot times (min).
+        priors: overrides by site name, for the damage model's sites and the extension's.
+        **damage_kwargs: ``noise_scale``, ``rate_walk``, ``ball_diameter_um``, ... of
+            ``DamageStateModel``.
+    """
+
+    def __init__(
+        self,
+        variant: ModelVariant | str,
+        times_min: Sequence[float],
+        priors: Mapping | None = None,
+        **damage_kwargs,
+    ) -> None:
+        self.variant = get_variant(variant) if isinstance(variant, str) else variant
+        self.times_min = np.asarray(times_min, dtype=float)
+        if self.times_min.ndim != 1 or self.times_min.size == 0:
+            raise ConfigError("times_min must be a non-empty 1-D sequence of minutes")
+        priors = dict(priors or {})
+        extra = {k: priors.pop(k) for k in list(priors) if k in self.variant.sites}
+        self.base = DamageStateModel(priors, **damage_kwargs)
+        horizon = (float(self.times_min[0]), float(self.times_min[-1]))
+        self._extra_priors = resolve_priors(self.variant.priors(horizon), extra, nonnegative=True)
+        for site, prior in self._extra_priors.items():
+            if prior.event_shape != () or tuple(prior.batch_shape) != ():
+                raise ConfigError(f"prior {site!r} must be scalar, had batch shape {tuple(prior.batch_shape)}")
+
+    @property
+    def dims(self) -> dict[str, list[str]]:
+        return self.base.dims
+
+    @property
+    def coords(self) -> dict[str, list[str]]:
+        return self.base.coords
+
+    @property
+    def priors(self) -> dict[str, Prior]:
+        return {**self.base.priors, **self._extra_priors}
+
+    def global_model(self) -> dict[str, torch.Tensor]:
+        params = self.base.global_model()
+        for site, prior in self._extra_priors.items():
+            params[site] = pyro.sample(site, prior)
+        return params
+
+    def initial_state(self, params):
+        return self.base.initial_state(params)
+
+    def init_particles(self, num_particles: int) -> dict[str, torch.Tensor]:
+        with pyro.plate("particles", num_particles):
+            return self.initial_state(self.global_model())
+
+    def transition(self, state, dt_min: float, t: int):
+        mult = self.variant.rate_multiplier(state, float(self.times_min[t - 1]))
+        if mult is None:
+            return self.base.transition(state, dt_min, t)
+        scaled = {**state, **{site: state[site] * mult[..., None] for site in RATE_SITES}}
+        out = self.base.transition(scaled, dt_min, t)
+        return {**out, **{site: out[site] / mult[..., None] for site in RATE_SITES}}
+
+    def model(self, times_min: Sequence[float]) -> dict[str, torch.Tensor]:
+        """Pyro model of one trajectory (see ``DamageStateModel.model``), plus the extra sites."""
+        times = np.asarray(times_min, dtype=float)
+        if times.shape != self.times_min.shape or not np.allclose(times, self.times_min):
+            raise ConfigError("ExtendedDamageModel.model must be run at the times it was built with")
+        state = self.initial_state(self.global_model())
+        path = [state]
+        for t in pyro.markov(range(1, len(times))):
+            state = self.transition(state, float(times[t] - times[t - 1]), t)
+            path.append(state)
+        out = {k: torch.stack([s[k] for s in path]) for k in ("width_um", "depth_um", "stage")}
+        out.update({site: state[site] for site in (*RATE_SITES, *self.variant.sites)})
+        return out
+
+
+# --------------------------------------------------------------------------- effect values
+
+
+@dataclass(frozen=True)
+class EffectSpec:
+    """A hidden effect for ``probrul simulate --life --effect``: the variant and its fixed sites."""
+
+    effects: tuple[Effect, ...] = ()
+    fixed: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def variant(self) -> ModelVariant:
+        return ModelVariant("+".join(e.name for e in self.effects) or "base", self.effects)
+
+
+EFFECT_SYNTAX = """\
+NAME=VALUE, repeatable; values are comma-separated numbers:
+  slip=S[,J]              slip ratio S in [0, 0.5) (cage speed x (1 - S)); J: sd of a per-snapshot
+                          speed jitter (default 0)
+  inner_race=1            the defect on the inner race (0: no effect)
+  extra_resonance=F,Z     a housing mode at F Hz (100 .. 0.45 fs) with damping ratio Z in (0, 0.5)
+  growth_change=TAU,K     eq. 14 rates x K (> 0) from minute TAU on"""
+
+
+def parse_effects(items: Sequence[str]) -> EffectSpec:
+    """``["slip=0.03", "growth_change=20,3"]`` -> :class:`EffectSpec`; ConfigError naming the item."""
+    effects: list[Effect] = []
+    fixed: dict[str, float] = {}
+    seen = set()
+    for item in items:
+        name, sep, text = str(item).partition("=")
+        name = name.strip()
+        if not sep or name not in EFFECTS:
+            raise ConfigError(
+                f"--effect {item!r}: write NAME=VALUE with NAME one of {', '.join(EFFECTS)}, e.g. slip=0.03"
+            )
+        if name in seen:
+            raise ConfigError(f"--effect {name} is given twice; give each effect once")
+        seen.add(name)
+        try:
+            values = [float(v) for v in text.split(",") if v.strip()]
+        except ValueError:
+            raise ConfigError(f"--effect {item!r}: values must be comma-separated numbers") from None
+        if not all(math.isfinite(v) for v in values):
+            raise ConfigError(f"--effect {item!r}: values must be finite")
+        want = {"slip": (1, 2), "inner_race": (1, 1), "extra_resonance": (2, 2), "growth_change": (2, 2)}[name]
+        if not want[0] <= len(values) <= want[1]:
+            raise ConfigError(f"--effect {item!r}: {name} takes {want[0]}{'-' + str(want[1]) if want[1] > want[0] else ''} value(s); see --help")
+        if name == "slip":
+            s, jitter = values[0], (values[1] if len(values) > 1 else 0.0)
+            if not 0 <= s < 0.5:
+                raise ConfigError(f"--effect {item!r}: the slip ratio must lie in [0, 0.5), was {s:g}")
+            effects.append(Slip(jitter=jitter))
+            fixed["slip_ratio"] = s
+        elif name == "inner_race":
+            if values[0] not in (0.0, 1.0):
+                raise ConfigError(f"--effect {item!r}: inner_race takes 1 (inner race) or 0 (no effect)")
+            if values[0] == 1.0:
+                effects.append(InnerRace())
+        elif name == "extra_resonance":
+            f, zeta = values
+            if not (f >= 100 and 0 < zeta < 0.5):
+                raise ConfigError(f"--effect {item!r}: need F >= 100 Hz and 0 < Z < 0.5, were {f:g}, {zeta:g}")
+            effects.append(ExtraResonance())
+            fixed.update(resonance_hz=f, resonance_damping=zeta)
+        else:
+            tau, kappa = values
+            if not (tau >= 0 and kappa > 0):
+                raise ConfigError(f"--effect {item!r}: need TAU >= 0 min and K > 0, were {tau:g}, {kappa:g}")
+            effects.append(GrowthChange())
+            fixed.update(change_time_min=tau, growth_factor=kappa)
+    order = list(EFFECTS)
+    effects.sort(key=lambda e: order.index(e.name))
+    return EffectSpec(tuple(effects), fixed)
+
+
+# --------------------------------------------------------------------------- resonance filter
+
+
+def base_excited_response(x: np.ndarray, f_hz, zeta, fs_hz: float) -> np.ndarray:
+    """Absolute acceleration of a base-excited SDOF (f_n, zeta) driven by ``x`` (n, ..., n_samples).
+
+    ``f_hz`` and ``zeta`` are scalars or (n,) arrays, one per leading row. Bilinear transform
+    prewarped at f_n; the filter starts from rest. Raises SimulationError for f_n at or above
+    0.49 fs (the prewarp needs it below Nyquist) or zeta outside (0, 1).
+    """
+    x = np.asarray(x, dtype=float)
+    n = x.shape[0]
+    f = np.broadcast_to(np.asarray(f_hz, dtype=float), (n,))
+    z = np.broadcast_to(np.asarray(zeta, dtype=float), (n,))
+    if not (np.all(np.isfinite(f)) and np.all(f > 0)):
+        raise SimulationError(f"resonance frequency must be positive, got {f.min():g}..{f.max():g} Hz")
+    # Liu-West jitter may step past the prior's top; clip below Nyquist rather than fail.
+    f = np.minimum(f, 0.45 * fs_hz)
+    if not (np.all(z > 0) and np.all(z < 1)):
+        raise SimulationError(f"resonance damping ratio must lie in (0, 1), got {z.min():g}..{z.max():g}")
+    k = 2.0 * fs_hz
+    w = k * np.tan(np.pi * f / fs_hz)  # prewarped: the digital peak sits at f
+    a1, a0 = 2.0 * z * w, w * w
+    den0 = k * k + a1 * k + a0
+    b = np.stack([(a0 + a1 * k), 2 * a0, (a0 - a1 * k)], axis=1) / den0[:, None]
+    a = np.stack([np.ones(n), (2 * a0 - 2 * k * k) / den0, (k * k - a1 * k + a0) / den0], axis=1)
+    flat = x.reshape(n, -1, x.shape[-1])
+    out = _biquad_rows(np.ascontiguousarray(flat), b, a)
+    return out.reshape(x.shape)
+
+
+@njit(cache=True)
+def _biquad_rows(x, b, a):
+    """Direct-form II transposed biquad; x (n, m, L), coefficients b, a (n, 3) per leading row."""
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        b0, b1, b2 = b[i, 0], b[i, 1], b[i, 2]
+        a1, a2 = a[i, 1], a[i, 2]
+        for j in range(x.shape[1]):
+            s1 = 0.0
+            s2 = 0.0
+            for t in range(x.shape[2]):
+                xt = x[i, j, t]
+                yt = b0 * xt + s1
+                s1 = b1 * xt - a1 * yt + s2
+                s2 = b2 * xt - a2 * yt
+                out[i, j, t] = yt
+    return out
+
+
+def _numpy(value) -> np.ndarray:
+    if isinstance(value, torch.Tensor):
+        return value.detach().cpu().numpy().astype(float)
+    return np.asarray(value, dtype=float)
