@@ -10,6 +10,7 @@ same N x T simulations one call each on one thread, as a straightforward loop wo
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -71,7 +72,7 @@ def main(argv=None) -> int:
         f"| one simulate call per particle and member, 1 thread | {serial:.2f} s | 1x |",
         f"| batched update, {numba.get_num_threads()} threads (SimulatorLikelihood) | {update:.2f} s | {serial / update:.1f}x |",
         "",
-        f"Goal: one update <= 2 s on 2 cores (PRONOSTIA snapshots are 10 s apart): {'met' if update <= 2 else 'missed'}.",
+        f"Load average {os.getloadavg()[0]:.1f} when measured. Goal: one update <= 2 s on 2 cores (PRONOSTIA snapshots are 10 s apart): {'met' if update <= 2 else 'missed'}.",
     ]
     text = "\n".join(lines)
     print(text)

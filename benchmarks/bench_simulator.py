@@ -9,6 +9,7 @@ Case: PRONOSTIA bearing, 1800 rpm, 4000 N, outer-race spall 1 mm x 20 um, one 0.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import time
@@ -115,7 +116,7 @@ def main(argv=None) -> int:
     for name, t, note in rows:
         lines.append(f"| {name} | {t * 1e3:.3f} ms | {t_ivp / t:.0f}x | {note} |")
     summary = [
-        f"Machine: {platform.processor() or platform.machine()}, {threads} numba threads, "
+        f"Load average {os.getloadavg()[0]:.1f} when measured (other work on the machine slows every row). Machine: {platform.processor() or platform.machine()}, {threads} numba threads, "
         f"numba {numba.__version__}, Python {platform.python_version()}.",
         f"Internal step 1/{int(FS * dynamics.DEFAULT_SUBSTEPS)} s; error = relative L2 against 1/{int(FS * 40)} s.",
         f"The batch path runs at {t_ivp / t_batch:.0f}x solve_ivp per particle and "

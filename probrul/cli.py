@@ -33,6 +33,18 @@ EPILOG_SIMULATE = """examples:
   probrul simulate --life --minutes 240 --cadence-s 60 --defect outer --initial-width-um 50 \
       --initial-depth-um 5 --width-rate 20 60 --depth-rate 10 40 --noise-g 0.4 --seed 1 \
       --out out/life.npz
+  probrul simulate --life --defect outer --minutes 34 --initial-width-um 150 --initial-depth-um 13 \
+      --width-rate 20 20 --depth-rate 15 15 --effect slip=0.03 --effect extra_resonance=3000,0.02 \
+      --seed 2 --out out/hidden.npz                       # measured-like data the base model lacks
+
+--effect NAME=VALUE (with --life, repeatable; comma-separated numbers; the same code paths as the
+model extensions of `probrul diagnose`, with their sites fixed):
+  slip=S[,J]              rolling-element slip ratio S in [0, 0.5): cage speed x (1 - S); J: sd of
+                          a per-snapshot random speed deviation (default 0)
+  inner_race=1            the defect on the inner race instead of the outer (0: no effect)
+  extra_resonance=F,Z     a housing mode at F Hz (>= 100) with damping ratio Z in (0, 0.5) between
+                          the structure and the sensor
+  growth_change=TAU,K     the eq. 14 growth rates multiply by K (> 0) from minute TAU on
 """
 
 EPILOG_CALIBRATE = """examples:
@@ -44,6 +56,25 @@ EPILOG_CALIBRATE = """examples:
 An interrupted run resumes from OUT.ckpt (written after every snapshot, removed on success).
 """
 
+EPILOG_FIT = """examples:
+  probrul fit tasks/F1.toml                          # writes out/F1/{predictions.nc,metrics.json,rul.png}
+  probrul fit tasks/F1.toml --variant V1 --seed 1 --out out/F1-V1-s1 --json
+  PROBRUL_CACHE=/data/cache probrul fit tasks/F5.toml   # calibrations cached there (default out/cache)
+
+A second fit of the same bearings and [calibration] settings reads the cached calibrations; a
+task whose test bearing has too few snapshots after FPT is flagged "degenerate" in metrics.json.
+"""
+
+
+EPILOG_DIAGNOSE = """examples:
+  probrul diagnose out/hidden.npz --out out/diagnose --max-snapshots 35 --particles 50 --noise-g 0.4 0.4
+  probrul diagnose Bearing1_1 --out reports/criticism --json reports/criticism/Bearing1_1.json
+
+Calibrates the base model and each extension (slip, inner_race, extra_resonance, growth_change)
+on the same summaries, runs the predictive checks (Benjamini-Hochberg) and names the cause:
+the extension with the largest held-out log predictive gain (> 2 SE) that fails no check,
+`none` (no misfit) or `unexplained`. Writes DIR/<bearing>.md, DIR/<bearing>/*.png and the JSON.
+"""
 
 _DEFAULT_WINDOW = 2560  # samples kept per XJTU-SY file (probrul.data.readers.DEFAULT_WINDOW)
 
@@ -127,6 +158,8 @@ def build_parser() -> argparse.ArgumentParser:
     life.add_argument("--initial-depth-um", type=float, default=None, help="fix the initial depth (else prior)")
     life.add_argument("--width-rate", type=float, nargs=2, default=None, metavar=("CRACK", "SPALL"),
                       help="fix the width growth rates (um/min at 1 mm)")
+    life.add_argument("--effect", action="append", default=[], metavar="NAME=VALUE",
+                      help="hide an effect the base model lacks (repeatable; syntax below)")
     life.add_argument("--depth-rate", type=float, nargs=2, default=None, metavar=("CRACK", "SPALL"),
                       help="fix the depth growth rates (um/min at 1 mm)")
     sim.set_defaults(handler=_cmd_simulate)
@@ -148,8 +181,35 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--location", default="outer", choices=["outer", "inner"], help="defect race")
     cal.add_argument("--ess-threshold", type=float, default=0.5)
     cal.add_argument("--max-snapshots", type=int, default=None, help="stop after this many updates")
+    cal.add_argument("--model", default="base",
+                     help="base, or an extension: slip, inner_race, extra_resonance, growth_change")
     cal.add_argument("--out", required=True, help="output netCDF (ArviZ InferenceData)")
     cal.set_defaults(handler=_cmd_calibrate)
+
+    diag = sub.add_parser(
+        "diagnose",
+        help="model criticism: predictive checks of the base model and a search over extensions",
+        epilog=EPILOG_DIAGNOSE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    diag.add_argument("path", nargs="?", default=None, help="a bearing (.npz, PRONOSTIA or XJTU-SY folder)")
+    diag.add_argument("--data", dest="data_flag", default=None, help="same as PATH")
+    diag.add_argument("--rpm", type=float, default=None, help="override the shaft speed (rev/min)")
+    diag.add_argument("--load-n", type=float, default=None, help="override the radial load (N)")
+    diag.add_argument("--window", type=int, default=_DEFAULT_WINDOW, help="XJTU-SY: samples kept per file")
+    diag.add_argument("--out", default="out/diagnose", metavar="DIR", help="report folder (default out/diagnose)")
+    diag.add_argument("--json", default=None, metavar="FILE", help="JSON result (default DIR/<bearing>.json)")
+    diag.add_argument("--particles", type=int, default=100)
+    diag.add_argument("--ensemble", type=int, default=2, help="members per particle (noise draws, eq. 16)")
+    diag.add_argument("--cadence-s", type=float, default=60.0, help="time between calibrated snapshots (s)")
+    diag.add_argument("--max-snapshots", type=int, default=None, help="use only the first K snapshots")
+    diag.add_argument("--seed", type=int, default=0)
+    diag.add_argument("--noise-g", type=float, nargs=2, default=None, metavar=("H", "V"),
+                      help="known measurement noise std (g); default: RMS of the baseline snapshots")
+    diag.add_argument("--extensions", default=None, help="comma-separated candidates (default all)")
+    diag.add_argument("--replicates", type=int, default=4000, help="replicated data sets per model")
+    diag.add_argument("--alpha", type=float, default=0.05, help="Benjamini-Hochberg false discovery rate")
+    diag.set_defaults(handler=_cmd_diagnose)
 
     rep = sub.add_parser(
         "calibration-report",
@@ -163,6 +223,20 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--command", default=None, help="the commands that made the runs, quoted in the report")
     rep.add_argument("--json", action="store_true", help="print the scores as JSON")
     rep.set_defaults(handler=_cmd_calibration_report)
+
+    fit = sub.add_parser(
+        "fit",
+        help="fit and score one RUL-transfer task (a task TOML, docs/tasks.md)",
+        epilog=EPILOG_FIT,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    fit.add_argument("task", help="task TOML file, e.g. tasks/F1.toml")
+    fit.add_argument("--out", default=None, help="output folder (default out/<task name>)")
+    fit.add_argument("--seed", type=int, default=None, help="training seed (default the file's; calibration keeps its own)")
+    fit.add_argument("--variant", default=None, help="override [variant] name: full, V1..V6, dann, mmd")
+    fit.add_argument("--iterations", type=int, default=None, help="override [network] iterations")
+    fit.add_argument("--json", action="store_true", help="print the metrics row as JSON")
+    fit.set_defaults(handler=_cmd_fit)
     return parser
 
 
@@ -210,6 +284,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from probrul.data.record import write_npz
     from probrul.simulate import simulate_life, simulate_to_npz
 
+    if args.effect and not args.life:
+        from probrul.errors import SimulationError
+
+        raise SimulationError("--effect hides an effect in a life; add --life")
     if not args.life:
         path = simulate_to_npz(
             bearing=args.bearing,
@@ -246,6 +324,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         fixed=fixed,
         noise_g=0.4 if args.noise_g is None else args.noise_g,
         seed=args.seed,
+        effects=args.effect,
     )
     print(f"wrote {write_npz(record, args.out)}")
     return 0
@@ -268,6 +347,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         location=args.location,
         ess_threshold=args.ess_threshold,
         max_snapshots=args.max_snapshots,
+        model=args.model,
     )
     record = load_bearing(_data_path(args), rpm=args.rpm, load_n=args.load_n, window=args.window)
     out = Path(args.out)
@@ -307,6 +387,68 @@ def _cmd_calibration_report(args: argparse.Namespace) -> int:
         for f in fits
     ]
     _print_rows(rows, args.json)
+    return 0
+
+
+def _cmd_fit(args: argparse.Namespace) -> int:
+    from probrul.config import load_task
+    from probrul.inference.fit import fit_task, override_task
+
+    task = override_task(load_task(args.task), seed=args.seed, variant=args.variant, iterations=args.iterations)
+    result = fit_task(task, args.out, progress=not args.json)
+    m = result.metrics
+    row = {
+        "task": m["task"],
+        "variant": m["variant"],
+        "seed": m["seed"],
+        "test": m["test_bearing"],
+        "fpt_min": m["test_fpt_min"],
+        "scored": m["scored_snapshots"],
+        "degenerate": m["degenerate"],
+        "rmse": None if m["metrics"] is None else m["metrics"]["rmse"],
+        "picp": None if m["metrics"] is None else m["metrics"]["picp"],
+        "beats_trivial": m["beats_trivial"],
+        "out": str(result.out_dir),
+    }
+    _print_rows([row], args.json)
+    return 0
+
+
+def _cmd_diagnose(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from probrul.criticism_report import write_diagnosis, write_json
+    from probrul.data.readers import load_bearing
+    from probrul.inference.criticism import CriticismConfig, criticism_calibration, diagnose
+    from probrul.models.extensions import EXTENSIONS
+
+    calibration = criticism_calibration(
+        particles=args.particles,
+        ensemble=args.ensemble,
+        cadence_s=args.cadence_s,
+        max_snapshots=args.max_snapshots,
+        seed=args.seed,
+        noise_g=None if args.noise_g is None else tuple(args.noise_g),
+    )
+    extensions = EXTENSIONS if args.extensions is None else tuple(e.strip() for e in args.extensions.split(",") if e.strip())
+    config = CriticismConfig(calibration=calibration, extensions=extensions, alpha=args.alpha, replicates=args.replicates)
+    record = load_bearing(_data_path(args), rpm=args.rpm, load_n=args.load_n, window=args.window)
+    result = diagnose(record, config, progress=True)
+    out = Path(args.out)
+    command = "probrul diagnose " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["diagnose"] else "probrul diagnose ..."
+    report = write_diagnosis(result, record, out, command=command)
+    json_path = write_json(result, args.json or out / f"{result.bearing}.json")
+    gain = result.to_json()["gain"] or {}
+    row = {
+        "bearing": result.bearing,
+        "cause": result.cause,
+        "misfits": len(result.misfits),
+        "delta_elpd": gain.get("delta_elpd"),
+        "se": gain.get("se"),
+        "report": str(report),
+        "json": str(json_path),
+    }
+    _print_rows([row], False)
     return 0
 
 

@@ -10,6 +10,10 @@ Every section has defaults (the paper's, where it gives them: Table IV for [netw
 IV-B for [calibration]), so a task file holds only its bearings and what it changes; there is no
 ``extends``. Unknown keys are errors naming the file, the section and the nearest valid key.
 
+[calibration] builds ``probrul.inference.calibrate.CalibrationConfig`` itself (its keys, defaults
+and checks, less ``max_snapshots`` and ``record_set``), imported by ``load_task`` only: importing
+this module pulls in neither torch nor the simulator.
+
 Bearing ids are ``[dataset:]BearingC_N``: ``pronostia:Bearing1_1`` or ``xjtu:Bearing1_1`` (the two
 datasets number their bearings alike); an unqualified id takes ``[task] dataset``.
 """
@@ -31,6 +35,9 @@ from probrul.data.readers import DATASET_FOLDERS, locate_bearing, resolve_data_p
 from probrul.errors import ConfigError, DataError
 from probrul.features.timeseries import N_FEATURES
 
+if typing.TYPE_CHECKING:
+    from probrul.inference.calibrate import CalibrationConfig
+
 DATASETS = tuple(DATASET_FOLDERS)  # "pronostia", "xjtu"
 # bearings per operating condition: PRONOSTIA 7, 7, 3 (PHM 2012); XJTU-SY 5 each (Wang et al. 2020)
 _BEARINGS_PER_CONDITION = {"pronostia": {1: 7, 2: 7, 3: 3}, "xjtu": {1: 5, 2: 5, 3: 5}}
@@ -40,7 +47,7 @@ _PRONOSTIA_LAYOUT = "<root>/femto/Bearing1_1.npz or <root>/pronostia/Learning_se
 
 
 def _base_priors():
-    from probrul.models.damage import default_priors  # pyro is only imported if [priors] is used
+    from probrul.models.damage import default_priors  # imported on use: importing probrul.config stays light
 
     return default_priors()
 
@@ -103,30 +110,20 @@ class FptConfig:
         return self.fixed_min.get(ref)
 
 
-@dataclass(frozen=True)
-class CalibrationConfig:
-    """[calibration]: the particle-filter calibration of Section IV-B.
+# [calibration] is probrul.inference.calibrate.CalibrationConfig itself (one schema, its defaults
+# and checks); it is imported when a task is loaded, so that `import probrul.config` stays light.
+# These keys of it are not task settings: a fit needs every snapshot calibrated, and the
+# recorded summaries only serve model criticism.
+_NOT_TASK_CALIBRATION = {
+    "max_snapshots": "a fit calibrates every snapshot of each life",
+    "record_set": "recorded summaries serve model criticism (probrul.inference.criticism), not fits",
+}
 
-    Attributes:
-        particles: particles per filter (the paper's 100).
-        ensemble: independent filters, seeds ``seed .. seed + ensemble - 1``.
-        cadence_s: time between calibrated snapshots (s); 60 matches the paper's downsampling.
-        seed: seed of the first filter; default the task's ``seed``.
-        summary_set: snapshot summaries of the likelihood (``probrul.models.likelihood``).
-        model: damage model, "base" (eq. 14); extensions register their names here later.
-    """
 
-    particles: int = 100
-    ensemble: int = 5
-    cadence_s: float = 60.0
-    seed: int | None = None
-    summary_set: str = "rms_kurtosis"
-    model: str = "base"
+def _default_calibration() -> CalibrationConfig:
+    from probrul.inference.calibrate import CalibrationConfig
 
-    def __post_init__(self) -> None:
-        _positive(self, "particles", "ensemble", "cadence_s")
-        if self.model not in _MODEL_PRIORS:
-            raise ConfigError(f"model must be one of {', '.join(_MODEL_PRIORS)}, was {self.model!r}")
+    return CalibrationConfig()
 
 
 @dataclass(frozen=True)
@@ -140,6 +137,8 @@ class NetworkConfig:
         cnn_channels: channels of each Bayesian CNN block (not in the paper).
         n_features: time-series features kept after ranking (the paper's 16 of 32).
         image_size: CWT image side in pixels (80).
+        seq_len: snapshots per GRU window L, the current one and L - 1 before it (not in the
+            paper; 8 snapshots are 8 min at the 60 s cadence).
     """
 
     optimizer: str = "adam"
@@ -152,11 +151,12 @@ class NetworkConfig:
     cnn_channels: tuple[int, ...] = (16, 32)
     n_features: int = 16
     image_size: int = 80
+    seq_len: int = 8
 
     def __post_init__(self) -> None:
         if self.optimizer != "adam":
             raise ConfigError(f"optimizer must be 'adam' (Table IV; no other is wired), was {self.optimizer!r}")
-        _positive(self, "learning_rate", "iterations", "batch_size", "gru_hidden", "image_size")
+        _positive(self, "learning_rate", "iterations", "batch_size", "gru_hidden", "image_size", "seq_len")
         if not 0 <= self.dropout < 1:
             raise ConfigError(f"dropout must be in [0, 1), was {self.dropout!r}")
         if not self.alpha >= 0:
@@ -250,7 +250,7 @@ class Task:
     test: tuple[BearingRef, ...]
     data: Path | None = None
     fpt: FptConfig = FptConfig()
-    calibration: CalibrationConfig = CalibrationConfig()
+    calibration: CalibrationConfig = field(default_factory=_default_calibration)
     priors: Mapping[str, Mapping] = field(default_factory=lambda: types.MappingProxyType({}), hash=False)
     network: NetworkConfig = NetworkConfig()
     variant: VariantConfig = VariantConfig()
@@ -301,16 +301,7 @@ def load_task(path: str | Path) -> Task:
         raise ConfigError(f"{path}: [task] dataset must be one of {', '.join(DATASETS)}, was {table.dataset!r}")
     roles = {role: _refs(getattr(table, role), table.dataset, path, role) for role in ("source", "adaptation", "test")}
     _check_roles(roles, path)
-    calibration = _build(CalibrationConfig, raw.get("calibration", {}), path, "calibration")
-    if calibration.seed is None:
-        calibration = dataclasses.replace(calibration, seed=seed)
-    if "summary_set" in raw.get("calibration", {}):  # the default is valid; skip importing the simulator
-        from probrul.models.likelihood import summary_names
-
-        try:
-            summary_names(calibration.summary_set)
-        except ConfigError as exc:
-            raise ConfigError(f"{path}: [calibration] {exc}") from None
+    calibration = _calibration(raw.get("calibration", {}), seed, path)
     priors = _priors(raw.get("priors", {}), calibration.model, path)
     task_bearings = {ref for refs in roles.values() for ref in refs}
     return Task(
@@ -457,6 +448,27 @@ def _fpt(table, dataset: str | None, task_bearings: set[BearingRef], path: Path)
             raise ConfigError(f"{path}: [fpt] fixed_min {key} must be >= 0 minutes, was {minutes!r}")
         fixed[ref] = minutes
     return FptConfig(rule, types.MappingProxyType(fixed))
+
+
+def _calibration(table, seed: int, path: Path) -> CalibrationConfig:
+    """[calibration] as ``probrul.inference.calibrate.CalibrationConfig``; seed defaults to ``seed``."""
+    from probrul.inference.calibrate import CalibrationConfig
+
+    if isinstance(table, dict):
+        for key, why in _NOT_TASK_CALIBRATION.items():
+            if key in table:
+                raise ConfigError(f"{path}: [calibration] {key} is not a task setting ({why}); remove it")
+    calibration = _build(CalibrationConfig, table, path, "calibration")
+    if "seed" not in table:
+        calibration = dataclasses.replace(calibration, seed=seed)
+    if not calibration.ensemble >= 1:
+        raise ConfigError(f"{path}: [calibration] ensemble must be positive, was {calibration.ensemble!r}")
+    if calibration.model not in _MODEL_PRIORS:
+        # extensions change what a calibrated state simulates; the fit pipeline knows the base model only
+        raise ConfigError(
+            f"{path}: [calibration] model must be one of {', '.join(_MODEL_PRIORS)} in a task, was {calibration.model!r}"
+        )
+    return calibration
 
 
 def _priors(table, model: str, path: Path) -> Mapping[str, Mapping]:

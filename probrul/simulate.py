@@ -92,7 +92,7 @@ def simulate_life(
     (g). The true trajectory is kept in ``meta["truth"]``.
 
     ``effects`` hides effects the base model lacks: ``["slip=0.03", "extra_resonance=4500,0.02"]``
-    (syntax: ``probrul.models.extensions.EFFECT_SYNTAX``) or a parsed ``EffectSpec``. They run
+    (syntax: ``probrul.models.extensions.parse_effects``) or a parsed ``EffectSpec``. They run
     through the model variants of ``probrul.models.extensions`` with their sites fixed, the same
     code the calibration runs; the fixed values are kept in ``meta["truth"]["effects"]``.
     """
@@ -119,10 +119,10 @@ def simulate_life(
     else:
         model = DamageStateModel(priors, ball_diameter_um=geometry.ball_diameter * 1e6)
     data = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in (fixed or {}).items()}
-    data.update({k: torch.tensor(v, dtype=torch.float64) for k, v in spec.fixed.items()})
     unknown = set(data) - set(model.priors)
     if unknown:
         raise SimulationError(f"cannot fix {sorted(unknown)}; sites are {sorted(model.priors)}")
+    data.update(spec.conditioning(times_min))
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         traj = pyro.poutine.condition(model.model, data=data)(times_min)

@@ -73,6 +73,20 @@ name = "V4"
     assert task.variant.snr_db == 10.0 and task.variant.bias is None and task.variant.augment
 
 
+def test_calibration_table_is_the_calibrate_config(tmp_path):
+    """[calibration] builds the class calibrate() takes: its defaults, every key of it, no twin."""
+    from probrul.inference.calibrate import CalibrationConfig
+
+    plain = load_task(task_file(tmp_path))
+    assert plain.calibration == CalibrationConfig()  # seed 0 = the file's default seed
+    task = load_task(task_file(tmp_path, base="seed = 3\n" + MINIMAL,
+                               extra="[calibration]\njump_rate = 0.02\nnoise_g = [0.4, 0.5]\n"))
+    assert isinstance(task.calibration, CalibrationConfig)
+    assert task.calibration.jump_rate == 0.02 and task.calibration.noise_g == (0.4, 0.5)
+    assert task.calibration.seed == 3
+    assert load_task(task_file(tmp_path, base="seed = 3\n" + MINIMAL, extra="[calibration]\nseed = 9\n")).calibration.seed == 9
+
+
 def test_data_path_is_relative_to_the_task_file(tmp_path):
     base = MINIMAL.replace('name = "T"', 'name = "T"\ndata = "data"')
     assert load_task(task_file(tmp_path, base=base)).data_root() == tmp_path / "data"
@@ -96,9 +110,12 @@ def test_priors_are_checked_by_the_priors_module(tmp_path):
         ("[calibration]\nparticles = 1.5\n", r"particles must be an integer, was float 1.5"),
         ("[calibration]\nparticles = true\n", r"particles must be an integer, was bool"),
         ("[network]\ncnn_channels = 8\n", r"cnn_channels must be a list of integers"),
-        ("[calibration]\nparticles = 0\n", r"\[calibration\] particles must be positive"),
+        ("[calibration]\nparticles = 0\n", r"\[calibration\] particles must be >= 2, was 0"),
+        ("[calibration]\nensemble = 0\n", r"\[calibration\] ensemble must be positive"),
+        ("[calibration]\nmax_snapshots = 10\n", r"\[calibration\] max_snapshots is not a task setting"),
+        ("[calibration]\nlikelihood = \"l2\"\n", r"\[calibration\] likelihood must be one of"),
+        ("[calibration]\nmodel = \"slip\"\n", r"model must be one of base in a task"),
         ("[calibration]\nsummary_set = \"rms\"\n", r"unknown summary set 'rms'"),
-        ("[calibration]\nmodel = \"slip\"\n", r"model must be one of base"),
         ("[fpt]\nk_sigma = -1\n", r"\[fpt\] FptRule.k_sigma must be positive"),
         ("[fpt]\nfixed_min = { \"Bearing1_3\" = 5 }\n", r"not a bearing of this task"),
         ("[variant]\nname = \"V7\"\n", r"variant name must be one of full, V1"),
@@ -108,8 +125,8 @@ def test_priors_are_checked_by_the_priors_module(tmp_path):
         ("[task.x]\n", r"unknown key 'x' in \[task\]"),
     ],
     ids=["typo-key", "typo-section", "str-for-float", "float-for-int", "bool-for-int", "scalar-for-list",
-         "range", "summary-set", "model", "fpt-rule", "fixed-min-stranger", "variant", "variant-param",
-         "bias-range", "n-features", "nested-unknown"],
+         "range", "ensemble", "not-a-task-key", "likelihood", "model", "summary-set", "fpt-rule",
+         "fixed-min-stranger", "variant", "variant-param", "bias-range", "n-features", "nested-unknown"],
 )
 def test_bad_values(tmp_path, extra, match):
     with pytest.raises(ConfigError, match=match):

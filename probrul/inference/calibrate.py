@@ -16,8 +16,15 @@ comparison; it needs no noise model but barely tells damage states apart (see
 
 ``model`` picks a model variant of ``probrul.models.extensions`` ("base" is the paper's); an
 extension's static sites (slip ratio, resonance, change point) become particle states,
-regularized like the rates. ``model_variance="pooled"`` and ``summary_sd_method="robust"`` are
-the noise model that model criticism uses with many summaries (``probrul.models.likelihood``);
+regularized like the rates; ``site_walk`` lets them walk (``ExtendedDamageModel``).
+``model_variance="pooled"`` and ``summary_sd_method="robust"`` are the noise model that model criticism uses with many summaries (``probrul.models.likelihood``;
+"robust" floors each summary in its own unit, ``summary_floors``);
+``warmup_temper`` < 1 tempers the likelihood over the noise baseline (power ``warmup_temper`` at
+the first snapshot, rising to 1 at the last baseline one): the first snapshots then narrow the
+cloud gradually instead of collapsing it onto a few ancestors before the data carry the static
+parameters of an extension; snapshots after the baseline, which criticism scores, are untouched.
+``noise_g`` gives the measurement noise when it is known (a simulated record's, a sensor's
+datasheet) instead of reading it from a baseline that may already carry defect signal.
 ``record_set`` keeps every particle's and member's summaries of that set at every snapshot, as
 the filter saw them before weighting (the one-step-ahead predictive that
 ``probrul.inference.criticism`` checks), in ``Calibration.extra["recorded"]``.
@@ -43,8 +50,10 @@ from probrul.models.likelihood import (
     correlation_log_weight,
     ensemble_overrides,
     gaussian_log_likelihood,
+    student_t_log_likelihood,
     robust_summary_sd,
     snapshot_summaries,
+    summary_floors,
     summary_names,
 )
 
@@ -62,7 +71,9 @@ class CalibrationConfig:
     the relative spread of the T reference models of eq. 16; ``jump_rate`` allows sudden
     damage events (see :class:`DamageStateModel`); ``shrinkage`` is the Liu-West
     kernel applied to width, depth and rates after each resampling (1 switches it off).
-    ``model``, ``model_variance``, ``summary_sd_method`` and ``record_set``: module docstring.
+    ``likelihood_dof``: Student-t errors of that many degrees of freedom on the summaries (None:
+    Gaussian), so one impulsive snapshot cannot force a damage jump that monotone growth never
+    undoes. ``model``, ``model_variance``, ``summary_sd_method`` and ``record_set``: module docstring.
     """
 
     cadence_s: float = 60.0
@@ -84,8 +95,12 @@ class CalibrationConfig:
     max_snapshots: int | None = None
     model: str = "base"
     model_variance: str = "particle"
+    likelihood_dof: float | None = 4.0
     summary_sd_method: str = "std"
     record_set: str | None = None
+    noise_g: tuple[float, float] | None = None
+    site_walk: float = 0.0
+    warmup_temper: float = 1.0
 
     def __post_init__(self):
         if self.cadence_s <= 0:
@@ -106,6 +121,12 @@ class CalibrationConfig:
             raise ConfigError(f"summary_sd_method must be one of {SUMMARY_SD_METHODS}, was {self.summary_sd_method!r}")
         if self.record_set is not None:
             summary_names(self.record_set)
+        if not 0 < self.warmup_temper <= 1:
+            raise ConfigError(f"warmup_temper must lie in (0, 1], was {self.warmup_temper!r}")
+        if self.noise_g is not None and not (
+            len(self.noise_g) == 2 and all(np.isfinite(g) and g >= 0 for g in self.noise_g)
+        ):
+            raise ConfigError(f"noise_g must be two stds >= 0 (g), horizontal and vertical, was {self.noise_g!r}")
 
 
 @dataclass(frozen=True)
@@ -212,9 +233,23 @@ class SimulatorLikelihood:
         if self.config.likelihood == "correlation":
             ll = correlation_log_weight(x[:, :, 1], self.raw_v[t])
         else:
-            ll = gaussian_log_likelihood(sims, observed, self.noise, pooled=self.config.model_variance == "pooled")
+            pooled = self.config.model_variance == "pooled"
+            if self.config.likelihood_dof is None:
+                ll = gaussian_log_likelihood(sims, observed, self.noise, pooled=pooled)
+            else:
+                ll = student_t_log_likelihood(sims, observed, self.noise, dof=self.config.likelihood_dof, pooled=pooled)
+        ll = ll * warmup_power(self.config, t)
         self.seconds.append(time.perf_counter() - start)
         return torch.as_tensor(ll, dtype=torch.float64), torch.as_tensor(sims.mean(axis=1))
+
+
+def warmup_power(config: CalibrationConfig, t: int) -> float:
+    """Power on the likelihood of snapshot t: ``warmup_temper`` at t = 0 rising geometrically
+    to 1 at the last baseline snapshot, 1 after it (and always, for the default 1)."""
+    b = config.baseline_snapshots
+    if config.warmup_temper >= 1 or t >= b - 1:
+        return 1.0
+    return float(config.warmup_temper ** ((b - 1 - t) / (b - 1)))
 
 
 def calibrate(
@@ -252,9 +287,12 @@ def calibrate(
     names = summary_names(config.summary_set)
     observed = snapshot_summaries(h, v, fs_hz=record.fs_hz, rpm=record.rpm, geometry=record.geometry, summary_set=config.summary_set)
     base = slice(0, config.baseline_snapshots)
-    noise_g = (float(np.sqrt(np.mean(h[base] ** 2))), float(np.sqrt(np.mean(v[base] ** 2))))
+    if config.noise_g is None:
+        noise_g = (float(np.sqrt(np.mean(h[base] ** 2))), float(np.sqrt(np.mean(v[base] ** 2))))
+    else:
+        noise_g = tuple(float(g) for g in config.noise_g)
     if config.summary_sd_method == "robust":
-        summary_sd = robust_summary_sd(observed[base], config.summary_sd_floor)
+        summary_sd = robust_summary_sd(observed[base], summary_floors(names, config.summary_sd_floor))
     else:
         summary_sd = np.maximum(observed[base].std(axis=0, ddof=1), config.summary_sd_floor)
 
@@ -272,7 +310,13 @@ def calibrate(
     if config.model == "base":
         model = DamageStateModel(priors, **damage_kwargs)
     else:
-        model = ExtendedDamageModel(config.model, times_min, priors, **damage_kwargs)
+        # A change of the growth rate during the noise baseline could not be told from the
+        # initial rate: the change-time prior spans the snapshots after it.
+        horizon = (float(times_min[config.baseline_snapshots]), float(times_min[-1]))
+        model = ExtendedDamageModel(
+            config.model, times_min, priors, site_walk=config.site_walk, filtering=True,
+            horizon_min=horizon, **damage_kwargs,
+        )
     likelihood = SimulatorLikelihood(record, config, noise_g, summary_sd, raw_v=v)
     bar = _progress_bar(len(idx), record.bearing) if progress else None
 
@@ -292,7 +336,7 @@ def calibrate(
             ess_threshold=config.ess_threshold,
             checkpoint_path=checkpoint_path,
             callback=on_step,
-            regularize=REGULARIZED_SITES + get_variant(config.model).sites,
+            regularize=REGULARIZED_SITES + get_variant(config.model).regularized,
             shrinkage=config.shrinkage,
             min_log_sd=config.min_log_sd,
         )

@@ -42,6 +42,11 @@ defect, so the kernel needs no branch. Spans are arc lengths over the contact ra
 ``(D_m +- d)/2`` (see ``race_radius``). An outer-race defect is fixed (centred in the load zone by
 default); an inner-race defect turns with the shaft and passes the load zone once a revolution.
 
+Cage speed: eq. 9 gives the cage's angular speed; ``cage_speed_factor`` (scalar or one per
+particle) multiplies it, which is how rolling-element slip (factor ``1 - s``) enters
+(``probrul.models.extensions``). With one speed for the batch the ball angles are computed once
+per step and shared; with one per particle they are rotated per particle (about 35 % slower).
+
 Numerics: classic RK4 with ``substeps`` internal steps per output sample (step ``1/(fs substeps)``),
 started at the static equilibrium with zero velocity; the first ``settle_s`` seconds are
 discarded. Particles are independent rows of one batch, run in parallel with ``prange``.

@@ -15,10 +15,9 @@ variant                what changes                               extra sites (d
 ``extra_resonance``    the sensor reads a housing mode (f_n,      ``resonance_hz``: LogUniform(1e3,
                        zeta) driven by the model's acceleration   1.2e4); ``resonance_damping``:
                                                                   LogUniform(0.005, 0.1)
-``growth_change``      eq. 14 rates x kappa from time tau on      ``change_time_min`` tau:
-                                                                  Uniform(first, last snapshot);
-                                                                  ``growth_factor`` kappa:
-                                                                  LogUniform(0.2, 5)
+``growth_change``      eq. 14 rates x kappa at change points      ``growth_factor`` kappa of each
+                       (after the noise baseline, one expected    change: LogUniform(0.2, 5);
+                       per life)                                  change times: a Poisson process
 =====================  =========================================  ==============================
 
 Details:
@@ -33,9 +32,16 @@ Details:
   ``H(s) = (2 zeta w s + w^2) / (s^2 + 2 zeta w s + w^2)`` applied to a (unity below f_n, a
   peak of about 1 / (2 zeta) at f_n, a roll-off above). H is discretised by the bilinear
   transform, prewarped so that the peak stays at f_n, and run as a biquad per snapshot from rest.
-- ``growth_change``: the step of eq. 14 from snapshot t-1 to t uses ``kappa C`` when
-  ``time[t-1] >= tau`` (both rates, both stages); the rate random walk acts on the base rates.
-  tau is in the record's minutes.
+- ``growth_change``: the step of eq. 14 from snapshot t-1 to t uses ``K C`` (both rates, both
+  stages), K the product of the factors of the changes so far (:class:`GrowthChange`: a single
+  static change time is a parameter a particle filter cannot learn, so the change points are a
+  jump process). Criticism reads the change time and factor off the tracked width
+  (``probrul.inference.criticism.hinge_fit``); times are in the record's minutes.
+
+In a filter (``ExtendedDamageModel(site_walk=...)``) the ``walked`` sites may take a small log
+random walk so that a cloud that collapsed before the data carried the effect can still move;
+``regularized`` sites join the Liu-West kernel; ``searched`` sites are located by a first,
+exploring pass before the scored one (``probrul.inference.criticism.fit_model``).
 
 Variants compose: the truth generator of ``probrul simulate --life --effect`` builds one variant
 from several effects with fixed site values (``pyro.poutine.condition``) and runs the same code
@@ -44,8 +50,8 @@ the filter runs, so an extension can recover exactly what was hidden.
     >>> variant = get_variant("slip")
     >>> variant.sites, variant.location
     (('slip_ratio',), 'outer')
-    >>> sorted(variant_priors("growth_change", horizon_min=(0.0, 40.0)))
-    ['change_time_min', 'growth_factor']
+    >>> sorted(get_variant("growth_change").priors(horizon_min=(0.0, 40.0)))
+    ['growth_factor']
 """
 
 from __future__ import annotations
@@ -81,6 +87,9 @@ class Effect:
 
     name = "effect"
     sites: tuple[str, ...] = ()
+    walked: tuple[str, ...] = ()  # sites that may take a log random walk in a filter (site_walk)
+    regularized: tuple[str, ...] = ()  # sites the filter's Liu-West kernel may jitter
+    searched: tuple[str, ...] = ()  # sites criticism locates by a first, exploring pass
 
     def priors(self, horizon_min: tuple[float, float]) -> dict[str, Prior]:
         """Default priors of the extra sites; ``horizon_min`` = (first, last) snapshot time."""
@@ -98,6 +107,24 @@ class Effect:
         """(n,) factors on the eq. 14 rates of the step that starts at ``time_min``, or None."""
         return None
 
+    state_sites: tuple[str, ...] = ()  # deterministic state the effect adds (not sample sites)
+
+    def initial(self, like: torch.Tensor) -> dict:
+        """Initial values of ``state_sites``, shaped like ``like``."""
+        return {}
+
+    def jump(self, state: dict, t: int, times_min: np.ndarray, priors: Mapping[str, Prior], horizon_min) -> dict:
+        """Random events at the start of the step from snapshot t-1 to t (sample sites of t)."""
+        return state
+
+    def conditioning(self, fixed: Mapping[str, float], times_min: np.ndarray) -> dict:
+        """Pyro ``condition`` data that pin this effect to ``fixed`` values (the truth)."""
+        return {site: torch.tensor(float(fixed[site]), dtype=F64) for site in self.sites}
+
+    def estimate(self, particles: Mapping[str, np.ndarray], weights: np.ndarray) -> dict:
+        """Posterior summary of the effect from the last snapshot's particles (N,) and weights."""
+        return {site: float(np.sum(weights * particles[site])) for site in self.sites}
+
     def postprocess(self, x: np.ndarray, state: Mapping, fs_hz: float) -> np.ndarray:
         """x (n, ..., 2, n_samples) accelerations (g) -> what the sensor reads."""
         return x
@@ -109,6 +136,8 @@ class Slip(Effect):
 
     name = "slip"
     sites: tuple[str, ...] = ("slip_ratio",)
+    walked: tuple[str, ...] = ("slip_ratio",)
+    regularized: tuple[str, ...] = ("slip_ratio",)
     jitter: float = 0.0
 
     def __post_init__(self):
@@ -142,6 +171,10 @@ class ExtraResonance(Effect):
 
     name = "extra_resonance"
     sites: tuple[str, ...] = ("resonance_hz", "resonance_damping")
+    walked: tuple[str, ...] = ("resonance_hz", "resonance_damping")
+    regularized: tuple[str, ...] = ("resonance_hz", "resonance_damping")
+    # A weak early signal lets a larger defect mimic a mode, so the filter must search f_n.
+    searched: tuple[str, ...] = ("resonance_hz", "resonance_damping")
 
     def priors(self, horizon_min):
         return {"resonance_hz": log_uniform(1000.0, 12000.0), "resonance_damping": log_uniform(0.005, 0.1)}
@@ -154,19 +187,77 @@ class ExtraResonance(Effect):
 
 @dataclass(frozen=True)
 class GrowthChange(Effect):
-    """Eq. 14 rates multiplied by ``growth_factor`` from ``change_time_min`` on."""
+    """Change points of the eq. 14 growth rates: at random times they multiply by a factor.
+
+    A filter cannot learn a single change time as a static parameter: its particles drift
+    onto one early change (paid for by a slightly lower initial rate) and have no change left
+    when the data show one. So the variant is a jump process: at each step after the noise
+    baseline, with probability ``1 - exp(-h dt)``, the rates multiply by a factor drawn from
+    the ``growth_factor`` prior; h is ``changes_per_life`` over the horizon (default one change
+    expected). The state carries the cumulative ``growth_multiplier`` and the time and factor
+    of the largest change so far (``change_time_min``, ``change_factor``; inf and 1 before any).
+    The estimate is the largest change: its time and (geometric mean) factor over the particles
+    that made one, the share of those particles, and the mean cumulative multiplier.
+    The truth of ``--effect growth_change=TAU,K`` conditions this process on one change, at the
+    first step that starts at or after TAU, by K.
+    """
 
     name = "growth_change"
-    sites: tuple[str, ...] = ("change_time_min", "growth_factor")
+    state_sites: tuple[str, ...] = ("growth_multiplier", "change_time_min", "change_factor")
+    changes_per_life: float = 1.0
 
     def priors(self, horizon_min):
+        return {"growth_factor": log_uniform(0.2, 5.0)}
+
+    def initial(self, like: torch.Tensor) -> dict:
+        return {
+            "growth_multiplier": torch.ones_like(like),
+            "change_time_min": torch.full_like(like, math.inf),
+            "change_factor": torch.ones_like(like),
+        }
+
+    def jump(self, state, t, times_min, priors, horizon_min) -> dict:
+        """The change (or not) at the start of the step from snapshot t-1 to t."""
+        start, dt = float(times_min[t - 1]), float(times_min[t] - times_min[t - 1])
         first, last = horizon_min
-        return {"change_time_min": _uniform(float(first), float(last)), "growth_factor": log_uniform(0.2, 5.0)}
+        rate = self.changes_per_life / max(last - first, 1e-9)
+        p = 1.0 - math.exp(-rate * dt) if first <= start < last else 0.0
+        mult = state["growth_multiplier"]
+        changed = pyro.sample(f"growth_change_{t}", dist.Bernoulli(torch.full_like(mult, p))) > 0
+        factor = pyro.sample(f"growth_factor_{t}", priors["growth_factor"].expand(mult.shape))
+        larger = changed & (factor.log().abs() > state["change_factor"].log().abs())
+        return {
+            **state,
+            "growth_multiplier": torch.where(changed, mult * factor, mult),
+            "change_time_min": torch.where(larger, torch.full_like(mult, start), state["change_time_min"]),
+            "change_factor": torch.where(larger, factor, state["change_factor"]),
+        }
 
     def rate_multiplier(self, state, time_min):
-        tau = state["change_time_min"]
-        kappa = state["growth_factor"]
-        return torch.where(torch.as_tensor(time_min, dtype=kappa.dtype) >= tau, kappa, torch.ones_like(kappa))
+        return state["growth_multiplier"]
+
+    def conditioning(self, fixed: Mapping[str, float], times_min: np.ndarray) -> dict:
+        """Sites that pin one change at TAU by K (``fixed`` holds change_time_min, growth_factor)."""
+        tau, kappa = fixed["change_time_min"], fixed["growth_factor"]
+        starts = times_min[:-1]
+        first = int(np.searchsorted(starts, tau - 1e-9))
+        out = {}
+        for t in range(1, len(times_min)):
+            out[f"growth_change_{t}"] = torch.tensor(float(t - 1 == first), dtype=F64)
+            out[f"growth_factor_{t}"] = torch.tensor(float(kappa), dtype=F64)
+        return out
+
+    def estimate(self, particles: Mapping[str, np.ndarray], weights: np.ndarray) -> dict:
+        changed = np.isfinite(particles["change_time_min"])
+        share = float(np.sum(weights[changed]))
+        tau = float(np.sum(weights[changed] * particles["change_time_min"][changed]) / share) if share > 0 else math.nan
+        factor = float(np.exp(np.sum(weights[changed] * np.log(particles["change_factor"][changed])) / share)) if share > 0 else 1.0
+        return {
+            "change_time_min": tau,
+            "growth_factor": factor,
+            "growth_multiplier": float(np.sum(weights * particles["growth_multiplier"])),
+            "changed_share": share,
+        }
 
 
 EFFECTS: dict[str, type[Effect]] = {cls.name: cls for cls in (Slip, InnerRace, ExtraResonance, GrowthChange)}
@@ -184,6 +275,32 @@ class ModelVariant:
     def sites(self) -> tuple[str, ...]:
         """The extra static sample sites, in effect order."""
         return tuple(s for e in self.effects for s in e.sites)
+
+    @property
+    def state_sites(self) -> tuple[str, ...]:
+        """Deterministic state the effects add (e.g. the growth multiplier)."""
+        return tuple(s for e in self.effects for s in e.state_sites)
+
+    def estimate(self, particles: Mapping[str, np.ndarray], weights: np.ndarray) -> dict:
+        out: dict = {}
+        for e in self.effects:
+            out.update(e.estimate(particles, weights))
+        return out
+
+    @property
+    def walked(self) -> tuple[str, ...]:
+        """The extra sites a filter may move by a random walk."""
+        return tuple(s for e in self.effects for s in e.walked)
+
+    @property
+    def regularized(self) -> tuple[str, ...]:
+        """The extra sites the filter's Liu-West kernel may jitter."""
+        return tuple(s for e in self.effects for s in e.regularized)
+
+    @property
+    def searched(self) -> tuple[str, ...]:
+        """The extra sites criticism locates by an exploring first pass."""
+        return tuple(s for e in self.effects for s in e.searched)
 
     @property
     def location(self) -> str:
@@ -251,6 +368,13 @@ class ExtendedDamageModel:
         variant: a :class:`ModelVariant` or its registered name.
         times_min: (T,) snapshot times (min).
         priors: overrides by site name, for the damage model's sites and the extension's.
+        site_walk: log-sd per sqrt(minute) of a random walk on the variant's ``walked`` sites
+            (artificial parameter evolution, Liu & West 2001): a filter whose particles
+            collapsed onto wrong values before the data carried the effect can still move them.
+            0 (default, and what ``simulate_life`` uses) keeps them static, as the prior says.
+        filtering: kept for the filter's callers; the effects behave the same either way.
+        horizon_min: (first, last) minute of the change-time prior; default the first and last
+            of ``times_min``.
         **damage_kwargs: ``noise_scale``, ``rate_walk``, ``ball_diameter_um``, ... of
             ``DamageStateModel``.
     """
@@ -260,20 +384,31 @@ class ExtendedDamageModel:
         variant: ModelVariant | str,
         times_min: Sequence[float],
         priors: Mapping | None = None,
+        *,
+        site_walk: float = 0.0,
+        filtering: bool = False,
+        horizon_min: tuple[float, float] | None = None,
         **damage_kwargs,
     ) -> None:
+        self.filtering = bool(filtering)
+        if not (isinstance(site_walk, (int, float)) and math.isfinite(site_walk) and site_walk >= 0):
+            raise ConfigError(f"'site_walk' must be a number >= 0, was {site_walk!r}")
+        self.site_walk = float(site_walk)
         self.variant = get_variant(variant) if isinstance(variant, str) else variant
         self.times_min = np.asarray(times_min, dtype=float)
         if self.times_min.ndim != 1 or self.times_min.size == 0:
             raise ConfigError("times_min must be a non-empty 1-D sequence of minutes")
         priors = dict(priors or {})
-        extra = {k: priors.pop(k) for k in list(priors) if k in self.variant.sites}
+        own = set(self.variant.priors((0.0, 1.0)))
+        extra = {k: priors.pop(k) for k in list(priors) if k in own}
         self.base = DamageStateModel(priors, **damage_kwargs)
-        horizon = (float(self.times_min[0]), float(self.times_min[-1]))
-        self._extra_priors = resolve_priors(self.variant.priors(horizon), extra, nonnegative=True)
+        horizon = (float(self.times_min[0]), float(self.times_min[-1])) if horizon_min is None else horizon_min
+        self.horizon_min = (float(horizon[0]), float(horizon[1]))
+        self._extra_priors = resolve_priors(self.variant.priors(self.horizon_min), extra, nonnegative=True)
         for site, prior in self._extra_priors.items():
             if prior.event_shape != () or tuple(prior.batch_shape) != ():
                 raise ConfigError(f"prior {site!r} must be scalar, had batch shape {tuple(prior.batch_shape)}")
+
 
     @property
     def dims(self) -> dict[str, list[str]]:
@@ -289,24 +424,36 @@ class ExtendedDamageModel:
 
     def global_model(self) -> dict[str, torch.Tensor]:
         params = self.base.global_model()
-        for site, prior in self._extra_priors.items():
-            params[site] = pyro.sample(site, prior)
+        for site in self.variant.sites:
+            params[site] = pyro.sample(site, self._extra_priors[site])
         return params
 
     def initial_state(self, params):
-        return self.base.initial_state(params)
+        state = self.base.initial_state(params)
+        for effect in self.variant.effects:
+            state.update(effect.initial(state["width_um"]))
+        return state
 
     def init_particles(self, num_particles: int) -> dict[str, torch.Tensor]:
         with pyro.plate("particles", num_particles):
             return self.initial_state(self.global_model())
 
     def transition(self, state, dt_min: float, t: int):
+        for effect in self.variant.effects:
+            state = effect.jump(dict(state), t, self.times_min, self._extra_priors, self.horizon_min)
         mult = self.variant.rate_multiplier(state, float(self.times_min[t - 1]))
         if mult is None:
-            return self.base.transition(state, dt_min, t)
-        scaled = {**state, **{site: state[site] * mult[..., None] for site in RATE_SITES}}
-        out = self.base.transition(scaled, dt_min, t)
-        return {**out, **{site: out[site] / mult[..., None] for site in RATE_SITES}}
+            out = self.base.transition(state, dt_min, t)
+        else:
+            scaled = {**state, **{site: state[site] * mult[..., None] for site in RATE_SITES}}
+            out = self.base.transition(scaled, dt_min, t)
+            out = {**out, **{site: out[site] / mult[..., None] for site in RATE_SITES}}
+        if self.site_walk > 0:
+            for site in self.variant.walked:
+                value = out[site]
+                walk = dist.LogNormal(torch.zeros((), dtype=value.dtype), self.site_walk * math.sqrt(dt_min))
+                out[site] = value * pyro.sample(f"{site}_walk_{t}", walk.expand(value.shape))
+        return out
 
     def model(self, times_min: Sequence[float]) -> dict[str, torch.Tensor]:
         """Pyro model of one trajectory (see ``DamageStateModel.model``), plus the extra sites."""
@@ -320,6 +467,7 @@ class ExtendedDamageModel:
             path.append(state)
         out = {k: torch.stack([s[k] for s in path]) for k in ("width_um", "depth_um", "stage")}
         out.update({site: state[site] for site in (*RATE_SITES, *self.variant.sites)})
+        out.update({site: torch.stack([s[site] for s in path]) for site in self.variant.state_sites})
         return out
 
 
@@ -337,18 +485,21 @@ class EffectSpec:
     def variant(self) -> ModelVariant:
         return ModelVariant("+".join(e.name for e in self.effects) or "base", self.effects)
 
-
-EFFECT_SYNTAX = """\
-NAME=VALUE, repeatable; values are comma-separated numbers:
-  slip=S[,J]              slip ratio S in [0, 0.5) (cage speed x (1 - S)); J: sd of a per-snapshot
-                          speed jitter (default 0)
-  inner_race=1            the defect on the inner race (0: no effect)
-  extra_resonance=F,Z     a housing mode at F Hz (100 .. 0.45 fs) with damping ratio Z in (0, 0.5)
-  growth_change=TAU,K     eq. 14 rates x K (> 0) from minute TAU on"""
+    def conditioning(self, times_min: np.ndarray) -> dict:
+        """Pyro ``condition`` data for every effect's fixed values at these snapshot times."""
+        out = {}
+        for e in self.effects:
+            out.update(e.conditioning(self.fixed, np.asarray(times_min, dtype=float)))
+        return out
 
 
 def parse_effects(items: Sequence[str]) -> EffectSpec:
-    """``["slip=0.03", "growth_change=20,3"]`` -> :class:`EffectSpec`; ConfigError naming the item."""
+    """``["slip=0.03", "growth_change=20,3"]`` -> :class:`EffectSpec`; ConfigError naming the item.
+
+    ``slip=S[,J]`` (slip ratio in [0, 0.5), optional per-snapshot jitter sd), ``inner_race=1``
+    (0: no effect), ``extra_resonance=F,Z`` (Hz >= 100, damping ratio in (0, 0.5)),
+    ``growth_change=TAU,K`` (minute >= 0, factor > 0); ``probrul simulate --help`` shows the same.
+    """
     effects: list[Effect] = []
     fixed: dict[str, float] = {}
     seen = set()

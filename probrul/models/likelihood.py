@@ -12,12 +12,15 @@ summaries of each snapshot that do not depend on the phase instead:
 - ``env_bpfo_v``, ``env_bpfi_v`` (set ``full``): log envelope-spectrum amplitude summed over the
   first three orders of BPFO / BPFI.
 
-Set ``criticism`` (model criticism, ``probrul.inference.criticism``) keeps the four RMS/kurtosis
-summaries and adds summaries that carry the signatures of the model extensions
-(``probrul.models.extensions``), all from the vertical channel:
+Set ``criticism`` (model criticism, ``probrul.inference.criticism``) carries the signatures of
+the model extensions (``probrul.models.extensions``), from the vertical channel only (the
+model's horizontal pedestal response is a few hundredths of a g, below any sensor's noise):
 
-- ``bandfrac_<k>_v``: log of the share of the signal energy in band k of ``N_FRACTION_BANDS``
-  equal bands over 0-12.8 kHz (an extra structural resonance moves energy between bands);
+- ``log_rms_v``, ``kurtosis_v`` as above;
+- ``bandlog_<k>_v``: log energy (as ``band_<k>_v``) in band k of ``N_FINE_BANDS`` equal bands
+  of 800 Hz over 0-12.8 kHz. Absolute, not shares of the total: a band that holds only noise
+  then stays put as the defect grows, where its share would repeat the RMS once per band and
+  weigh it many times over. An extra structural resonance lifts the bands around its frequency;
 - ``env_order_bpfo_v``, ``env_order_bpfi_v`` (and, for checks only, ``env_order_bsf_v``,
   ``env_order_ftf_v``): frequency of the largest envelope-spectrum line in a window around
   BPFO / BPFI / BSF / FTF, in shaft orders, located to a fraction of a bin by zero padding
@@ -29,8 +32,14 @@ summaries and adds summaries that carry the signatures of the model extensions
 - ``env_sideband_v``: log of the mean envelope amplitude at the located BPFI line +- the shaft
   rate over the line's own amplitude (an inner-race defect is modulated once per revolution).
 
-The set ``criticism_checks`` adds the BSF and FTF orders, which the checks test but the
-likelihood leaves out (a peak frequency with no line under it is uniform noise in its window).
+The set ``criticism_checks`` adds what the checks test but the likelihood leaves out: log RMS
+and kurtosis of the horizontal channel and the BSF order (a peak frequency with no line under
+it is uniform noise in its window). ``env_order_ftf_v`` is available by name but not checked:
+FTF (13 Hz at 1800 rpm) lies within the main lobe of the window around 0 Hz in a 0.1 s
+snapshot (10 Hz bins), so its "peak" measures the envelope's low-frequency leakage, not a cage
+line; check it only with snapshots of a second or more. ``bandfrac_<k>_v`` (log share of the energy in
+each of ``N_FRACTION_BANDS`` bands of 1.6 kHz) is available by name; the checks leave it out,
+as the shares of the noise-only bands repeat the RMS.
 
 Measurement equation (eq. 15): X(t) = F[theta(t)] + v(t). The simulated signal gets the
 measurement noise v (white, std ``noise_g`` estimated from the healthy start of the measured
@@ -55,6 +64,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import gammaln
 
 from probrul.bearings import BearingGeometry, fault_frequencies
 from probrul.errors import ConfigError
@@ -78,22 +88,29 @@ SUMMARY_SETS: dict[str, tuple[str, ...]] = {
 }
 N_BANDS = 4
 N_FRACTION_BANDS = 8
+N_FINE_BANDS = 16
 ENVELOPE_PAD = 8
 # Search windows of the envelope peak orders, relative to the nominal fault order.
 ORDER_WINDOWS = {"bpfo": (0.86, 1.05), "bpfi": (0.95, 1.12), "bsf": (0.9, 1.1), "ftf": (0.85, 1.15)}
 _ENVELOPE_ORDER_NAMES = tuple(f"env_order_{k}_v" for k in ORDER_WINDOWS)
+# log_rms_v and kurtosis_v sit in columns 1 and 3, as in every set.
 SUMMARY_SETS["criticism"] = (
+    "env_ratio_v",
+    "log_rms_v",
+    "env_sideband_v",
+    "kurtosis_v",
+    "env_order_bpfo_v",
+    "env_order_bpfi_v",
+    *(f"bandlog_{k}_v" for k in range(N_FINE_BANDS)),
+)
+SUMMARY_SETS["criticism_checks"] = (
     "log_rms_h",
     "log_rms_v",
     "kurtosis_h",
     "kurtosis_v",
-    *(f"bandfrac_{k}_v" for k in range(N_FRACTION_BANDS)),
-    "env_order_bpfo_v",
-    "env_order_bpfi_v",
-    "env_ratio_v",
-    "env_sideband_v",
+    *(n for n in SUMMARY_SETS["criticism"] if n not in ("log_rms_v", "kurtosis_v")),
+    "env_order_bsf_v",
 )
-SUMMARY_SETS["criticism_checks"] = SUMMARY_SETS["criticism"] + ("env_order_bsf_v", "env_order_ftf_v")
 
 
 def summary_names(summary_set: str) -> tuple[str, ...]:
@@ -140,12 +157,15 @@ def snapshot_summaries(
                 idx = np.abs(freqs - k * f0) <= max(df, 0.01 * k * f0)
                 amp = amp + env[..., idx].max(axis=-1)
             out[name] = np.log(amp + tiny)
-    if any(n.startswith("bandfrac_") for n in names):
+    if any(n.startswith(("bandfrac_", "bandlog_")) for n in names):
         spec = np.abs(np.fft.rfft(v - v.mean(axis=-1, keepdims=True), axis=-1)) ** 2
-        edges = np.linspace(0, spec.shape[-1], N_FRACTION_BANDS + 1).astype(int)
         total = spec.sum(axis=-1) + tiny
+        edges = np.linspace(0, spec.shape[-1], N_FRACTION_BANDS + 1).astype(int)
         for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
             out[f"bandfrac_{k}_v"] = np.log(spec[..., a:b].sum(axis=-1) / total + tiny)
+        edges = np.linspace(0, spec.shape[-1], N_FINE_BANDS + 1).astype(int)
+        for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+            out[f"bandlog_{k}_v"] = np.log(spec[..., a:b].sum(axis=-1) / v.shape[-1] ** 2 + tiny)
     if any(n in names for n in (*_ENVELOPE_ORDER_NAMES, "env_ratio_v", "env_sideband_v")):
         out.update(_envelope_order_summaries(v, fs_hz, rpm, geometry))
     return np.stack([out[n] for n in names], axis=-1)
@@ -184,6 +204,16 @@ def _envelope_order_summaries(v: np.ndarray, fs_hz: float, rpm: float, geometry:
         side = side + 0.5 * window.max(axis=-1)
     out["env_sideband_v"] = np.log(side + 1e-12) - line
     return out
+
+
+# env_order_* are in shaft orders, not log units: their floor is the log-unit floor times this
+# (0.01 orders for a floor of 0.1, 0.3 Hz at 30 Hz, 0.2 % of BPFO; a 10 % floor would hide slip).
+ORDER_FLOOR_SCALE = 0.1
+
+
+def summary_floors(names: tuple[str, ...], floor: float) -> np.ndarray:
+    """(S,) sd floors in each summary's unit: ``floor`` for log summaries, scaled for orders."""
+    return np.array([floor * ORDER_FLOOR_SCALE if n.startswith("env_order_") else floor for n in names])
 
 
 def robust_summary_sd(baseline: np.ndarray, floor: float | np.ndarray) -> np.ndarray:
@@ -266,6 +296,20 @@ def gaussian_log_likelihood(
     mean, var = predictive_moments(sim, noise, pooled=pooled)
     resid = observed - mean
     return -0.5 * np.sum(resid**2 / var + np.log(2 * np.pi * var), axis=-1)
+
+
+def student_t_log_likelihood(
+    sim: np.ndarray, observed: np.ndarray, noise: SummaryNoise, *, dof: float, pooled: bool = False
+) -> np.ndarray:
+    """As :func:`gaussian_log_likelihood`, with Student-t errors of ``dof`` degrees of freedom
+    and the same scale (N,): a snapshot far off every particle (PRONOSTIA has isolated
+    impulsive ones) costs each particle about the same, instead of handing all the weight to
+    the one particle that happens to be nearest.
+    """
+    mean, var = predictive_moments(sim, noise, pooled=pooled)
+    z2 = (observed - mean) ** 2 / var
+    const = gammaln(0.5 * (dof + 1)) - gammaln(0.5 * dof) - 0.5 * np.log(dof * np.pi * var)
+    return np.sum(const - 0.5 * (dof + 1) * np.log1p(z2 / dof), axis=-1)
 
 
 def correlation_log_weight(sim_signal: np.ndarray, observed_signal: np.ndarray, floor: float = 1e-6) -> np.ndarray:

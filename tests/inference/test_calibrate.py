@@ -97,7 +97,7 @@ def test_cadence_selection(life):
 
 
 def test_collapse_is_reported_with_the_snapshot(life, monkeypatch):
-    sharp = calibrate_module.gaussian_log_likelihood
+    sharp = calibrate_module.student_t_log_likelihood
     calls = []
 
     def impossible_at_snapshot_11(sim, observed, noise, **kwargs):
@@ -105,7 +105,7 @@ def test_collapse_is_reported_with_the_snapshot(life, monkeypatch):
         ll = sharp(sim, observed, noise, **kwargs)
         return ll - np.inf if len(calls) == 12 else ll
 
-    monkeypatch.setattr(calibrate_module, "gaussian_log_likelihood", impossible_at_snapshot_11)
+    monkeypatch.setattr(calibrate_module, "student_t_log_likelihood", impossible_at_snapshot_11)
     with pytest.raises(CalibrationError, match=r"snapshot 11 \(t = 11 min\)"):
         calibrate(life, CalibrationConfig(particles=4, ensemble=1, max_snapshots=14), progress=False)
 

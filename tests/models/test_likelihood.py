@@ -88,3 +88,20 @@ def test_overrides_feed_the_simulator():
     assert mech[:, 0] == pytest.approx(members["mass_shaft"])
     x = simulate_batch(GEOM, n_samples=1280, mech_overrides=members, **SPALL)
     assert np.std(np.std(x[:, 1], axis=-1)) > 0  # members respond differently
+
+
+def test_student_t_matches_scipy_and_forgives_outliers():
+    from scipy.stats import t as student_t
+
+    from probrul.models.likelihood import student_t_log_likelihood
+
+    noise = SummaryNoise(sd=np.array([0.2, 0.1]))
+    sim = np.array([[[0.0, 1.0]], [[3.0, 1.0]]])  # two particles, one member
+    obs = np.array([0.5, 1.1])
+    ll = student_t_log_likelihood(sim, obs, noise, dof=4.0)
+    exact = student_t.logpdf(0.5, 4.0, loc=0.0, scale=0.2) + student_t.logpdf(1.1, 4.0, loc=1.0, scale=0.1)
+    assert ll[0] == pytest.approx(exact)
+    far = np.array([30.0, 1.1])  # an outlier snapshot, far from both particles
+    t_gap = np.ptp(student_t_log_likelihood(sim, far, noise, dof=4.0))
+    g_gap = np.ptp(gaussian_log_likelihood(sim, far, noise))
+    assert t_gap < 0.05 * g_gap

@@ -1,0 +1,80 @@
+"""Wall time and peak memory of one `probrul fit` of a task, with and without its calibrations cached.
+
+    python benchmarks/bench_fit.py [--task tasks/F1.toml] [--variant full] [--cache out/cache]
+                                   [--threads 2] [--write reports/benchmarks.md]
+
+Goal (the issue): one task fit with cached calibration in <= 5 min on 2 cores, peak memory
+<= 4 GB. Each fit runs in its own process (so each peak RSS, ``resource.getrusage``, is its own):
+the first fills the cache where it lacks a calibration (its time then includes them), the second
+reads it. Both print the stage timings of metrics.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+GOAL_S = 300.0
+GOAL_GB = 4.0
+
+_CHILD = """
+import json, resource, sys, time
+import torch
+torch.set_num_threads({threads})
+from probrul.config import load_task
+from probrul.inference.fit import fit_task, override_task
+t0 = time.perf_counter()
+task = override_task(load_task({task!r}), variant={variant!r})
+result = fit_task(task, {out!r}, cache_dir={cache!r}, progress=False)
+wall = time.perf_counter() - t0
+peak_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB on Linux
+cached = [c["cached"] for c in result.metrics.get("calibrations", {{}}).values()]
+print(json.dumps(dict(wall_s=wall, peak_gb=peak_gb, cached=cached, timings=result.metrics["timings_s"],
+                      degenerate=result.metrics["degenerate"])))
+"""
+
+
+def _run(args, out: Path) -> dict:
+    code = _CHILD.format(threads=args.threads, task=args.task, variant=args.variant, out=str(out), cache=args.cache)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise SystemExit(f"the fit failed:\n{proc.stderr[-2000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="tasks/F1.toml")
+    parser.add_argument("--variant", default="full")
+    parser.add_argument("--cache", default="out/cache", help="calibration cache (default out/cache)")
+    parser.add_argument("--threads", type=int, default=2, help="torch threads")
+    parser.add_argument("--write", default=None, help="replace this benchmark's section of a markdown file")
+    args = parser.parse_args(argv)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        first = _run(args, Path(tmp) / "first")
+        second = _run(args, Path(tmp) / "second")
+    lines = []
+    for label, r in (("first run (fills the cache)", first), ("second run (cached calibration)", second)):
+        n_cached = sum(r["cached"])
+        lines.append(f"- {label}: {r['wall_s']:.1f} s, peak RSS {r['peak_gb']:.2f} GB, "
+                     f"{n_cached}/{len(r['cached'])} calibrations from the cache; stages (s): {r['timings']}")
+    ok = second["wall_s"] <= GOAL_S and max(first["peak_gb"], second["peak_gb"]) <= GOAL_GB
+    lines.append(f"- goal: cached fit <= {GOAL_S:.0f} s and peak <= {GOAL_GB:g} GB: {'met' if ok else 'NOT met'}"
+                 f" ({args.threads} torch thread(s))")
+    body = "\n".join(lines)
+    print(f"{args.task} variant {args.variant}\n{body}")
+    if args.write:
+        from benchmarks_common import replace_section
+
+        command = "python benchmarks/bench_fit.py " + " ".join(argv if argv is not None else sys.argv[1:])
+        replace_section(args.write, "probrul fit", command.strip(), body)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

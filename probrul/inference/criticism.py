@@ -1,0 +1,505 @@
+"""Model criticism: prequential predictive checks of a calibration and a search over extensions.
+
+    record --calibrate(base)--> one-step-ahead predictive of every summary at every snapshot
+        --checks (discrepancy statistics, p-values, Benjamini-Hochberg)--> misfits
+    record --calibrate(each extension of probrul.models.extensions)--> checks again
+        + log predictive density per snapshot --> cause = the extension that gains most
+          out of sample and removes every misfit, "none" or "unexplained"
+
+Predictive. The filter scores snapshot t with particles propagated from t-1 and weighted by
+w_{t-1}: the one-step-ahead (prequential, Dawid 1984) predictive p(y_t | y_<t). For every
+summary of ``criticism_checks`` it is the mixture over particles of the Gaussians of eqs. 15-16
+(Student-t if the calibration has ``likelihood_dof``; :func:`criticism_calibration` keeps them
+Gaussian),
+means from each particle's T ensemble members, variance ``sd^2 + gamma^2`` with the pooled
+gamma^2 and the robust baseline sd (``probrul.models.likelihood``), i.e. the predictive the
+likelihood itself uses, observation noise included. Replicated data sets draw y_t from it
+independently at each t, conditional on the observed past; under the model, the observed
+standardised residuals are then exchangeable with the replicated ones, so p-values are
+calibrated rather than conservative as a posterior predictive check that reuses y_t would be.
+
+Checks (each an observed statistic, its 5-95 % band over ``replicates`` replicated data sets,
+and the two-sided tail probability ``min(1, 2 min(P(T_rep >= T_obs), P(T_rep <= T_obs)))``
+with the (1 + count) / (1 + R) correction), over the snapshots after the noise baseline:
+
+- ``mean:<summary>`` for every summary of ``criticism_checks``: envelope peak orders near
+  BPFO/BPFI/BSF (FTF: see ``probrul.models.likelihood``), BPFI/BPFO line ratio, shaft-rate
+  sidebands, band energies over 0-12.8 kHz, RMS and kurtosis of both channels;
+- ``acf1:<summary>``: lag-1 autocovariance ``mean_t z_t z_{t-1}`` of the standardised one-step
+  residuals z of the RMS and kurtosis trajectories (a growth the model cannot follow leaves runs
+  of one sign). Not the autocorrelation: with the sd floor the predictive is wider than the
+  noise, and residuals far inside it but slowly varying (the filter's own tracking error) would
+  show a large autocorrelation while carrying no misfit;
+- ``resid:dispersion`` and ``resid:tail``: mean square of all standardised residuals of the
+  likelihood summaries and the share beyond 3 (the residual distribution); one-sided, upper
+  tail, for the same reason: residuals smaller than predicted are caution, not misfit.
+
+Noise of the checks. The filter's likelihood floors each summary's sd at 0.2 (log units), wide
+for the filter's sake: a sharper likelihood collapses 50 particles onto a few ancestors. The
+checks need no such care, so their predictive floors the robust baseline sd at ``check_floor``
+(0.05) instead, over the simulator's own noise spread gamma^2: with the filter's floor the
+predictive would be four times wider than the RMS noise, and a base model lagging behind a
+growth change by 10 % would pass every check. Replicated data sets also carry one persistent
+bias per summary, N(0, ``bias_sd``^2) (5 %): a calibrated simulator keeps a model-form error
+that does not average out over snapshots, and without it a mean check would flag a 2 % bias
+in a band energy after 25 snapshots.
+
+Multiple testing: Benjamini-Hochberg at ``alpha`` (false discovery rate) over the checks of
+one model. A check that fails after it is a misfit.
+
+Out-of-sample fit. The filter's log-evidence increments are log p(y_t | y_<t), the held-out
+log predictive density of snapshot t given the past: their sum over the scored snapshots is
+the prequential ELPD, and every candidate scores the same summaries with the same noise. The
+gain of an extension is ``delta = sum_t (inc_ext,t - inc_base,t)`` with standard error
+``sqrt(n) sd_t(inc_ext,t - inc_base,t)`` (as ArviZ ``compare`` does for pointwise ELPD). An
+extension whose sites a first pass located (``fit_model``) is charged one nat per such site
+for the data-informed prior of its scored pass (the AIC charge; true gains are hundreds).
+
+Decision: ``none`` if the base model has no misfit. Otherwise the cause is the extension with
+the largest delta among those with ``delta > gain_se * se`` that remove every misfit of the
+base and fail no check the base passed; ``unexplained`` if there is none. A misfit is removed
+when its check passes, or when its discrepancy |T_obs - median T_rep| / sd T_rep shrank at
+least ``REDUCTION``-fold: an extension that moves a band energy from 40 replicated sds off to 3
+has explained it up to the precision of its own filter, and the strict form would let the
+filter's Monte Carlo error (a resonance a few Hz off, say) veto the right cause.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from probrul.data.record import BearingRecord
+from probrul.errors import ConfigError
+from probrul.inference.calibrate import Calibration, CalibrationConfig, calibrate
+from probrul.models.extensions import EXTENSIONS, get_variant
+from probrul.models.likelihood import robust_summary_sd, snapshot_summaries, summary_floors, summary_names
+
+CHECK_SET = "criticism_checks"
+LIKELIHOOD_SET = "criticism"
+TRAJECTORY_SUMMARIES = ("log_rms_h", "log_rms_v", "kurtosis_h", "kurtosis_v")
+CAUSES = ("none", *EXTENSIONS, "unexplained")
+# Upper tail only: the sd floor makes the predictive wider than the noise on purpose, so
+# residuals smaller than predicted are caution, not misfit.
+ONE_SIDED = ("resid:dispersion", "resid:tail")
+# A base misfit still failing under an extension counts as removed if its discrepancy (distance
+# of the observed statistic from the replicated median, in replicated sds) shrank this much.
+REDUCTION = 4.0
+
+
+def criticism_calibration(**overrides) -> CalibrationConfig:
+    """The calibration settings criticism uses: ``CalibrationConfig`` defaults plus the shared
+    summary set, the pooled eq. 16 variance, the robust noise sd and recorded predictions."""
+    settings = dict(
+        summary_set=LIKELIHOOD_SET,
+        record_set=CHECK_SET,
+        model_variance="pooled",
+        summary_sd_method="robust",
+        ensemble_spread=0.0,
+        summary_sd_floor=0.2,
+        likelihood_dof=None,
+        jump_rate=0.0,
+        rate_walk=0.0,
+        min_log_sd=0.0,
+        site_walk=0.03,
+        warmup_temper=0.1,
+    )
+    settings.update(overrides)
+    return CalibrationConfig(**settings)
+
+
+@dataclass(frozen=True)
+class CriticismConfig:
+    """Settings of ``diagnose``.
+
+    Attributes:
+        calibration: settings shared by every model (``model`` is set per candidate).
+        extensions: candidate extensions (``probrul.models.extensions.EXTENSIONS``).
+        alpha: Benjamini-Hochberg false discovery rate of the checks.
+        replicates: replicated data sets per model.
+        check_floor: sd floor of the checks' predictive (log units; orders x 0.1).
+        bias_sd: sd of the persistent bias of each replicate (log units; orders x 0.1).
+        gain_se: an extension must gain more than ``gain_se`` standard errors of ELPD.
+        always_fit_extensions: fit the extensions even when the base model has no misfit
+            (their gains go into the report); False skips them, the cause is then ``none``.
+        search_walk, search_spread, min_search_sd: the two-pass search of ``fit_model``.
+    """
+
+    calibration: CalibrationConfig = field(default_factory=criticism_calibration)
+    extensions: tuple[str, ...] = EXTENSIONS
+    alpha: float = 0.05
+    replicates: int = 4000
+    check_floor: float = 0.05
+    bias_sd: float = 0.05
+    gain_se: float = 2.0
+    always_fit_extensions: bool = True
+    search_walk: float = 0.1
+    search_spread: float = 2.0
+    min_search_sd: float = 0.05
+
+    def __post_init__(self):
+        cal = self.calibration
+        if cal.summary_set != LIKELIHOOD_SET or cal.record_set != CHECK_SET:
+            raise ConfigError(
+                f"criticism needs summary_set={LIKELIHOOD_SET!r} and record_set={CHECK_SET!r} "
+                "(build the calibration with criticism_calibration())"
+            )
+        for name in self.extensions:
+            if name == "base":
+                raise ConfigError("'base' is the model under criticism, not an extension")
+            get_variant(name)
+        if not 0 < self.alpha < 1:
+            raise ConfigError(f"alpha must lie in (0, 1), was {self.alpha!r}")
+        if self.replicates < 100:
+            raise ConfigError(f"replicates must be >= 100, was {self.replicates!r}")
+        if not self.gain_se >= 0:
+            raise ConfigError(f"gain_se must be >= 0, was {self.gain_se!r}")
+
+
+@dataclass(frozen=True)
+class Check:
+    """One discrepancy statistic: observed value, 5-95 % replicated band, p-values."""
+
+    name: str
+    observed: float
+    simulated_90: tuple[float, float]
+    p_value: float
+    p_adjusted: float = float("nan")
+    failed: bool = False
+    discrepancy: float = float("nan")  # |observed - replicated median| / replicated sd
+
+    def row(self) -> dict:
+        return {
+            "check": self.name,
+            "observed": self.observed,
+            "simulated_90": list(self.simulated_90),
+            "p_value": self.p_value,
+            "p_adjusted": self.p_adjusted,
+        }
+
+
+@dataclass(frozen=True)
+class Predictive:
+    """One-step-ahead predictive of the check summaries at the scored snapshots.
+
+    ``observed``, ``mean``, ``sd`` are (n, C); ``draws`` (R, n, C) replicated data sets;
+    ``times_min`` (n,).
+    """
+
+    names: tuple[str, ...]
+    times_min: np.ndarray
+    observed: np.ndarray
+    mean: np.ndarray
+    sd: np.ndarray
+    draws: np.ndarray
+
+
+@dataclass(frozen=True)
+class ModelFit:
+    """A calibrated candidate: its checks, per-snapshot ELPD and estimates."""
+
+    model: str
+    calibration: Calibration
+    predictive: Predictive
+    checks: tuple[Check, ...]
+    elpd_pointwise: np.ndarray
+    estimate: dict
+
+    @property
+    def failing(self) -> tuple[str, ...]:
+        return tuple(c.name for c in self.checks if c.failed)
+
+    @property
+    def elpd(self) -> float:
+        return float(self.elpd_pointwise.sum())
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """What ``diagnose`` found; :meth:`to_json` is the issue's JSON layout."""
+
+    bearing: str
+    cause: str
+    base: ModelFit
+    candidates: dict[str, ModelFit]
+    gains: dict[str, dict]
+    config: CriticismConfig
+
+    @property
+    def misfits(self) -> tuple[Check, ...]:
+        return tuple(c for c in self.base.checks if c.failed)
+
+    def to_json(self) -> dict:
+        chosen = self.cause if self.cause in self.candidates else None
+        return {
+            "bearing": self.bearing,
+            "misfits": [c.row() for c in self.misfits],
+            "cause": self.cause,
+            "estimate": dict(self.candidates[chosen].estimate) if chosen else {},
+            "gain": _issue_gain(self.gains[chosen]) if chosen else None,
+            "base_model": "base",
+            "extended_model": chosen,
+            "multiple_testing": f"Benjamini-Hochberg, FDR {self.config.alpha:g}",
+            "candidates": {
+                name: {**self.gains[name], "failing": list(fit.failing), "estimate": fit.estimate}
+                for name, fit in self.candidates.items()
+            },
+            "base_estimate": self.base.estimate,
+            "checks": [c.row() | {"failed": c.failed} for c in self.base.checks],
+        }
+
+
+def _issue_gain(gain: dict) -> dict:
+    """The issue's gain record: removed misfits (passing or reduced) under ``checks_fixed``."""
+    out = dict(gain)
+    out["checks_fixed"] = sorted(gain["checks_fixed"] + gain["checks_reduced"])
+    out["checks_passing"] = list(gain["checks_fixed"])
+    return out
+
+
+# --------------------------------------------------------------------------- pipeline
+
+
+def diagnose(record: BearingRecord, config: CriticismConfig = CriticismConfig(), *, progress: bool = True) -> Diagnosis:
+    """Calibrate the base model and the extensions on ``record``, check them, pick the cause.
+
+    Raises:
+        DataError, CalibrationError: from ``calibrate``.
+    """
+    base = fit_model(record, "base", config, progress=progress)
+    candidates: dict[str, ModelFit] = {}
+    if base.failing or config.always_fit_extensions:
+        for name in config.extensions:
+            candidates[name] = fit_model(record, name, config, progress=progress)
+    gains = {name: _gain(base, fit) for name, fit in candidates.items()}
+    cause = decide(base, candidates, gains, gain_se=config.gain_se)
+    return Diagnosis(record.bearing, cause, base, candidates, gains, config)
+
+
+def fit_model(record: BearingRecord, model: str, config: CriticismConfig, *, progress: bool = False) -> ModelFit:
+    """Calibrate ``model`` with the shared settings and run the checks on it.
+
+    A variant with ``searched`` sites is calibrated twice: a first pass lets them walk by
+    ``search_walk`` to find the region the data point to; the second, which is scored, starts
+    from LogUniform priors around the first pass's posterior mean (half-width 2 x
+    ``search_spread`` x its log-sd, at least 2 x ``min_search_sd``), cut to the variant's own
+    prior range. Its ELPD is then that of an empirical-Bayes prior, and the gain is charged one
+    nat per searched site (see ``_gain``).
+    """
+    cal_config = replace(config.calibration, model=model)
+    priors = None
+    searched = get_variant(model).searched
+    if searched:
+        first = calibrate(record, replace(cal_config, site_walk=config.search_walk), progress=progress)
+        r = first.result
+        w = r.weights[-1]
+        priors = {}
+        support = get_variant(model).priors((0.0, 1.0))
+        for site in searched:
+            z = np.log(r.particles[site][-1])
+            mean = float(np.sum(w * z))
+            half = 2.0 * max(config.search_spread * float(np.sqrt(np.sum(w * (z - mean) ** 2))), config.min_search_sd)
+            lo, hi = _support(support[site])
+            low, high = max(mean - half, np.log(lo)), min(mean + half, np.log(hi))
+            if not low < high:  # the first pass ended outside the prior: search its edge
+                low, high = (np.log(lo), np.log(lo) + 2 * half) if mean < np.log(lo) else (np.log(hi) - 2 * half, np.log(hi))
+            priors[site] = {"dist": "LogUniform", "low": float(np.exp(low)), "high": float(np.exp(high))}
+    cal = calibrate(record, cal_config, priors=priors, progress=progress)
+    rng = np.random.default_rng([cal_config.seed, 7])
+    pred = predictive(
+        cal, record, replicates=config.replicates, rng=rng, check_floor=config.check_floor, bias_sd=config.bias_sd
+    )
+    checks = run_checks(pred, alpha=config.alpha)
+    skip = cal_config.baseline_snapshots
+    fit = ModelFit(model, cal, pred, checks, cal.result.log_evidence_increments[skip:], estimate_of(cal))
+    return fit
+
+
+def predictive(
+    cal: Calibration,
+    record: BearingRecord,
+    *,
+    replicates: int,
+    rng: np.random.Generator,
+    check_floor: float | None = None,
+    bias_sd: float = 0.05,
+) -> Predictive:
+    """The one-step-ahead predictive of the check summaries (module docstring).
+
+    ``check_floor`` (default: the calibration's sd floor) floors the robust baseline sd of the
+    checked summaries; ``bias_sd`` is the sd of each replicate's persistent bias (both in log
+    units, scaled for orders by ``summary_floors``).
+    """
+    if "recorded" not in cal.extra:
+        raise ConfigError("the calibration kept no predictions; calibrate with record_set set")
+    names = tuple(cal.extra["record_names"])
+    idx = cal.snapshot_index
+    observed = snapshot_summaries(
+        record.h[idx].astype(float), record.v[idx].astype(float),
+        fs_hz=record.fs_hz, rpm=record.rpm, geometry=record.geometry, summary_set=CHECK_SET,
+    )
+    cfg = cal.config
+    base = slice(0, cfg.baseline_snapshots)
+    floor = cfg.summary_sd_floor if check_floor is None else check_floor
+    sd = robust_summary_sd(observed[base], summary_floors(names, floor))
+    sims = cal.extra["recorded"]  # (T, N, members, C)
+    n_steps, n = sims.shape[:2]
+    weights = np.empty((n_steps, n))
+    weights[0] = 1.0 / n
+    weights[1:] = np.exp(cal.result.log_weights[:-1])  # w_{t-1}: the particles' order at t
+    means = sims.mean(axis=2)  # (T, N, C)
+    gamma2 = sims.var(axis=2, ddof=1).mean(axis=1) if sims.shape[2] > 1 else np.zeros((n_steps, sims.shape[-1]))
+    var = sd**2 + gamma2  # (T, C), pooled as in the likelihood, with the checks' floor
+    scored = slice(cfg.baseline_snapshots, n_steps)
+    dof = cfg.likelihood_dof
+    # Student-t errors (a calibration with likelihood_dof) have variance scale^2 dof / (dof - 2).
+    spread = 1.0 if dof is None else (dof / (dof - 2) if dof > 2 else 1.0)
+    mix_mean = np.einsum("tn,tnc->tc", weights, means)
+    mix_var = spread * var + np.einsum("tn,tnc->tc", weights, (means - mix_mean[:, None]) ** 2)
+    draws = np.empty((replicates, n_steps - cfg.baseline_snapshots, sims.shape[-1]))
+    shape = (replicates, sims.shape[-1])
+    for j, t in enumerate(range(cfg.baseline_snapshots, n_steps)):
+        pick = rng.choice(n, size=replicates, p=weights[t] / weights[t].sum())
+        eps = rng.standard_normal(shape) if dof is None else rng.standard_t(dof, size=shape)
+        draws[:, j] = means[t, pick] + np.sqrt(var[t]) * eps
+    draws += summary_floors(names, bias_sd) * rng.standard_normal((replicates, 1, sims.shape[-1]))
+    return Predictive(
+        names=names,
+        times_min=cal.result.times_min[scored],
+        observed=observed[scored],
+        mean=mix_mean[scored],
+        sd=np.sqrt(mix_var[scored]),
+        draws=draws,
+    )
+
+
+def run_checks(pred: Predictive, *, alpha: float) -> tuple[Check, ...]:
+    """Every check of the module docstring on ``pred``, Benjamini-Hochberg adjusted."""
+    stats = _statistics(pred)
+    checks = []
+    for name, fn in stats.items():
+        obs = float(fn(pred.observed[None])[0])
+        rep = fn(pred.draws)
+        rep = rep[np.isfinite(rep)]
+        hi = (1 + np.sum(rep >= obs)) / (1 + rep.size)
+        lo = (1 + np.sum(rep <= obs)) / (1 + rep.size)
+        band = tuple(float(q) for q in np.quantile(rep, [0.05, 0.95]))
+        p = hi if name in ONE_SIDED else min(1.0, 2 * min(hi, lo))
+        spread = float(np.std(rep))
+        gap = abs(obs - float(np.median(rep))) / spread if spread > 0 else (0.0 if obs == np.median(rep) else np.inf)
+        checks.append(Check(name, obs, band, float(p), discrepancy=float(gap)))
+    adjusted = benjamini_hochberg(np.array([c.p_value for c in checks]))
+    return tuple(replace(c, p_adjusted=float(q), failed=bool(q < alpha)) for c, q in zip(checks, adjusted))
+
+
+def benjamini_hochberg(p: np.ndarray) -> np.ndarray:
+    """Benjamini-Hochberg adjusted p-values (step-up; reject where adjusted < FDR level)."""
+    p = np.asarray(p, dtype=float)
+    m = p.size
+    order = np.argsort(p)
+    ranked = p[order] * m / np.arange(1, m + 1)
+    adjusted = np.minimum.accumulate(ranked[::-1])[::-1]
+    out = np.empty(m)
+    out[order] = np.minimum(adjusted, 1.0)
+    return out
+
+
+def decide(base: ModelFit, candidates: dict[str, ModelFit], gains: dict[str, dict], *, gain_se: float) -> str:
+    """The decision rule of the module docstring."""
+    if not base.failing:
+        return "none"
+    qualifying = [
+        name for name in candidates
+        if not gains[name]["checks_unresolved"] and not gains[name]["checks_broken"]
+        and gains[name]["delta_elpd"] > max(gain_se * gains[name]["se"], 0.0)
+    ]
+    if not qualifying:
+        return "unexplained"
+    return max(qualifying, key=lambda name: gains[name]["delta_elpd"])
+
+
+def estimate_of(cal: Calibration) -> dict:
+    """Posterior summary at the last snapshot: the extension's (``Effect.estimate``), final size."""
+    r = cal.result
+    w = r.weights[-1]
+    variant = get_variant(cal.config.model)
+    out = variant.estimate({k: v[-1] for k, v in r.particles.items()}, w)
+    if "growth_change" in (e.name for e in variant.effects):
+        jump = {f"jump_{k}": out.pop(k) for k in ("change_time_min", "growth_factor")}
+        out.update(hinge_fit(r.times_min, r.weighted_mean("width_um"), first=cal.config.baseline_snapshots))
+        out.update(jump)
+    out["final_width_um"] = float(np.sum(w * r.particles["width_um"][-1]))
+    out["final_depth_um"] = float(np.sum(w * r.particles["depth_um"][-1]))
+    return out
+
+
+def _support(prior) -> tuple[float, float]:
+    """(low, high) of a bounded positive prior: Uniform, or LogUniform (exp of a Uniform)."""
+    base = getattr(prior, "base_dist", prior)
+    low, high = float(base.low), float(base.high)
+    return (np.exp(low), np.exp(high)) if base is not prior else (low, high)
+
+
+def hinge_fit(times_min: np.ndarray, width_um: np.ndarray, *, first: int = 0) -> dict:
+    """Change point and factor of the growth rate of a tracked width, by a hinge fit.
+
+    ``log w = a + b t + c (t - tau)_+`` by least absolute deviations (IRLS; a snapshot where
+    the filter briefly lost the track does not move it) for every candidate tau among the
+    snapshot times from index ``first`` to the third-last; returns the best tau
+    (``change_time_min``) and ``growth_factor = (b + c) / b``. The growth_change filter carries a
+    change partly in its jump and partly in its rates (resampling picks the particles that grow
+    fastest), so its jump record alone under-reports it; the tracked width shows the whole.
+    """
+    t = np.asarray(times_min, dtype=float)
+    y = np.log(np.maximum(np.asarray(width_um, dtype=float), 1e-9))
+    best = (np.inf, np.nan, np.nan)
+    for tau in t[first:-2]:
+        x = np.stack([np.ones_like(t), t - t[0], np.maximum(t - tau, 0.0)], axis=1)
+        w = np.ones_like(t)
+        for _ in range(30):
+            coef, *_ = np.linalg.lstsq(x * w[:, None], y * w, rcond=None)
+            w = 1.0 / np.sqrt(np.maximum(np.abs(x @ coef - y), 1e-4))
+        loss = float(np.sum(np.abs(x @ coef - y)))
+        if loss < best[0] and coef[1] > 0:
+            best = (loss, float(tau), float((coef[1] + coef[2]) / coef[1]))
+    return {"change_time_min": best[1], "growth_factor": best[2]}
+
+
+def _gain(base: ModelFit, fit: ModelFit) -> dict:
+    """ELPD gain of ``fit`` over ``base``, less one nat per site fitted by the two-pass search."""
+    diff = fit.elpd_pointwise - base.elpd_pointwise
+    se = float(np.sqrt(diff.size) * diff.std(ddof=1)) if diff.size > 1 else float("nan")
+    base_failing = set(base.failing)
+    before = {c.name: c.discrepancy for c in base.checks}
+    after = {c.name: c for c in fit.checks}
+    still = sorted(base_failing & set(fit.failing))
+    reduced = [n for n in still if after[n].discrepancy <= before[n] / REDUCTION]
+    return {
+        "delta_elpd": float(diff.sum()) - len(get_variant(fit.model).searched),
+        "se": se,
+        "checks_fixed": sorted(base_failing - set(fit.failing)),
+        "checks_reduced": reduced,
+        "checks_unresolved": [n for n in still if n not in reduced],
+        "checks_broken": sorted(set(fit.failing) - base_failing),
+    }
+
+
+def _statistics(pred: Predictive) -> dict:
+    """name -> f(y (R, n, C)) -> (R,) for every check; y is observed (R = 1) or replicated."""
+    names = pred.names
+    col = {n: i for i, n in enumerate(names)}
+    mean, sd = pred.mean, pred.sd
+    lik = [col[n] for n in summary_names(LIKELIHOOD_SET)]
+    stats = {f"mean:{n}": (lambda y, i=i: y[..., i].mean(axis=-1)) for n, i in col.items()}
+    for n in TRAJECTORY_SUMMARIES:
+        i = col[n]
+        stats[f"acf1:{n}"] = lambda y, i=i: _autocov1((y[..., i] - mean[:, i]) / sd[:, i])
+    stats["resid:dispersion"] = lambda y: (((y[..., lik] - mean[:, lik]) / sd[:, lik]) ** 2).mean(axis=(-2, -1))
+    stats["resid:tail"] = lambda y: (np.abs((y[..., lik] - mean[:, lik]) / sd[:, lik]) > 3).mean(axis=(-2, -1))
+    return stats
+
+
+def _autocov1(z: np.ndarray) -> np.ndarray:
+    """Lag-1 autocovariance about zero of standardised residuals (..., n)."""
+    return (z[..., 1:] * z[..., :-1]).mean(axis=-1)

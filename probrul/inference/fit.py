@@ -1,0 +1,528 @@
+"""``probrul fit TASK.toml``: one RUL-transfer task end to end (Sections III-C and IV of the paper).
+
+::
+
+    task ──require_task_data──> bearing paths (DataError before anything is written)
+    each bearing ──FPT (fixed_min, else the kurtosis rule)──> snapshots at cadence_s from FPT to
+        end of life; labels: normalised RUL, 1 at the first, 0 at the last (linear in time)
+    too short (< seq_len + 2 snapshots, or FPT never fired): source dropped, test degenerate
+        (flagged; scored if it has any snapshot, nothing trained if it has none); an unlabelled
+        adaptation bearing is kept from 2 snapshots on (with a warning below seq_len + 2)
+    each kept bearing ──h channel──> 32 Table II features + CWT image per snapshot
+        (augmenting variants, probrul.inference.augment: cached calibration ──> one posterior
+         draw per snapshot ──> simulated snapshot ──> the same features and image)
+    source bearings ──rank (top n_features), min-max──> InputScaler; applied to every bearing
+        (simulated inputs: their own min-max on the simulated source, the measured ranking)
+    fused: features concatenated, images as channels; windows of seq_len snapshots
+    fit_bddn(one SourceRegion per source bearing, target = adaptation bearings, eq. 28 weights)
+    test bearing ──200 posterior predictive draws──> mean, 90 % central interval, metrics
+        beside two trivial predictors: 0.5, and the mean-life rule
+    out/<task>/predictions.nc, metrics.json, rul.png (atomic writes)
+
+Decisions the paper leaves open (probrul's; docs/tasks.md repeats them):
+
+- Inputs come from the horizontal channel (the FPT rule's default and the simulator's x_p);
+  rows are the snapshots ``select_snapshots`` picks at ``[calibration] cadence_s`` (the paper's
+  60 s alignment of PRONOSTIA), so each row has a calibrated posterior at the same index.
+- The test bearing's FPT comes from the same rule on its own record; the rule fires at snapshot k
+  having seen snapshots up to k + run_length - 1 (30 s of PRONOSTIA), so it is causal up to that
+  lag. Labels run from that FPT to the last snapshot, known only in hindsight, as in the paper.
+- The first seq_len - 1 windows repeat the first post-FPT snapshot, so every snapshot after FPT
+  gets a prediction; no pre-FPT data enters the inputs.
+- Simulated inputs are scaled by bounds of the simulated source inputs, not the measured ones:
+  the simulator's amplitudes differ from the sensors', and each input channel should span
+  [0, 1] on its training data. The measured ranking picks their columns, so column j of the
+  simulated block is the same feature as column j of the measured block.
+- Mean-life rule: RUL falls from 1 at FPT to 0 over the mean post-FPT life of the kept source
+  bearings, clipped to [0, 1]. ``beats_trivial`` needs RMSE and MAE below both trivial predictors'.
+- Seeds: ``task.seed`` seeds training, the posterior draws behind the simulated inputs and the
+  predictive; the calibration has its own (``[calibration] seed``, default the file's seed), so
+  runs over several training seeds share one cached calibration.
+- A degenerate task still writes metrics.json (``degenerate: true`` and the reasons) and
+  returns normally; only missing data and invalid settings are errors.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from probrul.atomic import atomic_path
+from probrul.config import BearingRef, Task, require_task_data
+from probrul.data.fpt import detect_fpt
+from probrul.data.readers import load_bearing
+from probrul.errors import ConfigError
+from probrul.features.inputs import InputScaler, snapshot_inputs, windows
+from probrul.metrics import crps_from_samples, interval_from_samples, mae, mean_interval_width, picp, rmse
+
+NUM_SAMPLES = 200  # posterior predictive draws of the test bearing
+LEVEL = 0.9  # central interval reported and scored by PICP
+CONSTANT_RUL = 0.5  # the constant trivial predictor
+MIN_ADAPTATION = 2  # snapshots after FPT an adaptation bearing needs (labels are not needed)
+CHANNEL = "h"  # the signal channel behind the inputs
+CACHE_ENV = "PROBRUL_CACHE"
+DEFAULT_CACHE = Path("out") / "cache"
+
+
+@dataclass(frozen=True)
+class BearingLife:
+    """One bearing of a task, cut at FPT: the snapshots it contributes and their labels.
+
+    Attributes:
+        role: "source", "adaptation" or "test".
+        fpt_min: FPT (min from the first snapshot), None if the rule never fired.
+        fpt_from: "fixed" ([fpt] fixed_min) or "rule".
+        positions: (n,) indices into the calibrated snapshots (``select_snapshots`` at the
+            cadence) from FPT to end of life.
+        snapshot_index: (n,) indices of the same snapshots in the record.
+        t_min: (n,) their times (min); rul: (n,) normalised RUL, 1 -> 0.
+        used: enters training (source, adaptation) or is scored (test).
+        note: why not used, or why flagged.
+    """
+
+    ref: BearingRef
+    role: str
+    path: Path
+    fpt_min: float | None
+    fpt_from: str
+    life_min: float
+    positions: np.ndarray
+    snapshot_index: np.ndarray
+    t_min: np.ndarray
+    rul: np.ndarray
+    used: bool
+    note: str | None = None
+
+    def row(self) -> dict:
+        """JSON-able summary for metrics.json."""
+        return {
+            "bearing": str(self.ref),
+            "role": self.role,
+            "fpt_min": self.fpt_min,
+            "fpt_from": self.fpt_from,
+            "life_min": self.life_min,
+            "snapshots": int(len(self.positions)),
+            "used": self.used,
+            "note": self.note,
+        }
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """What ``fit_task`` wrote: the metrics dict (also in metrics.json) and the file paths; for a
+    trained task also the predictive draws (num_samples, n) and the fitted ``FittedBDDN``."""
+
+    out_dir: Path
+    metrics: dict
+    metrics_path: Path
+    predictions_path: Path | None = None
+    figure_path: Path | None = None
+    samples: np.ndarray | None = field(default=None, repr=False)
+    model: Any = field(default=None, repr=False)
+
+    @property
+    def degenerate(self) -> bool:
+        return bool(self.metrics["degenerate"])
+
+
+def default_cache_dir() -> Path:
+    """``$PROBRUL_CACHE``, else ``out/cache`` (relative to the working directory)."""
+    return Path(os.environ.get(CACHE_ENV) or DEFAULT_CACHE)
+
+
+def override_task(
+    task: Task, *, seed: int | None = None, variant: str | None = None, iterations: int | None = None
+) -> Task:
+    """``task`` with the CLI's overrides: the training seed (not the calibration's), a variant
+    name (its own defaults of snr_db and bias) and the training iterations."""
+    from probrul.config import VariantConfig
+
+    if seed is not None:
+        task = dataclasses.replace(task, seed=seed)
+    if variant is not None:
+        task = dataclasses.replace(task, variant=VariantConfig(name=variant))
+    if iterations is not None:
+        task = dataclasses.replace(task, network=dataclasses.replace(task.network, iterations=iterations))
+    return task
+
+
+@dataclass(frozen=True)
+class PreparedTask:
+    """A task cut at FPT and turned into network inputs, ready for ``fit_bddn`` (``prepare_task``).
+
+    Attributes:
+        lives: every bearing (source, adaptation, then test) with its FPT and snapshots.
+        report: the metrics.json entries known before training (FPTs, degenerate, warnings).
+        regions: one ``SourceRegion`` per kept source bearing; empty if not ``trainable``.
+        target: (features, images) of the kept adaptation bearings.
+        test_inputs: (features, images) of the test bearing's snapshots after FPT.
+        weights: eq. 28 weights of the regions, or None (uniform variants).
+    """
+
+    lives: list[BearingLife]
+    report: dict
+    regions: list = field(default_factory=list)
+    target: tuple | None = None
+    test_inputs: tuple | None = None
+    weights: np.ndarray | None = None
+
+    @property
+    def test(self) -> BearingLife:
+        return self.lives[-1]
+
+    @property
+    def sources(self) -> list[BearingLife]:
+        return [life for life in self.lives if life.role == "source" and life.used]
+
+    @property
+    def trainable(self) -> bool:
+        """Kept source and adaptation bearings, and at least one test snapshot to score."""
+        return bool(self.regions)
+
+
+def prepare_task(
+    task: Task, *, cache_dir: str | os.PathLike | None = None, progress: bool = True, clock: _Clock | None = None
+) -> PreparedTask:
+    """Everything before training (docs/tasks.md stages 1-6): FPTs, inputs, calibrations, simulations, weights.
+
+    Raises:
+        DataError: a bearing's data is missing or unreadable.
+        ConfigError: the task has no adaptation bearing, or several test bearings.
+    """
+    from probrul.inference.augment import cached_calibration, physics_samples
+    from probrul.inference.mmd import physics_weights
+    from probrul.inference.train import SourceRegion
+
+    clock = clock or _Clock()
+    paths = require_task_data(task)
+    if not task.adaptation:
+        raise ConfigError(f"{task.path}: [task] adaptation is empty; a fit needs the unlabelled target bearing(s)")
+    if len(task.test) > 1:
+        raise ConfigError(f"{task.path}: [task] test lists {len(task.test)} bearings; a fit scores one (split the task)")
+    cache_dir = default_cache_dir() if cache_dir is None else Path(cache_dir)
+    variant, net = task.variant, task.network
+    min_snapshots = net.seq_len + 2
+    roles = [("source", r) for r in task.source] + [("adaptation", r) for r in task.adaptation]
+    roles.append(("test", task.test[0]))
+    lives = [_life(ref, role, paths[ref], task, min_snapshots) for role, ref in roles]
+    clock.lap("fpt")
+
+    sources = [life for life in lives if life.role == "source" and life.used]
+    adaptation = [life for life in lives if life.role == "adaptation" and life.used]
+    test = lives[-1]
+    reasons = []
+    if not test.used:
+        reasons.append(f"test bearing {test.ref}: {test.note}")
+    if not sources:
+        reasons.append(f"no source bearing has {min_snapshots} snapshots after FPT")
+    if not adaptation:
+        reasons.append(f"no adaptation bearing has {MIN_ADAPTATION} snapshots after FPT")
+    report = {
+        "task": task.name,
+        "task_file": str(task.path),
+        "variant": variant.name,
+        "snr_db": variant.snr_db,
+        "bias": variant.bias,
+        "seed": task.seed,
+        "degenerate": bool(reasons),
+        "degenerate_reasons": reasons,
+        "warnings": [f"{life.ref} ({life.role}): {life.note}" for life in lives if life.note],
+        "min_snapshots": min_snapshots,
+        "test_bearing": str(test.ref),
+        "test_fpt_min": test.fpt_min,
+        "scored_snapshots": int(len(test.positions)),
+        "bearings": [life.row() for life in lives],
+    }
+    if not (sources and adaptation and len(test.positions) > 0):
+        return PreparedTask(lives, report)  # nothing to train on, or nothing to score
+
+    kept = [*sources, *adaptation, test]
+    calibrated = {life.ref for life in kept if variant.augment or (variant.physics_weights and life.role != "test")}
+    raw, sim_raw, phys, calibrations = {}, {}, {}, {}
+    for life in kept:
+        record = load_bearing(life.path)
+        raw[life.ref] = snapshot_inputs(_channel(record, life.snapshot_index), record.fs_hz, image_size=net.image_size)
+        clock.lap("features")
+        if life.ref not in calibrated:
+            continue
+        idata, cal_path, cached = cached_calibration(
+            record, life.path, task.calibration, cache_dir=cache_dir, name=f"{life.ref.dataset}-{life.ref.bearing}",
+            priors=task.priors, progress=progress,
+        )
+        calibrations[str(life.ref)] = {"path": str(cal_path), "cached": cached}
+        clock.lap("calibration")
+        # one stream per bearing and use, so that variants with the same seed share their draws
+        stream = [task.seed, task.bearings.index(life.ref)]
+        if variant.physics_weights and life.role != "test":
+            phys[life.ref] = physics_samples(idata, life.positions, np.random.default_rng([*stream, 0]))
+        if variant.augment:
+            x = _simulated(record, idata, life, task, np.random.default_rng([*stream, 1]))
+            sim_raw[life.ref] = snapshot_inputs(x, record.fs_hz, image_size=net.image_size)
+            clock.lap("simulation")
+        del record
+
+    scaler = InputScaler.fit([raw[s.ref][0] for s in sources], [raw[s.ref][1] for s in sources], net.n_features)
+    sim_scaler = None
+    if variant.augment:
+        sim_scaler = InputScaler.fit([sim_raw[s.ref][0] for s in sources], [sim_raw[s.ref][1] for s in sources],
+                                     net.n_features, columns=scaler.columns)
+
+    def inputs(life: BearingLife) -> tuple[np.ndarray, np.ndarray]:
+        f, v = scaler.apply(*raw[life.ref])
+        images = [v]
+        if sim_scaler is not None:
+            fs, vs = sim_scaler.apply(*sim_raw[life.ref])
+            f = np.concatenate([f, fs], axis=1)
+            images.append(vs)
+        return windows(f, net.seq_len), np.stack(images, axis=1)
+
+    regions = [SourceRegion(*inputs(s), s.rul.astype(np.float32)) for s in sources]
+    target = tuple(np.concatenate(parts) for parts in zip(*(inputs(a) for a in adaptation)))
+    weights = None
+    if variant.physics_weights:
+        weights = physics_weights([phys[s.ref] for s in sources], np.concatenate([phys[a.ref] for a in adaptation]))
+    report.update(
+        features=scaler.names,
+        calibrations=calibrations,
+        physics_weights=None if weights is None else {str(s.ref): float(w) for s, w in zip(sources, weights)},
+    )
+    clock.lap("features")
+    return PreparedTask(lives, report, regions, target, inputs(test), weights)
+
+
+def fit_task(
+    task: Task,
+    out_dir: str | os.PathLike | None = None,
+    *,
+    cache_dir: str | os.PathLike | None = None,
+    num_samples: int = NUM_SAMPLES,
+    progress: bool = True,
+) -> FitResult:
+    """Run ``task`` end to end and write its outputs (see the module docstring).
+
+    Args:
+        task: a loaded task (``probrul.config.load_task``).
+        out_dir: output folder; default ``out/<task name>``.
+        cache_dir: calibration cache; default :func:`default_cache_dir`.
+        num_samples: posterior predictive draws of the test bearing.
+        progress: progress bars for calibration and training.
+
+    Raises:
+        DataError: a bearing's data is missing (nothing is written) or unreadable.
+        ConfigError: the task has no adaptation bearing, or several test bearings.
+    """
+    clock = _Clock()
+    out_dir = Path("out") / task.name if out_dir is None else Path(out_dir)
+    prepared = prepare_task(task, cache_dir=cache_dir, progress=progress, clock=clock)
+    report = dict(prepared.report)
+    if not prepared.trainable:
+        report.update(metrics=None, trivial=None, beats_trivial=None, physics_weights=None, timings_s=clock.laps)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        return FitResult(out_dir, report, _write_json(report, out_dir / "metrics.json"))
+
+    fitted = train_prepared(prepared, task, progress=progress)
+    clock.lap("training")
+    test = prepared.test
+    samples = fitted.predict(*prepared.test_inputs, num_samples=num_samples, seed=task.seed)
+    clock.lap("prediction")
+    scores, trivial, trivial_pred = score(test, samples, prepared.sources)
+    report.update(
+        metrics=scores,
+        trivial=trivial,
+        beats_trivial=bool(all(scores[m] < min(t[m] for t in trivial.values()) for m in ("rmse", "mae"))),
+        network={**dataclasses.asdict(fitted.config), **fitted.settings,
+                 "final_loss": float(fitted.history["loss"][-1])},
+    )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pred_path = _write_predictions(out_dir / "predictions.nc", test, samples, trivial_pred, report)
+    fig_path = _write_figure(out_dir / "rul.png", test, samples, trivial_pred, report)
+    clock.lap("outputs")
+    report["timings_s"] = clock.laps
+    return FitResult(out_dir, report, _write_json(report, out_dir / "metrics.json"), pred_path, fig_path, samples,
+                     fitted)
+
+
+def train_prepared(prepared: PreparedTask, task: Task, *, progress: bool = True, **overrides):
+    """``fit_bddn`` on a prepared task with the ``[network]`` settings; ``overrides`` go to
+    ``fit_bddn`` (e.g. ``kl_weight``, ``lr``) for experiments beyond the task file."""
+    from probrul.inference.train import fit_bddn
+    from probrul.models.bddn import BDDNConfig
+
+    net, first = task.network, prepared.regions[0]
+    config = BDDNConfig(
+        n_features=first.features.shape[2], in_channels=first.images.shape[1], seq_len=net.seq_len,
+        image_size=net.image_size, gru_hidden=net.gru_hidden, cnn_channels=net.cnn_channels, dropout=net.dropout,
+    )
+    kwargs = dict(
+        region_weights=prepared.weights, alpha=net.alpha, iterations=net.iterations, batch_size=net.batch_size,
+        lr=net.learning_rate, seed=task.seed, variant=task.variant.name, config=config, progress=progress,
+    )
+    return fit_bddn(prepared.regions, prepared.target, **{**kwargs, **overrides})
+
+
+def score(test: BearingLife, samples: np.ndarray, sources: list[BearingLife]) -> tuple[dict, dict, dict]:
+    """(metrics of the draws, the trivial predictors' RMSE and MAE, their predictions) on ``test``."""
+    mean_life = float(np.mean([s.t_min[-1] - s.t_min[0] for s in sources]))
+    trivial_pred = {
+        "constant": np.full(len(test.rul), CONSTANT_RUL),
+        "mean_life": np.clip(1.0 - (test.t_min - test.t_min[0]) / mean_life, 0.0, 1.0),
+    }
+    trivial = {name: {"rmse": rmse(test.rul, p), "mae": mae(test.rul, p)} for name, p in trivial_pred.items()}
+    trivial["constant"]["value"] = CONSTANT_RUL
+    trivial["mean_life"]["mean_source_life_min"] = mean_life
+    return _scores(test.rul, samples), trivial, trivial_pred
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+class _Clock:
+    """Seconds per stage, summed over repeated laps of the same name, plus the total."""
+
+    def __init__(self) -> None:
+        self.start = self.last = time.perf_counter()
+        self._laps: dict[str, float] = {}
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self._laps[name] = self._laps.get(name, 0.0) + now - self.last
+        self.last = now
+
+    @property
+    def laps(self) -> dict[str, float]:
+        return {**{k: round(v, 3) for k, v in self._laps.items()}, "total": round(time.perf_counter() - self.start, 3)}
+
+
+def _life(ref: BearingRef, role: str, path: Path, task: Task, min_snapshots: int) -> BearingLife:
+    """FPT and the post-FPT snapshots of one bearing (loads it, keeps nothing of the signals)."""
+    from probrul.inference.calibrate import select_snapshots
+
+    record = load_bearing(path)
+    fixed = task.fpt.fixed(ref)
+    fpt_min = fixed if fixed is not None else detect_fpt(record, task.fpt.rule).fpt_min
+    selected = select_snapshots(record, task.calibration.cadence_s)
+    t_min = record.t_s[selected] / 60.0
+    positions = np.flatnonzero(t_min >= fpt_min - 1e-9) if fpt_min is not None else np.zeros(0, dtype=np.int64)
+    t = t_min[positions]
+    span = t[-1] - t[0] if len(t) else 0.0
+    rul = (t[-1] - t) / span if span > 0 else np.zeros(len(t))
+    note, used = None, True
+    if fpt_min is not None:
+        cut = f"{len(t)} snapshot(s) from FPT {fpt_min:.1f} min to end of life {record.life_min:.1f} min"
+    if fpt_min is None:
+        note, used = "the FPT rule never fired (set [fpt] fixed_min or another rule)", False
+    elif role == "adaptation" and len(t) < MIN_ADAPTATION:
+        note, used = f"{cut}, fewer than {MIN_ADAPTATION}", False
+    elif len(t) < min_snapshots:
+        note = f"{cut}, fewer than {min_snapshots} (seq_len + 2)"
+        if role == "adaptation":
+            note += "; kept (unlabelled, any window adapts), but few"
+        else:
+            used = False
+            note += "; scored, but flagged" if role == "test" and len(t) else ""
+    return BearingLife(
+        ref=ref, role=role, path=path, fpt_min=fpt_min, fpt_from="fixed" if fixed is not None else "rule",
+        life_min=record.life_min, positions=positions, snapshot_index=selected[positions], t_min=t, rul=rul,
+        used=used, note=note,
+    )
+
+
+def _channel(record, index: np.ndarray) -> np.ndarray:
+    return (record.h if CHANNEL == "h" else record.v)[index]
+
+
+def _simulated(record, idata, life: BearingLife, task: Task, rng: np.random.Generator) -> np.ndarray:
+    """(n, n_samples) simulated CHANNEL snapshots of one posterior draw per scored snapshot."""
+    from probrul.inference.augment import bias_states, draw_per_snapshot, first_snapshot_mean, noise_g
+    from probrul.inference.augment import posterior_states, simulate_states
+
+    states = draw_per_snapshot(posterior_states(idata, life.positions), rng)
+    if task.variant.bias is not None:
+        states = bias_states(states, first_snapshot_mean(idata), task.variant.bias, record)
+    x = simulate_states(record, states, location=task.calibration.location, noise=noise_g(idata), rng=rng,
+                        snr_db=task.variant.snr_db)
+    return x[:, 0 if CHANNEL == "h" else 1]
+
+
+def _scores(truth: np.ndarray, samples: np.ndarray) -> dict:
+    mean = samples.mean(axis=0)
+    lo, hi = interval_from_samples(samples, LEVEL)
+    return {
+        "rmse": rmse(truth, mean),
+        "mae": mae(truth, mean),
+        "picp": picp(truth, lo, hi),
+        "interval_level": LEVEL,
+        "mean_interval_width": mean_interval_width(lo, hi),
+        "crps": float(np.mean(crps_from_samples(samples, truth))),
+    }
+
+
+def _write_json(report: dict, path: Path) -> Path:
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
+    return path
+
+
+def _json_default(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (np.ndarray, tuple)):
+        return list(value)
+    raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
+
+
+def _write_predictions(path: Path, test: BearingLife, samples, trivial: dict, report: dict) -> Path:
+    """ArviZ netCDF: posterior_predictive rul (chain 1, draw, time_min), observed_data rul, the
+    trivial predictors in constant_data."""
+    import arviz as az
+
+    from probrul.posterior import save_netcdf
+
+    dims = {name: ["time_min"] for name in ("rul", "rul_constant", "rul_mean_life")}
+    idata = az.from_dict(
+        posterior_predictive={"rul": samples[np.newaxis]},
+        observed_data={"rul": test.rul},
+        constant_data={"rul_constant": trivial["constant"], "rul_mean_life": trivial["mean_life"]},
+        coords={"time_min": test.t_min},
+        dims=dims,
+        attrs={
+            "task": report["task"], "variant": report["variant"], "seed": report["seed"],
+            "bearing": str(test.ref), "fpt_min": test.fpt_min, "interval_level": LEVEL,
+            "degenerate": int(report["degenerate"]),
+        },
+    )
+    return save_netcdf(idata, path)
+
+
+def _write_figure(path: Path, test: BearingLife, samples, trivial: dict, report: dict) -> Path:
+    """Figs. 10-11 of the paper: true RUL, predicted mean and 90 % interval, trivial predictors."""
+    from matplotlib.figure import Figure
+
+    t = test.t_min - test.t_min[0]
+    lo, hi = interval_from_samples(samples, LEVEL)
+    fig = Figure(figsize=(7, 4))
+    ax = fig.subplots()
+    ax.fill_between(t, lo, hi, color="tab:blue", alpha=0.25, label=f"{LEVEL:.0%} interval")
+    ax.plot(t, samples.mean(axis=0), color="tab:blue", lw=1.2, label="predicted mean")
+    ax.plot(t, test.rul, color="k", lw=1.2, label="true RUL")
+    ax.plot(t, trivial["constant"], color="0.5", ls="--", lw=0.8, label=f"constant {CONSTANT_RUL:g}")
+    ax.plot(t, trivial["mean_life"], color="tab:orange", ls=":", lw=1, label="mean-life rule")
+    m = report["metrics"]
+    flag = " (degenerate)" if report["degenerate"] else ""
+    ax.set(
+        xlabel=f"time since FPT {test.fpt_min:.1f} min (min)", ylabel="normalised RUL", ylim=(-0.05, 1.05),
+        title=f"{report['task']} {report['variant']} seed {report['seed']}: {test.ref}{flag}\n"
+        f"RMSE {m['rmse']:.3f}, PICP {m['picp']:.2f}, {len(t)} snapshots",
+    )
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    return path

@@ -1,0 +1,68 @@
+"""Simulated inputs: the cache key, biased parameters, noise at a given SNR, eq. 28 samples."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from probrul.bearings import get_bearing
+from probrul.data.record import BearingRecord
+from probrul.inference.augment import bias_states, calibration_key, physics_samples, simulate_states
+from probrul.inference.calibrate import CalibrationConfig
+
+
+class _Posterior:
+    """The slice of InferenceData that physics_samples reads: posterior[site].values (1, draws, T, ...)."""
+
+    def __init__(self, **sites):
+        self.posterior = {k: type("V", (), {"values": v})() for k, v in sites.items()}
+
+
+def _record(n=2, m=512):
+    return BearingRecord("simulated", "b", 1800.0, 4000.0, 25600.0, np.arange(n) * 60.0, np.zeros((n, m), np.float32),
+                         np.zeros((n, m), np.float32), get_bearing("femto"))
+
+
+def test_cache_key_follows_settings_priors_and_data(tmp_path):
+    data = tmp_path / "b.npz"
+    data.write_bytes(b"one")
+    cfg = CalibrationConfig(particles=8)
+    key = calibration_key(cfg, {}, data)
+    assert key == calibration_key(cfg, {}, data) and len(key) == 16
+    assert key != calibration_key(dataclasses.replace(cfg, particles=9), {}, data)
+    assert key != calibration_key(cfg, {"width_rate": {"dist": "LogNormal", "loc": 3.0, "scale": 0.5}}, data)
+    data.write_bytes(b"two")
+    assert key != calibration_key(cfg, {}, data)
+
+
+def test_bias_moves_towards_the_first_state_within_the_caps():
+    states = {"width_um": np.array([1000.0, 5000.0]), "depth_um": np.array([10.0, 100.0]), "stage": np.array([1, 1])}
+    theta_0 = {"width_um": 100.0, "depth_um": 5.0}
+    rec = _record()
+    up = bias_states(states, theta_0, 0.1, rec)
+    np.testing.assert_allclose(up["width_um"], [910.0, 4510.0])
+    down = bias_states(states, theta_0, -0.5, rec)
+    cap = np.pi * rec.geometry.pitch_diameter / rec.geometry.n_balls * 1e6
+    assert down["width_um"][1] == pytest.approx(min(5000.0 + 0.5 * 4900.0, cap))
+    np.testing.assert_array_equal(down["stage"], states["stage"])
+
+
+def test_snr_noise_has_the_asked_power():
+    rec = _record(n=4, m=2048)
+    states = {"width_um": np.full(4, 800.0), "depth_um": np.full(4, 20.0), "stage": np.ones(4, int)}
+    clean = simulate_states(rec, states, location="outer", noise=(0.0, 0.0), rng=np.random.default_rng(0))
+    noisy = simulate_states(rec, states, location="outer", noise=(0.0, 0.0), rng=np.random.default_rng(0), snr_db=10.0)
+    ratio = np.mean(clean**2, axis=-1) / np.mean((noisy - clean) ** 2, axis=-1)
+    np.testing.assert_allclose(10 * np.log10(ratio), 10.0, atol=0.5)
+
+
+def test_physics_samples_take_the_rate_of_each_stage():
+    width = np.full((1, 3, 2), 100.0)
+    stage = np.array([[[0, 1]] * 3])
+    rates = np.broadcast_to(np.array([10.0, 200.0]), (1, 3, 2, 2)).copy()
+    post = _Posterior(width_um=width, depth_um=width / 10, stage=stage, width_rate=rates, depth_rate=rates / 2)
+    s = physics_samples(post, np.array([0, 1]), np.random.default_rng(0))
+    assert s.shape == (6, 4)
+    np.testing.assert_allclose(np.exp(s[:, 2]), np.tile([10.0, 200.0], 3))
+    np.testing.assert_allclose(np.exp(s[:, 3]), np.tile([5.0, 100.0], 3))
+    assert physics_samples(post, np.array([0, 1]), np.random.default_rng(0), max_samples=4).shape == (4, 4)

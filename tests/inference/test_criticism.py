@@ -1,0 +1,259 @@
+"""Model criticism: checks, multiple testing, the decision rule, and hidden-effect recovery.
+
+The hidden-effect tests simulate a life with an effect the base model lacks, its magnitude and
+seed drawn inside the test from a fixed master seed, run ``diagnose`` and require the right
+cause, the magnitude within 20 % and a gain beyond two standard errors; null data must give
+``none``. The scenario (a crack of 150 um growing at 20 um/min for 34 min, 0.4 g noise) is one
+where the base filter tracks the truth on null data; the effect is what varies.
+"""
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from probrul.cli import main
+from probrul.errors import ConfigError
+from probrul.inference.calibrate import CalibrationConfig, calibrate, warmup_power
+from probrul.inference.criticism import (
+    CAUSES,
+    CriticismConfig,
+    Predictive,
+    benjamini_hochberg,
+    criticism_calibration,
+    decide,
+    diagnose,
+    run_checks,
+)
+from probrul.simulate import simulate_life
+
+MASTER_SEED = 20261213
+SCENARIO = dict(
+    minutes=34,
+    cadence_s=60,
+    noise_g=0.4,
+    fixed={"initial_width_um": 150.0, "initial_depth_um": 13.0, "width_rate": [20.0, 20.0], "depth_rate": [15.0, 15.0]},
+)
+FAST = dict(particles=50, ensemble=2, noise_g=(0.4, 0.4))
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+def test_benjamini_hochberg_textbook_example():
+    p = np.array([0.01, 0.04, 0.03, 0.005])
+    # sorted 0.005, 0.01, 0.03, 0.04 -> p m / rank = 0.02, 0.02, 0.04, 0.04 (already monotone)
+    np.testing.assert_allclose(benjamini_hochberg(p), [0.02, 0.04, 0.04, 0.02])
+    assert benjamini_hochberg(np.array([0.9, 0.95])).max() <= 1.0
+
+
+def _synthetic_predictive(rng, shift=0.0, n=25, names=None, replicates=400):
+    from probrul.models.likelihood import summary_names
+
+    names = names or summary_names("criticism_checks")
+    mean = rng.normal(size=(n, len(names)))
+    sd = np.full((n, len(names)), 0.3)
+    draws = mean + sd * rng.standard_normal((replicates, n, len(names)))
+    observed = mean + sd * rng.standard_normal((n, len(names)))
+    observed[:, names.index("log_rms_v")] += shift
+    return Predictive(names, np.arange(n, dtype=float), observed, mean, sd, draws)
+
+
+def test_checks_are_calibrated_and_find_a_shift():
+    rng = np.random.default_rng(0)
+    p = np.concatenate([[c.p_value for c in run_checks(_synthetic_predictive(rng), alpha=0.05)] for _ in range(20)])
+    assert 0.01 < np.mean(p < 0.05) < 0.12  # two-sided tail probabilities of correct data: ~ uniform
+    assert np.mean(p) == pytest.approx(0.5, abs=0.08)
+    shifted = {c.name: c for c in run_checks(_synthetic_predictive(rng, shift=0.5, replicates=4000), alpha=0.05)}
+    assert shifted["mean:log_rms_v"].failed
+    assert not shifted["mean:kurtosis_v"].failed
+    lo, hi = shifted["mean:log_rms_v"].simulated_90
+    assert not lo <= shifted["mean:log_rms_v"].observed <= hi
+
+
+def _fit(failing=()):
+    return SimpleNamespace(failing=tuple(failing))
+
+
+def _g(delta, se=5.0, unresolved=(), broken=()):
+    return {"delta_elpd": delta, "se": se, "checks_unresolved": list(unresolved), "checks_broken": list(broken)}
+
+
+@pytest.mark.parametrize(
+    "base_failing,gains,cause",
+    [
+        ((), {"slip": _g(50.0)}, "none"),
+        (("mean:x",), {"slip": _g(50.0, unresolved=["mean:x"])}, "unexplained"),
+        (("mean:x",), {"slip": _g(8.0)}, "unexplained"),
+        (("mean:x",), {"slip": _g(30.0), "inner_race": _g(60.0)}, "inner_race"),
+        (("mean:x",), {"slip": _g(30.0), "inner_race": _g(60.0, broken=["mean:y"])}, "slip"),
+    ],
+    ids=["no-misfit", "not-removed", "gain-within-2se", "largest-gain", "new-misfit-disqualifies"],
+)
+def test_decision_rule(base_failing, gains, cause):
+    candidates = {name: _fit() for name in gains}
+    assert decide(_fit(base_failing), candidates, gains, gain_se=2.0) == cause
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (dict(calibration=CalibrationConfig()), "criticism needs"),
+        (dict(extensions=("base",)), "not an extension"),
+        (dict(extensions=("wobble",)), "unknown model"),
+        (dict(alpha=1.5), "alpha"),
+        (dict(replicates=10), "replicates"),
+    ],
+    ids=["calibration", "base", "unknown", "alpha", "replicates"],
+)
+def test_bad_criticism_config(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        CriticismConfig(**kwargs)
+
+
+def test_calibration_options_criticism_relies_on(tmp_path):
+    life = simulate_life(minutes=12, fixed=SCENARIO["fixed"], seed=1, effects=["slip=0.05"])
+    cfg = criticism_calibration(particles=6, ensemble=2, max_snapshots=12, model="slip", noise_g=(0.4, 0.4))
+    cal = calibrate(life, cfg, progress=False)
+    assert cal.extra["recorded"].shape[:3] == (12, 6, 2)
+    assert cal.noise_g == (0.4, 0.4)
+    assert cal.result.particles["slip_ratio"].shape == (12, 6)
+    with pytest.raises(ConfigError, match="checkpoint"):
+        calibrate(life, cfg, checkpoint_path=tmp_path / "x.ckpt", progress=False)
+    assert warmup_power(cfg, 0) == pytest.approx(0.1) and warmup_power(cfg, 9) == 1.0
+    assert warmup_power(CalibrationConfig(), 0) == 1.0
+    for bad, match in ((dict(model="wobble"), "unknown model"), (dict(noise_g=(0.4,)), "noise_g"),
+                       (dict(warmup_temper=0.0), "warmup_temper"), (dict(model_variance="x"), "model_variance")):
+        with pytest.raises(ConfigError, match=match):
+            CalibrationConfig(**bad)
+
+
+# --------------------------------------------------------------------------- hidden effects
+
+
+def _diagnose(effects, seed, fixed=None, **config):
+    life = simulate_life(**{**SCENARIO, "fixed": {**SCENARIO["fixed"], **(fixed or {})}}, seed=seed, effects=effects)
+    cfg = CriticismConfig(calibration=criticism_calibration(**FAST, seed=seed), **config)
+    return life, diagnose(life, cfg, progress=False)
+
+
+def _rng(test_index):
+    return np.random.default_rng([MASTER_SEED, test_index])
+
+
+def _assert_found(d, cause):
+    assert d.misfits, "the base model should fail checks on data with a hidden effect"
+    assert d.cause == cause, (d.cause, {n: (g["delta_elpd"], g["se"], d.candidates[n].failing) for n, g in d.gains.items()})
+    gain = d.gains[cause]
+    assert gain["delta_elpd"] > 2 * gain["se"] > 0
+    assert set(gain["checks_fixed"]) | set(gain["checks_reduced"]) == {c.name for c in d.misfits}
+    assert not gain["checks_broken"]
+    out = d.to_json()
+    assert out["cause"] == cause and out["extended_model"] == cause and out["gain"]["delta_elpd"] == gain["delta_elpd"]
+    json.dumps(out)
+
+
+@pytest.mark.slow
+def test_null_data_gives_none():
+    seed = int(_rng(0).integers(1 << 16))
+    _, d = _diagnose([], seed, always_fit_extensions=False)
+    assert d.cause == "none", [c.name for c in d.misfits]
+    assert d.to_json()["misfits"] == [] and d.to_json()["gain"] is None
+
+
+@pytest.mark.slow
+def test_hidden_slip():
+    rng = _rng(1)
+    slip, seed = float(rng.uniform(0.02, 0.07)), int(rng.integers(1 << 16))
+    _, d = _diagnose([f"slip={slip}"], seed)
+    _assert_found(d, "slip")
+    assert d.candidates["slip"].estimate["slip_ratio"] == pytest.approx(slip, rel=0.2)
+
+
+@pytest.mark.slow
+def test_hidden_inner_race_defect():
+    rng = _rng(2)
+    width, seed = float(rng.uniform(120.0, 180.0)), int(rng.integers(1 << 16))
+    life, d = _diagnose(["inner_race=1"], seed, fixed={"initial_width_um": width})
+    _assert_found(d, "inner_race")
+    final = life.meta["truth"]["width_um"][-1]
+    assert d.candidates["inner_race"].estimate["final_width_um"] == pytest.approx(final, rel=0.2)
+
+
+@pytest.mark.slow
+def test_hidden_extra_resonance():
+    rng = _rng(3)
+    f_n, zeta = float(np.exp(rng.uniform(np.log(2000.0), np.log(4500.0)))), float(rng.uniform(0.015, 0.04))
+    seed = int(rng.integers(1 << 16))
+    _, d = _diagnose([f"extra_resonance={f_n},{zeta}"], seed)
+    _assert_found(d, "extra_resonance")
+    assert d.candidates["extra_resonance"].estimate["resonance_hz"] == pytest.approx(f_n, rel=0.2)
+
+
+@pytest.mark.slow
+def test_hidden_growth_change():
+    rng = _rng(4)
+    tau, kappa = float(rng.uniform(16.0, 21.0)), float(rng.uniform(2.0, 3.0))
+    seed = int(rng.integers(1 << 16))
+    _, d = _diagnose([f"growth_change={tau},{kappa}"], seed)
+    _assert_found(d, "growth_change")
+    est = d.candidates["growth_change"].estimate
+    assert est["growth_factor"] == pytest.approx(kappa, rel=0.2)
+    assert est["change_time_min"] == pytest.approx(tau, rel=0.2)
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def test_cli_simulate_effect_then_diagnose(tmp_path, capsys):
+    data = tmp_path / "hidden.npz"
+    assert main([
+        "simulate", "--life", "--defect", "outer", "--minutes", "12", "--initial-width-um", "150", "--initial-depth-um", "13",
+        "--width-rate", "20", "20", "--depth-rate", "15", "15", "--effect", "slip=0.05", "--seed", "3",
+        "--out", str(data),
+    ]) == 0
+    out, js = tmp_path / "diag", tmp_path / "d.json"
+    assert main([
+        "diagnose", str(data), "--particles", "8", "--ensemble", "2", "--max-snapshots", "12", "--extensions",
+        "slip", "--replicates", "200", "--noise-g", "0.4", "0.4", "--out", str(out), "--json", str(js),
+    ]) == 0
+    result = json.loads(js.read_text())
+    assert {"misfits", "cause", "estimate", "gain", "base_model", "extended_model"} <= set(result)
+    assert result["cause"] in CAUSES and result["base_model"] == "base"
+    for m in result["misfits"]:
+        assert {"check", "observed", "simulated_90", "p_value"} <= set(m) and len(m["simulated_90"]) == 2
+    name = result["bearing"]
+    report = (out / f"{name}.md").read_text()
+    assert "Misfits of the base model" in report and "Benjamini-Hochberg" in report
+    assert (out / name / "envelope.png").stat().st_size > 0 and (out / name / "trajectories.png").stat().st_size > 0
+    assert name in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "argv,match",
+    [
+        (["simulate", "--life", "--defect", "outer", "--effect", "wobble=1"], "NAME=VALUE"),
+        (["simulate", "--defect", "outer", "--effect", "slip=0.03"], "add --life"),
+        (["simulate", "--life", "--defect", "outer", "--effect", "slip=0.03", "--effect", "slip=0.04"], "twice"),
+    ],
+    ids=["unknown-effect", "without-life", "twice"],
+)
+def test_cli_bad_effect_exits_2(tmp_path, capsys, argv, match):
+    assert main([*argv, "--minutes", "3", "--out", str(tmp_path / "x.npz")]) == 2
+    assert match in capsys.readouterr().err
+    assert not (tmp_path / "x.npz").exists()
+
+
+def test_cli_diagnose_missing_data_exits_2(tmp_path, capsys):
+    assert main(["diagnose", str(tmp_path / "nope.npz"), "--out", str(tmp_path / "d")]) == 2
+    assert "nope.npz" in capsys.readouterr().err
+
+
+def test_simulate_help_documents_every_effect(capsys):
+    from probrul.models.extensions import EFFECTS
+
+    with pytest.raises(SystemExit):
+        main(["simulate", "--help"])
+    text = capsys.readouterr().out
+    assert all(f"{name}=" in text for name in EFFECTS)

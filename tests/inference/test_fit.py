@@ -1,0 +1,177 @@
+"""`probrul fit` end to end on a tiny simulated task: outputs, the calibration cache, variants,
+dropped and degenerate bearings, and the CLI's exit status."""
+
+import dataclasses
+import json
+
+import arviz as az
+import numpy as np
+import pytest
+import torch
+
+from probrul.cli import main
+from probrul.config import load_task
+from probrul.data.record import write_npz
+from probrul.inference import augment
+from probrul.inference.fit import fit_task
+from probrul.simulate import simulate_life
+
+# crack width rates (um/min at 1 mm) of four 30-minute lives, one snapshot a minute
+LIVES = {"Bearing1_1": 30.0, "Bearing1_2": 45.0, "Bearing1_3": 35.0, "Bearing2_1": 40.0}
+FIXED_FPT = {"Bearing1_1": 8, "Bearing1_2": 10, "Bearing1_3": 8, "Bearing2_1": 12}  # minutes
+DRAWS = 50  # posterior predictive draws (200 by default): each costs a guide draw and a forward pass
+TINY = """
+[calibration]
+particles = 8
+ensemble = 1
+[network]
+iterations = 20
+batch_size = 32
+image_size = 40
+cnn_channels = [4, 8]
+gru_hidden = 8
+seq_len = 4
+"""
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """The CPUs are shared: one torch thread is faster than two contending ones (module scope,
+    and asked for by the module fixtures, so that it is in force before they run torch)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory, one_thread):
+    """PRONOSTIA-named simulated lives (snapshots of 40 ms, to be quick), and Bearing2_2: white
+    noise, on which the FPT rule never fires."""
+    root = tmp_path_factory.mktemp("data")
+    for k, (name, rate) in enumerate(LIVES.items()):
+        life = simulate_life(minutes=30, cadence_s=60, seed=k, n_samples=1024, fixed={
+            "initial_width_um": 100.0, "initial_depth_um": 5.0, "width_rate": [rate, 60.0], "depth_rate": [10.0, 30.0]})
+        write_npz(dataclasses.replace(life, dataset="PRONOSTIA", bearing=name), root / "femto" / f"{name}.npz")
+    noise = np.random.default_rng(0).standard_normal((2, *life.h.shape)).astype(np.float32) * 0.4
+    healthy = dataclasses.replace(life, dataset="PRONOSTIA", bearing="Bearing2_2", h=noise[0], v=noise[1])
+    write_npz(healthy, root / "femto" / "Bearing2_2.npz")
+    return root
+
+
+def task_file(tmp_path, data_dir, *, variant="full", source=("Bearing1_1", "Bearing1_2"), test="Bearing2_1",
+              fixed=FIXED_FPT, name="T"):
+    path = tmp_path / f"{name}.toml"
+    bearings = {*source, "Bearing1_3", test}
+    fixed = "{ " + ", ".join(f'"{b}" = {m}' for b, m in fixed.items() if b in bearings) + " }"
+    path.write_text(f"""
+[task]
+name = "{name}"
+dataset = "pronostia"
+data = "{data_dir}"
+source = {json.dumps(list(source))}
+adaptation = ["Bearing1_3"]
+test = ["{test}"]
+[fpt]
+baseline_max_fraction = 0.5
+fixed_min = {fixed}
+[variant]
+name = "{variant}"
+""" + TINY)
+    return path
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory, data_dir, one_thread):
+    tmp = tmp_path_factory.mktemp("full")
+    task = load_task(task_file(tmp, data_dir))
+    return task, tmp / "cache", fit_task(task, tmp / "out", cache_dir=tmp / "cache", num_samples=DRAWS, progress=False)
+
+
+def test_outputs_exist_and_load(full_run):
+    task, cache, result = full_run
+    assert sorted(p.name for p in result.out_dir.iterdir()) == ["metrics.json", "predictions.nc", "rul.png"]
+    idata = az.from_netcdf(result.predictions_path)
+    n = result.metrics["scored_snapshots"]
+    assert n == 19  # minutes 12..30 of the test life
+    assert idata.posterior_predictive["rul"].shape == (1, DRAWS, n)
+    truth = idata.observed_data["rul"].values
+    assert truth[0] == 1.0 and truth[-1] == 0.0 and np.all(np.diff(truth) < 0)
+    np.testing.assert_allclose(idata.observed_data["time_min"].values, np.arange(12.0, 31.0))
+    assert result.figure_path.stat().st_size > 10_000
+
+
+def test_metrics_json_has_every_key(full_run):
+    _, _, result = full_run
+    m = json.loads(result.metrics_path.read_text())
+    for key in ("task", "variant", "seed", "degenerate", "bearings", "metrics", "trivial", "beats_trivial",
+                "physics_weights", "timings_s", "scored_snapshots", "test_fpt_min"):
+        assert key in m, key
+    assert m["degenerate"] is False and m["degenerate_reasons"] == [] and m["test_fpt_min"] == 12.0
+    assert {b["bearing"]: (b["fpt_min"], b["snapshots"]) for b in m["bearings"]} == {
+        "pronostia:Bearing1_1": (8.0, 23), "pronostia:Bearing1_2": (10.0, 21), "pronostia:Bearing1_3": (8.0, 23),
+        "pronostia:Bearing2_1": (12.0, 19)}
+    for key in ("rmse", "mae", "picp", "mean_interval_width", "crps"):
+        assert np.isfinite(m["metrics"][key])
+    assert set(m["trivial"]) == {"constant", "mean_life"}
+    assert m["trivial"]["mean_life"]["mean_source_life_min"] == 21.0  # (22 + 20) / 2 minutes after FPT
+    assert sum(m["physics_weights"].values()) == pytest.approx(1.0)
+    assert m["network"]["in_channels"] == 2 and m["network"]["n_features"] == 32  # measured + simulated
+
+
+def test_second_run_reads_the_cache(full_run, tmp_path, monkeypatch):
+    task, cache, first = full_run
+    assert len(list((cache / "calibration").glob("*.nc"))) == 4  # every bearing, for the simulated inputs
+
+    def no_calibration(*args, **kwargs):
+        raise AssertionError("calibrate() ran although its result is cached")
+
+    monkeypatch.setattr(augment, "calibrate", no_calibration)
+    again = fit_task(task, tmp_path / "again", cache_dir=cache, num_samples=DRAWS, progress=False)
+    assert all(c["cached"] for c in again.metrics["calibrations"].values())
+    np.testing.assert_allclose(again.samples, first.samples, atol=1e-6)  # same seed, same numbers
+
+
+def test_plain_variant_needs_no_calibration_and_drops_a_source_without_fpt(data_dir, tmp_path):
+    """V1: no calibration written; Bearing2_2 (its FPT never fires) is dropped, with a warning."""
+    path = task_file(tmp_path, data_dir, variant="V1", source=("Bearing1_1", "Bearing1_2", "Bearing2_2"))
+    result = fit_task(load_task(path), tmp_path / "out", cache_dir=tmp_path / "cache", num_samples=DRAWS,
+                      progress=False)
+    assert not (tmp_path / "cache").exists()
+    m = json.loads(result.metrics_path.read_text())
+    assert m["variant"] == "V1" and m["degenerate"] is False
+    dropped = [b for b in m["bearings"] if not b["used"]]
+    assert [b["bearing"] for b in dropped] == ["pronostia:Bearing2_2"] and dropped[0]["fpt_min"] is None
+    assert "never fired" in m["warnings"][0]
+    assert m["physics_weights"] is None and m["network"]["in_channels"] == 1
+
+
+def test_test_bearing_without_fpt_is_degenerate(data_dir, tmp_path):
+    result = fit_task(load_task(task_file(tmp_path, data_dir, test="Bearing2_2")), tmp_path / "out",
+                      cache_dir=tmp_path / "cache", progress=False)
+    m = json.loads(result.metrics_path.read_text())
+    assert m["degenerate"] is True and "never fired" in m["degenerate_reasons"][0]
+    assert m["scored_snapshots"] == 0 and m["metrics"] is None and m["test_fpt_min"] is None
+    assert [p.name for p in result.out_dir.iterdir()] == ["metrics.json"]
+    assert not (tmp_path / "cache").exists()  # nothing to score, nothing calibrated
+
+
+def test_short_test_life_is_scored_but_flagged_by_the_cli(data_dir, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("PROBRUL_CACHE", str(tmp_path / "cache"))
+    path = task_file(tmp_path, data_dir, fixed={**FIXED_FPT, "Bearing2_1": 27})
+    argv = ["fit", str(path), "--out", str(tmp_path / "out"), "--variant", "dann", "--seed", "4", "--json"]
+    assert main(argv) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["variant"] == "dann" and row["seed"] == 4 and row["degenerate"] is True and row["scored"] == 4
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert "fewer than 6" in m["degenerate_reasons"][0]  # minutes 27..30, fewer than seq_len + 2
+    assert np.isfinite(m["metrics"]["rmse"]) and not (tmp_path / "cache").exists()
+
+
+def test_missing_data_exits_2_and_writes_nothing(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    path = task_file(tmp_path, tmp_path / "empty")
+    assert main(["fit", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith("probrul: error: ") and "not under" in err
+    assert not (tmp_path / "out").exists()

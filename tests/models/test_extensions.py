@@ -1,0 +1,219 @@
+"""Model extensions: slip in the kernel, the housing mode filter, effect syntax, extended damage model."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from probrul.bearings import fault_frequencies, get_bearing
+from probrul.errors import ConfigError, SimulationError
+from probrul.models.dynamics import simulate_batch
+from probrul.models.extensions import (
+    EFFECTS,
+    EXTENSIONS,
+    VARIANTS,
+    ExtendedDamageModel,
+    base_excited_response,
+    get_variant,
+    parse_effects,
+)
+from probrul.models.likelihood import snapshot_summaries, summary_names
+from probrul.simulate import simulate_life
+
+GEOM = get_bearing("femto")
+SPALL = dict(rpm=1800.0, load_n=4000.0, location="outer", stage="spall", width_m=6e-4, depth_m=2e-5)
+FS = 25600.0
+
+
+def test_unit_cage_factor_is_the_base_kernel():
+    base = simulate_batch(GEOM, n_samples=512, **SPALL)
+    same = simulate_batch(GEOM, n_samples=512, cage_speed_factor=np.ones(1), **SPALL)
+    np.testing.assert_array_equal(base, same)
+
+
+def test_per_particle_factors_match_single_runs():
+    factors = np.array([0.93, 0.97, 1.0])
+    batch = simulate_batch(GEOM, n_samples=512, cage_speed_factor=factors, **{**SPALL, "width_m": np.full(3, 6e-4)})
+    for i, f in enumerate(factors):
+        one = simulate_batch(GEOM, n_samples=512, cage_speed_factor=f, **SPALL)[0]
+        np.testing.assert_allclose(batch[i], one, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("slip", [0.0, 0.03, 0.07])
+def test_slip_lowers_the_bpfo_order_by_one_minus_s(slip):
+    x = simulate_batch(GEOM, cage_speed_factor=1.0 - slip, **SPALL)[0]
+    s = snapshot_summaries(x[0], x[1], fs_hz=FS, rpm=1800.0, geometry=GEOM, summary_set="criticism")
+    order = s[summary_names("criticism").index("env_order_bpfo_v")]
+    bpfo_order = fault_frequencies(GEOM, 1800.0).bpfo / 30.0
+    assert order == pytest.approx((1 - slip) * bpfo_order, rel=2e-3)
+
+
+def test_bad_cage_factor():
+    with pytest.raises(SimulationError, match="cage_speed_factor"):
+        simulate_batch(GEOM, n_samples=64, cage_speed_factor=0.0, **SPALL)
+
+
+def _gain(y, f0):
+    freqs = np.fft.rfftfreq(y.shape[-1], 1 / FS)
+    return freqs, np.abs(np.fft.rfft(y)) / np.abs(np.fft.rfft(f0))
+
+
+def test_housing_mode_transmissibility():
+    impulse = np.zeros((1, 1, 8192))
+    impulse[..., 0] = 1.0
+    f_n, zeta = 3000.0, 0.02
+    y = base_excited_response(impulse, f_n, zeta, FS)[0, 0]
+    freqs, gain = _gain(y, impulse[0, 0])
+    assert gain[np.argmin(abs(freqs - 100))] == pytest.approx(1.0, abs=0.01)  # unity far below f_n
+    peak = freqs[np.argmax(gain)]
+    assert peak == pytest.approx(f_n, rel=0.01)  # prewarped: the peak stays at f_n
+    assert gain.max() == pytest.approx(math.sqrt(1 + (2 * zeta) ** 2) / (2 * zeta), rel=0.05)
+    assert gain[np.argmin(abs(freqs - 10000))] < 0.2  # roll-off above
+
+
+def test_housing_mode_rows_have_their_own_frequency():
+    x = np.random.default_rng(0).standard_normal((2, 2, 4096))
+    y = base_excited_response(x, np.array([2000.0, 6000.0]), np.array([0.02, 0.02]), FS)
+    for row, f_n in zip(y, (2000.0, 6000.0)):
+        freqs = np.fft.rfftfreq(4096, 1 / FS)
+        spec = np.abs(np.fft.rfft(row[1])) ** 2
+        smooth = np.convolve(spec, np.ones(31) / 31, mode="same")
+        assert freqs[np.argmax(smooth)] == pytest.approx(f_n, rel=0.05)
+    with pytest.raises(SimulationError, match="damping"):
+        base_excited_response(x, 2000.0, 0.0, FS)
+
+
+@pytest.mark.parametrize(
+    "items,sites",
+    [
+        (["slip=0.03"], {"slip_ratio": 0.03}),
+        (["slip=0.03,0.004"], {"slip_ratio": 0.03}),
+        (["inner_race=1"], {}),
+        (["extra_resonance=4500,0.02"], {"resonance_hz": 4500.0, "resonance_damping": 0.02}),
+        (["growth_change=20,3", "slip=0.01"], {"change_time_min": 20.0, "growth_factor": 3.0, "slip_ratio": 0.01}),
+    ],
+    ids=["slip", "slip-jitter", "inner", "resonance", "two"],
+)
+def test_effect_syntax(items, sites):
+    spec = parse_effects(items)
+    assert spec.fixed == sites
+    assert {e.name for e in spec.effects} == {i.split("=")[0] for i in items}
+
+
+@pytest.mark.parametrize(
+    "item,match",
+    [
+        ("slip", "NAME=VALUE"),
+        ("wobble=1", "NAME=VALUE"),
+        ("slip=abc", "numbers"),
+        ("slip=0.7", "slip ratio"),
+        ("inner_race=2", "inner_race takes 1"),
+        ("extra_resonance=4500", "takes 2"),
+        ("extra_resonance=50,0.02", "F >= 100"),
+        ("growth_change=20,-1", "K > 0"),
+    ],
+    ids=["no-value", "unknown", "text", "slip-range", "flag", "arity", "f-range", "k-range"],
+)
+def test_bad_effect(item, match):
+    with pytest.raises(ConfigError, match=match):
+        parse_effects([item])
+
+
+def test_registry():
+    assert set(EXTENSIONS) == {"slip", "inner_race", "extra_resonance", "growth_change"}
+    assert set(EFFECTS) == set(EXTENSIONS)
+    assert get_variant("inner_race").location == "inner"
+    assert VARIANTS["base"].effects == ()
+    with pytest.raises(ConfigError, match="unknown model"):
+        get_variant("wobble")
+
+
+def test_extended_model_samples_its_sites():
+    model = ExtendedDamageModel("extra_resonance", [0.0, 1.0, 2.0])
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        state = model.init_particles(64)
+        later = model.transition(state, 1.0, 1)
+    f = state["resonance_hz"]
+    assert f.shape == (64,) and bool(((f >= 1000) & (f <= 12000)).all())
+    assert torch.equal(later["resonance_hz"], f)  # static without a site walk
+    with pytest.raises(ConfigError, match="unknown prior site"):
+        ExtendedDamageModel("slip", [0.0, 1.0], {"resonance_hz": {"dist": "Uniform", "low": 1.0, "high": 2.0}})
+    narrow = ExtendedDamageModel("slip", [0.0, 1.0], {"slip_ratio": {"dist": "Uniform", "low": 0.01, "high": 0.02}})
+    assert float(narrow.priors["slip_ratio"].high) == 0.02
+
+
+LIFE = dict(minutes=20, fixed={"initial_width_um": 150.0, "initial_depth_um": 13.0, "width_rate": [20.0, 20.0],
+                               "depth_rate": [15.0, 15.0]}, seed=4)
+
+
+def test_growth_change_truth_multiplies_the_rate_from_tau():
+    plain = simulate_life(**LIFE)
+    changed = simulate_life(**LIFE, effects=["growth_change=10,3"])
+    w0, w1 = np.log(plain.meta["truth"]["width_um"]), np.log(changed.meta["truth"]["width_um"])
+    np.testing.assert_allclose(w0[:11], w1[:11])  # the step starting at minute 10 is the first to change
+    ratio = np.diff(w1[11:]).mean() / np.diff(w0[11:]).mean()
+    assert ratio == pytest.approx(3.0, rel=0.1)
+    assert changed.meta["truth"]["effects"] == {"names": ["growth_change"], "change_time_min": 10.0, "growth_factor": 3.0}
+
+
+def test_effects_reach_the_simulated_signal():
+    plain = simulate_life(**LIFE)
+    inner = simulate_life(**LIFE, effects=["inner_race=1"])
+    assert inner.meta["defect"]["location"] == "inner"
+    names = summary_names("criticism_checks")
+
+    def summaries(rec):
+        return snapshot_summaries(rec.h[-1].astype(float), rec.v[-1].astype(float), fs_hz=FS, rpm=rec.rpm,
+                                  geometry=rec.geometry, summary_set="criticism_checks")
+
+    base, slipped = summaries(plain), summaries(simulate_life(**LIFE, effects=["slip=0.05"]))
+    k = names.index("env_order_bpfo_v")
+    bpfo_order = fault_frequencies(GEOM, plain.rpm).bpfo / (plain.rpm / 60)
+    assert base[k] == pytest.approx(bpfo_order, rel=3e-3)
+    assert slipped[k] == pytest.approx(0.95 * bpfo_order, rel=3e-3)
+    res = summaries(simulate_life(**LIFE, effects=["extra_resonance=3000,0.02"]))
+    band = names.index("bandlog_3_v")  # 2.4-3.2 kHz
+    assert res[band] > base[band] + 1.0
+    # the same noise stream: without effects the records are identical
+    np.testing.assert_array_equal(simulate_life(**LIFE, effects=[]).v, plain.v)
+
+
+def test_robust_sd_ignores_trend_and_outliers():
+    from probrul.models.likelihood import robust_summary_sd
+
+    rng = np.random.default_rng(0)
+    t = np.arange(12.0)[:, None]
+    base = 0.05 * t + 0.02 * rng.standard_normal((12, 3))  # a growing defect plus 0.02 noise
+    base[5, 2] += 3.0  # one impulsive snapshot
+    sd = robust_summary_sd(base, 0.0)
+    assert np.all(sd < 0.05) and np.all(sd > 0.005)
+    assert np.std(base[:, 0], ddof=1) > 0.1  # the plain std is inflated by the trend
+    np.testing.assert_array_equal(robust_summary_sd(base, 0.2), 0.2)
+    with pytest.raises(ConfigError, match="baseline"):
+        robust_summary_sd(base[:1], 0.1)
+
+
+def test_floors_are_in_each_summary_unit():
+    from probrul.models.likelihood import ORDER_FLOOR_SCALE, summary_floors
+
+    names = summary_names("criticism")
+    floors = summary_floors(names, 0.2)
+    assert floors[names.index("env_order_bpfo_v")] == pytest.approx(0.2 * ORDER_FLOOR_SCALE)
+    assert floors[names.index("log_rms_v")] == 0.2
+
+
+def test_pooled_model_variance():
+    from probrul.models.likelihood import SummaryNoise, gaussian_log_likelihood, predictive_moments
+
+    sim = np.zeros((2, 2, 1))
+    sim[0, :, 0] = [0.0, 0.0]  # members agree: own variance 0
+    sim[1, :, 0] = [-1.0, 1.0]  # members disagree: variance 2
+    noise = SummaryNoise(sd=np.array([0.1]))
+    _, var = predictive_moments(sim, noise)
+    _, pooled = predictive_moments(sim, noise, pooled=True)
+    np.testing.assert_allclose(var[:, 0], [0.01, 2.01])
+    np.testing.assert_allclose(pooled[:, 0], [1.01, 1.01])
+    ll = gaussian_log_likelihood(sim, np.array([0.0]), noise, pooled=True)
+    assert ll[0] == pytest.approx(ll[1])  # same mean, same pooled variance
