@@ -56,6 +56,23 @@ EPILOG_CALIBRATE = """examples:
 An interrupted run resumes from OUT.ckpt (written after every snapshot, removed on success).
 """
 
+EPILOG_RESULTS = """examples:
+  probrul results tasks/F*.toml --seeds 0 1 2                  # the whole grid -> reports/results.md
+  probrul results tasks/F3.toml --variants full,V1 --seeds 0 --iterations 300
+  probrul results tasks/F*.toml --no-fit                      # tabulate what RUNS holds
+
+A fit whose RUNS/<task>/<variant>/seed<k>/metrics.json exists with the same variant, seed and
+iterations is read, not rerun, so an interrupted grid resumes; the report names the cells not run.
+"""
+
+EPILOG_PHM2012 = """examples:
+  probrul phm2012                                   # reports/phm2012.md, settings of tasks/protocols/PHM2012.toml
+  probrul phm2012 --variant V1 --iterations 300 --out out/phm2012-V1.md --json
+
+Each protocol test bearing in the data is cut at its truncation point (shared/phm2012-protocol.md);
+the learning bearings of its condition train the network, its own truncated record adapts it.
+"""
+
 EPILOG_FIT = """examples:
   probrul fit tasks/F1.toml                          # writes out/F1/{predictions.nc,metrics.json,rul.png}
   probrul fit tasks/F1.toml --variant V1 --seed 1 --out out/F1-V1-s1 --json
@@ -237,6 +254,35 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--iterations", type=int, default=None, help="override [network] iterations")
     fit.add_argument("--json", action="store_true", help="print the metrics row as JSON")
     fit.set_defaults(handler=_cmd_fit)
+
+    res = sub.add_parser(
+        "results",
+        help="fit tasks over variants and seeds and write the results table (reports/results.md)",
+        epilog=EPILOG_RESULTS,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    res.add_argument("tasks", nargs="+", help="task TOML files, e.g. tasks/F*.toml")
+    res.add_argument("--variants", default="full,V1,V2,V3,V4,V5,V6,dann,mmd", help="comma-separated variant names")
+    res.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds (default 0 1 2)")
+    res.add_argument("--iterations", type=int, default=None, help="override [network] iterations of every fit")
+    res.add_argument("--runs", default="out/results", help="one folder per fit: RUNS/<task>/<variant>/seed<k>")
+    res.add_argument("--out", default="reports/results.md", help="the markdown table")
+    res.add_argument("--no-fit", action="store_true", help="only tabulate the fits already in RUNS")
+    res.set_defaults(handler=_cmd_results)
+
+    phm = sub.add_parser(
+        "phm2012",
+        help="predict the RUL of every PHM 2012 test bearing at its truncation point and score it",
+        epilog=EPILOG_PHM2012,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    phm.add_argument("--task", default="tasks/protocols/PHM2012.toml", help="settings template (default tasks/protocols/PHM2012.toml)")
+    phm.add_argument("--variant", default=None, help="override [variant] name: full, V1..V6, dann, mmd")
+    phm.add_argument("--seed", type=int, default=None, help="training seed")
+    phm.add_argument("--iterations", type=int, default=None, help="override [network] iterations")
+    phm.add_argument("--out", default="reports/phm2012.md", help="the markdown table")
+    phm.add_argument("--json", action="store_true", help="print the predictions as JSON")
+    phm.set_defaults(handler=_cmd_phm2012)
     return parser
 
 
@@ -411,6 +457,47 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         "out": str(result.out_dir),
     }
     _print_rows([row], args.json)
+    return 0
+
+
+def _cmd_results(args: argparse.Namespace) -> int:
+    from probrul.config import VARIANTS
+    from probrul.errors import ConfigError
+    from probrul.results_report import command_line, run_grid, write_results
+
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown or not variants:
+        raise ConfigError(f"--variants: unknown {', '.join(unknown) or '(none given)'}; choose from {', '.join(VARIANTS)}")
+    cells = run_grid(args.tasks, variants, args.seeds, args.runs, iterations=args.iterations, fit=not args.no_fit)
+    argv = [*args.tasks, "--variants", ",".join(variants), "--seeds", *map(str, args.seeds), "--runs", args.runs,
+            "--out", args.out]
+    if args.iterations is not None:
+        argv += ["--iterations", str(args.iterations)]
+    path = write_results(cells, args.out, variants=variants, seeds=args.seeds, command=command_line(argv, "results"))
+    print(f"{len(cells)} fit(s) tabulated in {path}")
+    return 0
+
+
+def _cmd_phm2012(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from probrul.config import load_task
+    from probrul.inference.fit import override_task
+    from probrul.phm2012 import predict_protocol, write_report
+    from probrul.results_report import command_line
+
+    template = override_task(load_task(args.task), seed=args.seed, variant=args.variant, iterations=args.iterations)
+    preds = predict_protocol(template, progress=not args.json)
+    argv = ["--task", args.task, "--out", args.out]
+    for flag, value in (("--variant", args.variant), ("--seed", args.seed), ("--iterations", args.iterations)):
+        if value is not None:
+            argv += [flag, str(value)]
+    path = write_report(preds, args.out, command=command_line(argv, "phm2012"), template=template)
+    if args.json:
+        print(json.dumps([dataclasses.asdict(p) for p in preds], indent=2))
+    else:
+        print(f"{len(preds)} test bearing(s) scored in {path}")
     return 0
 
 

@@ -46,16 +46,6 @@ _XJTU_LAYOUT = "<root>/xjtu/35Hz12kN/Bearing1_1/1.csv"
 _PRONOSTIA_LAYOUT = "<root>/femto/Bearing1_1.npz or <root>/pronostia/Learning_set/Bearing1_1/acc_00001.csv"
 
 
-def _base_priors():
-    from probrul.models.damage import default_priors  # imported on use: importing probrul.config stays light
-
-    return default_priors()
-
-
-# model name -> its default priors (the valid [priors] sites)
-_MODEL_PRIORS = {"base": _base_priors}
-
-
 def _positive(obj, *names: str) -> None:
     for name in names:
         value = getattr(obj, name)
@@ -463,11 +453,6 @@ def _calibration(table, seed: int, path: Path) -> CalibrationConfig:
         calibration = dataclasses.replace(calibration, seed=seed)
     if not calibration.ensemble >= 1:
         raise ConfigError(f"{path}: [calibration] ensemble must be positive, was {calibration.ensemble!r}")
-    if calibration.model not in _MODEL_PRIORS:
-        # extensions change what a calibrated state simulates; the fit pipeline knows the base model only
-        raise ConfigError(
-            f"{path}: [calibration] model must be one of {', '.join(_MODEL_PRIORS)} in a task, was {calibration.model!r}"
-        )
     return calibration
 
 
@@ -476,10 +461,11 @@ def _priors(table, model: str, path: Path) -> Mapping[str, Mapping]:
     if not isinstance(table, dict):
         raise ConfigError(f"{path}: [priors] must be a table of site = {{ dist = ..., ... }}, was {table!r}")
     if table:
-        from probrul.models.priors import resolve_priors  # pulls in torch and pyro
+        from probrul.models.extensions import variant_priors  # pulls in torch and pyro
+        from probrul.models.priors import resolve_priors
 
         try:
-            resolve_priors(_MODEL_PRIORS[model](), table, nonnegative=True)
+            resolve_priors(variant_priors(model), table, nonnegative=True)
         except ConfigError as exc:
             raise ConfigError(f"{path}: [priors] {exc}") from None
     return types.MappingProxyType({site: types.MappingProxyType(dict(spec)) for site, spec in table.items()})

@@ -84,7 +84,7 @@ def _markdown(d: Diagnosis, other: ModelFit | None, command: str, figures: dict[
         f"sd floor {cal.summary_sd_floor:g}, seed {cal.seed}). Checks compare each statistic of the measured "
         f"summaries with {cfg.replicates} data sets replicated from the one-step-ahead predictive (observation "
         f"noise included) over the snapshots after the {cal.baseline_snapshots}-snapshot noise baseline; "
-        f"two-sided p-values (dispersion and kurtosis of the residuals: upper tail), Benjamini-Hochberg at FDR "
+        f"two-sided p-values (dispersion and tail share of the residuals: upper tail), Benjamini-Hochberg at FDR "
         f"{cfg.alpha:g}. The gain of an extension is its held-out log predictive density summed over the "
         "scored snapshots (log p(y_t | y_<t), the filter's log-evidence increments) minus the base model's, "
         "with standard error sqrt(n) sd of the per-snapshot differences. The cause is the extension with the "

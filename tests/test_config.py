@@ -101,6 +101,13 @@ def test_priors_are_checked_by_the_priors_module(tmp_path):
         load_task(task_file(tmp_path, '[priors]\nwidth_rate = { dist = "LogNormal", loc = 3.0, scale = -1 }\n'))
 
 
+def test_extended_model_takes_its_own_priors(tmp_path):
+    text = '[calibration]\nmodel = "extra_resonance"\n[priors]\nresonance_hz = { dist = "LogUniform", low = 2e3, high = 4e3 }\n'
+    task = load_task(task_file(tmp_path, text))
+    assert task.calibration.model == "extra_resonance"
+    assert task.priors["resonance_hz"]["high"] == 4e3
+
+
 @pytest.mark.parametrize(
     "extra, match",
     [
@@ -114,7 +121,9 @@ def test_priors_are_checked_by_the_priors_module(tmp_path):
         ("[calibration]\nensemble = 0\n", r"\[calibration\] ensemble must be positive"),
         ("[calibration]\nmax_snapshots = 10\n", r"\[calibration\] max_snapshots is not a task setting"),
         ("[calibration]\nlikelihood = \"l2\"\n", r"\[calibration\] likelihood must be one of"),
-        ("[calibration]\nmodel = \"slip\"\n", r"model must be one of base in a task"),
+        ("[calibration]\nmodel = \"slipp\"\n", r"\[calibration\] unknown model 'slipp'; choose one of base, slip"),
+        ("[calibration]\nmodel = \"slip\"\n[priors]\nresonance_hz = { dist = \"LogUniform\", low = 1e3, high = 5e3 }\n",
+         r"\[priors\].*resonance_hz"),
         ("[calibration]\nsummary_set = \"rms\"\n", r"unknown summary set 'rms'"),
         ("[fpt]\nk_sigma = -1\n", r"\[fpt\] FptRule.k_sigma must be positive"),
         ("[fpt]\nfixed_min = { \"Bearing1_3\" = 5 }\n", r"not a bearing of this task"),
@@ -125,7 +134,7 @@ def test_priors_are_checked_by_the_priors_module(tmp_path):
         ("[task.x]\n", r"unknown key 'x' in \[task\]"),
     ],
     ids=["typo-key", "typo-section", "str-for-float", "float-for-int", "bool-for-int", "scalar-for-list",
-         "range", "ensemble", "not-a-task-key", "likelihood", "model", "summary-set", "fpt-rule",
+         "range", "ensemble", "not-a-task-key", "likelihood", "model", "prior-of-another-model", "summary-set", "fpt-rule",
          "fixed-min-stranger", "variant", "variant-param", "bias-range", "n-features", "nested-unknown"],
 )
 def test_bad_values(tmp_path, extra, match):

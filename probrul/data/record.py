@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from probrul.atomic import atomic_path
 from probrul.bearings import BearingGeometry
+from probrul.errors import DataError
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,12 @@ class BearingRecord:
         if self.n_snapshots < 2:
             return 0.0
         return float(np.median(np.diff(self.t_s)))
+
+    def head(self, n: int) -> BearingRecord:
+        """The first ``n`` snapshots (a record truncated as the PHM 2012 test set is)."""
+        if not 1 <= n <= self.n_snapshots:
+            raise DataError(f"{self.bearing}: cannot keep {n} of {self.n_snapshots} snapshots")
+        return replace(self, t_s=self.t_s[:n], h=self.h[:n], v=self.v[:n], meta={**self.meta, "truncated_to": int(n)})
 
     @property
     def life_min(self) -> float:

@@ -40,7 +40,7 @@ from probrul.data.record import BearingRecord
 from probrul.errors import CalibrationError
 from probrul.inference.calibrate import CalibrationConfig, calibrate, calibration_inference_data, select_snapshots
 from probrul.models.damage import CRACK, SPALL
-from probrul.models.dynamics import simulate_batch
+from probrul.models.extensions import ModelVariant, get_variant
 from probrul.posterior import load_netcdf, save_netcdf
 
 _CHUNK = 1 << 20  # bytes per read when hashing a data file
@@ -124,15 +124,19 @@ def noise_g(idata: az.InferenceData) -> tuple[float, float]:
     return float(attrs["noise_g_h"]), float(attrs["noise_g_v"])
 
 
+def calibrated_variant(idata: az.InferenceData) -> ModelVariant:
+    """The model variant a calibration ran (``[calibration] model``; "base" is eq. 14's)."""
+    return get_variant(str(idata.posterior.attrs.get("config_model", "base")))
+
+
 def posterior_states(idata: az.InferenceData, positions: np.ndarray) -> dict[str, np.ndarray]:
-    """Draws at calibrated snapshots ``positions``: width_um, depth_um, stage (n_draws, n) and
-    width_rate, depth_rate (n_draws, n, 2) in um and um/min."""
+    """Draws at calibrated snapshots ``positions``: width_um, depth_um, stage (n_draws, n),
+    width_rate, depth_rate (n_draws, n, 2) in um and um/min, and the extra sites of an extended
+    model (``calibrated_variant(idata).sites``, (n_draws, n))."""
     post = idata.posterior
     positions = np.asarray(positions, dtype=np.int64)
-    return {
-        site: np.asarray(post[site].values[0])[:, positions]
-        for site in ("width_um", "depth_um", "stage", "width_rate", "depth_rate")
-    }
+    sites = ("width_um", "depth_um", "stage", "width_rate", "depth_rate", *calibrated_variant(idata).sites)
+    return {site: np.asarray(post[site].values[0])[:, positions] for site in sites}
 
 
 def draw_per_snapshot(states: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -171,22 +175,28 @@ def simulate_states(
     noise: tuple[float, float],
     rng: np.random.Generator,
     snr_db: float | None = None,
+    variant: ModelVariant | None = None,
 ) -> np.ndarray:
     """(n, 2, n_samples) simulated snapshots in g of one state per row, horizontal then vertical.
 
-    White noise of std ``noise`` (g, per channel) is added, then, with ``snr_db``, white noise of
-    each snapshot's and channel's power / 10^(snr_db / 10) (V4, V6).
+    ``variant`` (default the base model) simulates an extended model's race, cage speed and
+    sensor path from its sites in ``states``. White noise of std ``noise`` (g, per channel) is
+    added, then, with ``snr_db``, white noise of each snapshot's and channel's power /
+    10^(snr_db / 10) (V4, V6).
     """
-    x = simulate_batch(
+    variant = variant or get_variant("base")
+    x = variant.simulate(
         record.geometry,
+        {site: np.asarray(states[site], dtype=float) for site in variant.sites},
+        location=location,
+        rng=rng,
+        fs_hz=record.fs_hz,
         rpm=record.rpm,
         load_n=record.load_n,
-        location=location,
         stage=np.asarray(states["stage"]) == SPALL,
         width_m=np.asarray(states["width_um"], dtype=float) * 1e-6,
         depth_m=np.asarray(states["depth_um"], dtype=float) * 1e-6,
         n_samples=int(record.h.shape[1]),
-        fs_hz=record.fs_hz,
     )
     x += rng.standard_normal(x.shape) * np.asarray(noise, dtype=float)[None, :, None]
     if snr_db is not None:

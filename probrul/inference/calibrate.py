@@ -43,7 +43,6 @@ from probrul.data.record import BearingRecord
 from probrul.errors import ConfigError, DataError
 from probrul.inference.smc import FilterResult, StepSummary, run_filter
 from probrul.models.damage import SPALL, DamageStateModel
-from probrul.models.dynamics import simulate_batch
 from probrul.models.extensions import ExtendedDamageModel, get_variant
 from probrul.models.likelihood import (
     SummaryNoise,
@@ -172,7 +171,6 @@ class SimulatorLikelihood:
         self.record = record
         self.config = config
         self.variant = get_variant(config.model)
-        self.location = config.location if not self.variant.effects else self.variant.location
         self.recorded: list[np.ndarray] = []
         self.noise_g = noise_g
         self.noise = SummaryNoise(sd=np.asarray(summary_sd))
@@ -192,22 +190,20 @@ class SimulatorLikelihood:
         n, T = width.shape[0], cfg.ensemble
         # Extension sites, one row per simulated (particle, member).
         rows = {site: np.repeat(state[site].detach().numpy().astype(float), T) for site in self.variant.sites}
-        factor = self.variant.cage_speed_factor(rows, np.random.default_rng([cfg.seed, t, 1])) if rows else None
-        x = simulate_batch(
+        x = self.variant.simulate(
             self.record.geometry,
+            rows,
+            location=self.config.location,
+            rng=np.random.default_rng([cfg.seed, t, 1]),
+            fs_hz=self.record.fs_hz,
             rpm=self.record.rpm,
             load_n=self.record.load_n,
-            location=self.location,
             stage=np.repeat(spall, T),
             width_m=np.repeat(width, T),
             depth_m=np.repeat(depth, T),
             n_samples=self.n_samples,
-            fs_hz=self.record.fs_hz,
             mech_overrides={k: np.tile(v, n) for k, v in self.members.items()},
-            cage_speed_factor=factor,
         )
-        if self.variant.effects:
-            x = self.variant.postprocess(x, rows, self.record.fs_hz)
         x = x.reshape(n, T, 2, self.n_samples)
         # Measurement noise of eq. 15, from a stream fixed by (seed, snapshot) so a resumed run
         # draws the same numbers.

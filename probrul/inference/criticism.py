@@ -74,6 +74,7 @@ from probrul.data.record import BearingRecord
 from probrul.errors import ConfigError
 from probrul.inference.calibrate import Calibration, CalibrationConfig, calibrate
 from probrul.models.extensions import EXTENSIONS, get_variant
+from probrul.models.priors import prior_bounds
 from probrul.models.likelihood import robust_summary_sd, snapshot_summaries, summary_floors, summary_names
 
 CHECK_SET = "criticism_checks"
@@ -104,6 +105,7 @@ def criticism_calibration(**overrides) -> CalibrationConfig:
         min_log_sd=0.0,
         site_walk=0.03,
         warmup_temper=0.1,
+        shrinkage=0.95,
     )
     settings.update(overrides)
     return CalibrationConfig(**settings)
@@ -300,7 +302,7 @@ def fit_model(record: BearingRecord, model: str, config: CriticismConfig, *, pro
             z = np.log(r.particles[site][-1])
             mean = float(np.sum(w * z))
             half = 2.0 * max(config.search_spread * float(np.sqrt(np.sum(w * (z - mean) ** 2))), config.min_search_sd)
-            lo, hi = _support(support[site])
+            lo, hi = prior_bounds(support[site])
             low, high = max(mean - half, np.log(lo)), min(mean + half, np.log(hi))
             if not low < high:  # the first pass ended outside the prior: search its edge
                 low, high = (np.log(lo), np.log(lo) + 2 * half) if mean < np.log(lo) else (np.log(hi) - 2 * half, np.log(hi))
@@ -432,13 +434,6 @@ def estimate_of(cal: Calibration) -> dict:
     out["final_width_um"] = float(np.sum(w * r.particles["width_um"][-1]))
     out["final_depth_um"] = float(np.sum(w * r.particles["depth_um"][-1]))
     return out
-
-
-def _support(prior) -> tuple[float, float]:
-    """(low, high) of a bounded positive prior: Uniform, or LogUniform (exp of a Uniform)."""
-    base = getattr(prior, "base_dist", prior)
-    low, high = float(base.low), float(base.high)
-    return (np.exp(low), np.exp(high)) if base is not prior else (low, high)
 
 
 def hinge_fit(times_min: np.ndarray, width_um: np.ndarray, *, first: int = 0) -> dict:

@@ -188,9 +188,20 @@ class PreparedTask:
 
 
 def prepare_task(
-    task: Task, *, cache_dir: str | os.PathLike | None = None, progress: bool = True, clock: _Clock | None = None
+    task: Task,
+    *,
+    cache_dir: str | os.PathLike | None = None,
+    progress: bool = True,
+    clock: _Clock | None = None,
+    truncate: dict[BearingRef, int] | None = None,
 ) -> PreparedTask:
     """Everything before training (docs/tasks.md stages 1-6): FPTs, inputs, calibrations, simulations, weights.
+
+    ``truncate`` keeps only the first n snapshots of the bearings it names (the PHM 2012 test
+    protocol): their FPT, inputs and labels see nothing later. Their calibration is the cached
+    one of the whole record read at those snapshots only, which is what a calibration of the
+    truncated record gives: the filter is causal and its noise baseline is the first snapshots
+    (tests/inference/test_calibrate.py checks the prefix property).
 
     Raises:
         DataError: a bearing's data is missing or unreadable.
@@ -211,7 +222,8 @@ def prepare_task(
     min_snapshots = net.seq_len + 2
     roles = [("source", r) for r in task.source] + [("adaptation", r) for r in task.adaptation]
     roles.append(("test", task.test[0]))
-    lives = [_life(ref, role, paths[ref], task, min_snapshots) for role, ref in roles]
+    truncate = truncate or {}
+    lives = [_life(ref, role, paths[ref], task, min_snapshots, truncate.get(ref)) for role, ref in roles]
     clock.lap("fpt")
 
     sources = [life for life in lives if life.role == "source" and life.used]
@@ -231,6 +243,7 @@ def prepare_task(
         "snr_db": variant.snr_db,
         "bias": variant.bias,
         "seed": task.seed,
+        "physics_model": task.calibration.model,
         "degenerate": bool(reasons),
         "degenerate_reasons": reasons,
         "warnings": [f"{life.ref} ({life.role}): {life.note}" for life in lives if life.note],
@@ -400,11 +413,14 @@ class _Clock:
         return {**{k: round(v, 3) for k, v in self._laps.items()}, "total": round(time.perf_counter() - self.start, 3)}
 
 
-def _life(ref: BearingRef, role: str, path: Path, task: Task, min_snapshots: int) -> BearingLife:
-    """FPT and the post-FPT snapshots of one bearing (loads it, keeps nothing of the signals)."""
+def _life(ref: BearingRef, role: str, path: Path, task: Task, min_snapshots: int, keep: int | None = None) -> BearingLife:
+    """FPT and the post-FPT snapshots of one bearing, or of its first ``keep`` snapshots (loads
+    it, keeps nothing of the signals)."""
     from probrul.inference.calibrate import select_snapshots
 
     record = load_bearing(path)
+    if keep is not None:
+        record = record.head(keep)
     fixed = task.fpt.fixed(ref)
     fpt_min = fixed if fixed is not None else detect_fpt(record, task.fpt.rule).fpt_min
     selected = select_snapshots(record, task.calibration.cadence_s)
@@ -440,14 +456,14 @@ def _channel(record, index: np.ndarray) -> np.ndarray:
 
 def _simulated(record, idata, life: BearingLife, task: Task, rng: np.random.Generator) -> np.ndarray:
     """(n, n_samples) simulated CHANNEL snapshots of one posterior draw per scored snapshot."""
-    from probrul.inference.augment import bias_states, draw_per_snapshot, first_snapshot_mean, noise_g
-    from probrul.inference.augment import posterior_states, simulate_states
+    from probrul.inference.augment import bias_states, calibrated_variant, draw_per_snapshot, first_snapshot_mean
+    from probrul.inference.augment import noise_g, posterior_states, simulate_states
 
     states = draw_per_snapshot(posterior_states(idata, life.positions), rng)
     if task.variant.bias is not None:
         states = bias_states(states, first_snapshot_mean(idata), task.variant.bias, record)
     x = simulate_states(record, states, location=task.calibration.location, noise=noise_g(idata), rng=rng,
-                        snr_db=task.variant.snr_db)
+                        snr_db=task.variant.snr_db, variant=calibrated_variant(idata))
     return x[:, 0 if CHANNEL == "h" else 1]
 
 

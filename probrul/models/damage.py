@@ -273,14 +273,9 @@ class DamageStateModel:
 
         Returns ``width_um``, ``depth_um``, ``stage`` of shape (T,) and the rates, shape (2,).
         """
-        times = _check_times(times_min)
-        state = self.initial_state(self.global_model())
-        path = [state]
-        for t in pyro.markov(range(1, len(times))):
-            state = self.transition(state, float(times[t] - times[t - 1]), t)
-            path.append(state)
+        path = trajectory(self, _check_times(times_min))
         out = {k: torch.stack([s[k] for s in path]) for k in ("width_um", "depth_um", "stage")}
-        out.update({site: state[site] for site in RATE_SITES})
+        out.update({site: path[-1][site] for site in RATE_SITES})
         return out
 
     def sample_trajectory(self, times_min: Sequence[float], seed: int) -> dict[str, np.ndarray]:
@@ -295,6 +290,16 @@ class DamageStateModel:
         arrays = {k: v.detach().numpy() for k, v in out.items()}
         arrays["times_min"] = _check_times(times_min)
         return arrays
+
+
+def trajectory(model, times: np.ndarray) -> list[dict[str, torch.Tensor]]:
+    """The state of ``model`` at each of ``times`` (min), drawn as one Pyro trace: its global
+    sites, its initial state, then one ``transition`` per step (the filter protocol that
+    ``DamageStateModel`` and its extensions share)."""
+    path = [model.initial_state(model.global_model())]
+    for t in pyro.markov(range(1, len(times))):
+        path.append(model.transition(path[-1], float(times[t] - times[t - 1]), t))
+    return path
 
 
 def _check_times(times_min: Sequence[float]) -> np.ndarray:

@@ -14,7 +14,8 @@ variant                what changes                               extra sites (d
 ``inner_race``         the defect is on the inner race            none
 ``extra_resonance``    the sensor reads a housing mode (f_n,      ``resonance_hz``: LogUniform(1e3,
                        zeta) driven by the model's acceleration   1.2e4); ``resonance_damping``:
-                                                                  LogUniform(0.005, 0.1)
+                                                                  LogUniform(0.01, 0.1), the
+                                                                  1-10 % of bolted housing modes
 ``growth_change``      eq. 14 rates x kappa at change points      ``growth_factor`` kappa of each
                        (after the noise baseline, one expected    change: LogUniform(0.2, 5);
                        per life)                                  change times: a Poisson process
@@ -67,8 +68,9 @@ import torch
 from numba import njit
 
 from probrul.errors import ConfigError, SimulationError
-from probrul.models.damage import RATE_SITES, DamageStateModel
-from probrul.models.priors import Prior, log_uniform, resolve_priors
+from probrul.models.damage import RATE_SITES, DamageStateModel, trajectory
+from probrul.models.dynamics import simulate_batch
+from probrul.models.priors import Prior, log_uniform, prior_bounds, resolve_priors
 
 F64 = torch.float64
 
@@ -177,7 +179,7 @@ class ExtraResonance(Effect):
     searched: tuple[str, ...] = ("resonance_hz", "resonance_damping")
 
     def priors(self, horizon_min):
-        return {"resonance_hz": log_uniform(1000.0, 12000.0), "resonance_damping": log_uniform(0.005, 0.1)}
+        return {"resonance_hz": log_uniform(1000.0, 12000.0), "resonance_damping": log_uniform(0.01, 0.1)}
 
     def postprocess(self, x, state, fs_hz):
         f = _numpy(state["resonance_hz"])
@@ -326,6 +328,27 @@ class ModelVariant:
             x = e.postprocess(x, state, fs_hz)
         return x
 
+    def race(self, default: str) -> str:
+        """The defect race simulated: the variant's if it has effects, else ``default`` (the
+        base model's ``location`` setting)."""
+        return self.location if self.effects else default
+
+    def simulate(self, geometry, state: Mapping, *, location: str, rng: np.random.Generator, fs_hz: float,
+                 **simulate_kwargs) -> np.ndarray:
+        """(N, 2, n_samples) noise-free snapshots in g through this variant: ``simulate_batch`` on
+        the variant's race and cage speed, then its sensor path.
+
+        Args:
+            state: the variant's extra sites (``sites``), (N,) arrays, one row per snapshot.
+            location: the base model's race (see :meth:`race`).
+            rng: the stream of the snapshot-to-snapshot speed jitter of ``slip``.
+            simulate_kwargs: ``simulate_batch``'s damage state, operating point and sampling.
+        """
+        factor = self.cage_speed_factor(state, rng) if self.sites else None
+        x = simulate_batch(geometry, location=self.race(location), fs_hz=fs_hz, cage_speed_factor=factor,
+                           **simulate_kwargs)
+        return self.postprocess(x, state, fs_hz) if self.effects else x
+
 
 VARIANTS: dict[str, ModelVariant] = {
     "base": ModelVariant("base", (), "the paper's model: outer-race defect, eq. 9 kinematics, eq. 14 growth"),
@@ -408,6 +431,8 @@ class ExtendedDamageModel:
         for site, prior in self._extra_priors.items():
             if prior.event_shape != () or tuple(prior.batch_shape) != ():
                 raise ConfigError(f"prior {site!r} must be scalar, had batch shape {tuple(prior.batch_shape)}")
+        self._bounds = {site: b for site, prior in self._extra_priors.items()
+                        if site in self.variant.sites and (b := prior_bounds(prior)) is not None}
 
 
     @property
@@ -453,6 +478,10 @@ class ExtendedDamageModel:
                 value = out[site]
                 walk = dist.LogNormal(torch.zeros((), dtype=value.dtype), self.site_walk * math.sqrt(dt_min))
                 out[site] = value * pyro.sample(f"{site}_walk_{t}", walk.expand(value.shape))
+        # The walk and the filter's Liu-West jitter may step past a bounded prior (a damping ratio
+        # above 1 has no meaning): keep each extra site inside its prior's range.
+        for site, bounds in self._bounds.items():
+            out[site] = out[site].clamp(*bounds)
         return out
 
     def model(self, times_min: Sequence[float]) -> dict[str, torch.Tensor]:
@@ -460,13 +489,9 @@ class ExtendedDamageModel:
         times = np.asarray(times_min, dtype=float)
         if times.shape != self.times_min.shape or not np.allclose(times, self.times_min):
             raise ConfigError("ExtendedDamageModel.model must be run at the times it was built with")
-        state = self.initial_state(self.global_model())
-        path = [state]
-        for t in pyro.markov(range(1, len(times))):
-            state = self.transition(state, float(times[t] - times[t - 1]), t)
-            path.append(state)
+        path = trajectory(self, times)
         out = {k: torch.stack([s[k] for s in path]) for k in ("width_um", "depth_um", "stage")}
-        out.update({site: state[site] for site in (*RATE_SITES, *self.variant.sites)})
+        out.update({site: path[-1][site] for site in (*RATE_SITES, *self.variant.sites)})
         out.update({site: torch.stack([s[site] for s in path]) for site in self.variant.state_sites})
         return out
 

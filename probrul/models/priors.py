@@ -39,6 +39,16 @@ def log_uniform(low, high) -> Prior:
     )
 
 
+def prior_bounds(prior: Prior) -> tuple[float, float] | None:
+    """(low, high) of a scalar Uniform or :func:`log_uniform` prior; None for any other prior."""
+    if isinstance(prior, dist.Uniform):
+        return float(prior.low), float(prior.high)
+    base = getattr(prior, "base_dist", None)
+    if isinstance(base, dist.Uniform) and [type(t) for t in prior.transforms] == [dist.transforms.ExpTransform]:
+        return math.exp(float(base.low)), math.exp(float(base.high))
+    return None
+
+
 # name -> (constructor, parameter names in order). Parameters named here must be > 0.
 PRIOR_DISTRIBUTIONS: dict[str, tuple[Callable[..., Prior], tuple[str, ...]]] = {
     "Uniform": (dist.Uniform, ("low", "high")),

@@ -7,15 +7,22 @@ import pytest
 
 from probrul.bearings import get_bearing
 from probrul.data.record import BearingRecord
-from probrul.inference.augment import bias_states, calibration_key, physics_samples, simulate_states
+from probrul.inference.augment import bias_states, calibration_key, physics_samples, posterior_states, simulate_states
+from probrul.models.extensions import get_variant
 from probrul.inference.calibrate import CalibrationConfig
 
 
-class _Posterior:
-    """The slice of InferenceData that physics_samples reads: posterior[site].values (1, draws, T, ...)."""
+class _Group(dict):
+    attrs: dict = {}
 
-    def __init__(self, **sites):
-        self.posterior = {k: type("V", (), {"values": v})() for k, v in sites.items()}
+
+class _Posterior:
+    """The slice of InferenceData that physics_samples reads: posterior[site].values (1, draws, T, ...)
+    and posterior.attrs (the calibration's settings; none: the base model)."""
+
+    def __init__(self, attrs=None, **sites):
+        self.posterior = _Group({k: type("V", (), {"values": v})() for k, v in sites.items()})
+        self.posterior.attrs = attrs or {}
 
 
 def _record(n=2, m=512):
@@ -66,3 +73,27 @@ def test_physics_samples_take_the_rate_of_each_stage():
     np.testing.assert_allclose(np.exp(s[:, 2]), np.tile([10.0, 200.0], 3))
     np.testing.assert_allclose(np.exp(s[:, 3]), np.tile([5.0, 100.0], 3))
     assert physics_samples(post, np.array([0, 1]), np.random.default_rng(0), max_samples=4).shape == (4, 4)
+
+
+def test_extended_model_states_and_simulation():
+    """An extra_resonance calibration hands its sites on, and its simulation passes the housing mode."""
+    shape = (1, 5, 3)
+    sites = dict(width_um=np.full(shape, 800.0), depth_um=np.full(shape, 20.0), stage=np.ones(shape, int),
+                 width_rate=np.ones((*shape, 2)), depth_rate=np.ones((*shape, 2)),
+                 resonance_hz=np.full(shape, 3000.0), resonance_damping=np.full(shape, 0.02))
+    states = posterior_states(_Posterior({"config_model": "extra_resonance"}, **sites), np.array([0, 2]))
+    assert states["resonance_hz"].shape == (5, 2)
+    assert "resonance_hz" not in posterior_states(_Posterior(**sites), np.array([0, 2]))
+    rec = _record(n=2, m=2048)
+    row = {k: v[0] for k, v in states.items()}
+    kw = dict(location="outer", noise=(0.0, 0.0), rng=np.random.default_rng(0))
+    base = simulate_states(rec, row, **kw)
+    resonant = simulate_states(rec, row, variant=get_variant("extra_resonance"), **kw)
+    freqs = np.fft.rfftfreq(2048, 1 / 25600.0)
+    band = (freqs > 2700) & (freqs < 3300)
+
+    def share(x):
+        p = np.abs(np.fft.rfft(x[0, 0])) ** 2
+        return p[band].sum() / p.sum()
+
+    assert share(resonant) > 2 * share(base)

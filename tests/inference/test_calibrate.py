@@ -70,6 +70,17 @@ def test_same_seed_same_numbers(life):
     np.testing.assert_array_equal(a.result.predicted, b.result.predicted)
 
 
+def test_calibration_of_a_truncated_record_is_the_prefix_of_the_whole(life):
+    """The filter is causal: calibrating the first 12 snapshots gives, at those snapshots, the
+    numbers of the whole-record calibration (what the PHM 2012 protocol relies on)."""
+    cfg = CalibrationConfig(particles=8, ensemble=1)
+    whole = calibrate(life, cfg, progress=False)
+    head = calibrate(life.head(12), cfg, progress=False)
+    for site in ("width_um", "depth_um", "width_rate"):
+        np.testing.assert_array_equal(head.result.particles[site], whole.result.particles[site][:12])
+    np.testing.assert_array_equal(head.result.log_weights, whole.result.log_weights[:12])
+
+
 def test_interrupted_run_resumes(life, tmp_path, monkeypatch):
     cfg = CalibrationConfig(particles=8, ensemble=1, max_snapshots=14)
     whole = calibrate(life, cfg, progress=False)

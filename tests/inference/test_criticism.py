@@ -33,9 +33,10 @@ SCENARIO = dict(
     minutes=34,
     cadence_s=60,
     noise_g=0.4,
+    n_samples=1280,  # 50 ms snapshots: half the simulation time of PRONOSTIA's 100 ms
     fixed={"initial_width_um": 150.0, "initial_depth_um": 13.0, "width_rate": [20.0, 20.0], "depth_rate": [15.0, 15.0]},
 )
-FAST = dict(particles=50, ensemble=2, noise_g=(0.4, 0.4))
+FAST = dict(particles=80, ensemble=2, noise_g=(0.4, 0.4))
 
 
 # --------------------------------------------------------------------------- statistics
@@ -182,7 +183,6 @@ def test_hidden_inner_race_defect():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="issue 5 open: at the end of session 1 diagnose does not yet name this cause reliably (see the closing note)", strict=True)
 def test_hidden_extra_resonance():
     rng = _rng(3)
     f_n, zeta = float(np.exp(rng.uniform(np.log(2000.0), np.log(4500.0)))), float(rng.uniform(0.015, 0.04))
@@ -193,7 +193,6 @@ def test_hidden_extra_resonance():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="issue 5 open: at the end of session 1 diagnose does not yet name this cause reliably (see the closing note)", strict=True)
 def test_hidden_growth_change():
     rng = _rng(4)
     tau, kappa = float(rng.uniform(16.0, 21.0)), float(rng.uniform(2.0, 3.0))

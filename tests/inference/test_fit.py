@@ -132,6 +132,20 @@ def test_second_run_reads_the_cache(full_run, tmp_path, monkeypatch):
     np.testing.assert_allclose(again.samples, first.samples, atol=1e-6)  # same seed, same numbers
 
 
+def test_extended_physics_model_is_calibrated_and_simulated(data_dir, tmp_path):
+    """``[calibration] model`` selects an extension of probrul.models.extensions for the fit: its
+    calibration carries the extension's sites and the simulated inputs pass its sensor path."""
+    path = task_file(tmp_path, data_dir, variant="V2")
+    path.write_text(path.read_text().replace("particles = 8", 'particles = 8\nmodel = "extra_resonance"'))
+    result = fit_task(load_task(path), tmp_path / "out", cache_dir=tmp_path / "cache", num_samples=DRAWS,
+                      progress=False)
+    assert result.metrics["physics_model"] == "extra_resonance" and not result.degenerate
+    idata = az.from_netcdf(next(iter(result.metrics["calibrations"].values()))["path"])
+    assert idata.posterior.attrs["config_model"] == "extra_resonance"
+    assert {"resonance_hz", "resonance_damping"} <= set(idata.posterior.data_vars)
+    assert np.isfinite(result.metrics["metrics"]["rmse"])
+
+
 def test_plain_variant_needs_no_calibration_and_drops_a_source_without_fpt(data_dir, tmp_path):
     """V1: no calibration written; Bearing2_2 (its FPT never fires) is dropped, with a warning."""
     path = task_file(tmp_path, data_dir, variant="V1", source=("Bearing1_1", "Bearing1_2", "Bearing2_2"))
@@ -175,3 +189,66 @@ def test_missing_data_exits_2_and_writes_nothing(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and err.startswith("probrul: error: ") and "not under" in err
     assert not (tmp_path / "out").exists()
+
+
+def test_results_grid_fits_resumes_and_tabulates(data_dir, tmp_path, capsys, monkeypatch):
+    """`probrul results`: fits each cell once, then reads it; the table carries mean ± sd over
+    seeds, the trivial rows, each bearing's FPT, and names the cells that were not run."""
+    from probrul.inference import fit
+
+    task = task_file(tmp_path, data_dir, variant="V1")
+    runs, out = tmp_path / "runs", tmp_path / "results.md"
+    argv = ["results", str(task), "--variants", "V1", "--seeds", "0", "1", "--runs", str(runs), "--out", str(out)]
+    assert main(argv) == 0
+    first = {p: p.stat().st_mtime_ns for p in runs.glob("T/V1/seed*/metrics.json")}
+    assert len(first) == 2
+
+    def no_fit(*args, **kwargs):
+        raise AssertionError("a cell with its metrics.json was fitted again")
+
+    monkeypatch.setattr(fit, "fit_task", no_fit)
+    assert main(argv) == 0
+    assert {p: p.stat().st_mtime_ns for p in runs.glob("T/V1/seed*/metrics.json")} == first
+    seeds = [json.loads(p.read_text())["metrics"]["rmse"] for p in sorted(first)]
+    text = out.read_text()
+    assert f"| V1 | {np.mean(seeds):.3f} ± {np.std(seeds, ddof=1):.3f} |" in text
+    assert "| trivial: constant |" in text and "Bearing2_1 (test, FPT 12.0 min, 19 snapshots)" in text
+    assert "probrul results" in text and "--seeds 0 1" in text
+    assert main([*argv[:3], "full,V1", *argv[4:], "--no-fit"]) == 0
+    assert "Not run (grid cut to the time available): full seed 0, full seed 1." in out.read_text()
+    assert main(["results", str(task), "--variants", "V9"]) == 2
+    assert "--variants: unknown V9" in capsys.readouterr().err
+
+
+def test_phm2012_protocol_reads_nothing_after_truncation(data_dir, tmp_path, capsys):
+    """`probrul phm2012` on a miniature protocol: Bearing1_3 cut at 20 of its 30 snapshots is
+    predicted from Bearing1_1/1_2; changing its snapshots after the cut changes nothing (the
+    whole-record calibration is read only before it); Bearing2_1, whose condition has no
+    learning bearing with an FPT, falls back to the mean-life rule and says so."""
+    import shutil
+
+    from probrul.data.readers import load_bearing
+    from probrul.phm2012 import predict_protocol, write_report
+
+    protocol = {"Bearing1_3": (20, 600.0), "Bearing2_1": (None, 100.0)}
+    learning = ("Bearing1_1", "Bearing1_2", "Bearing2_2")
+    altered = tmp_path / "altered"
+    shutil.copytree(data_dir, altered)
+    rec = load_bearing(altered / "femto" / "Bearing1_3.npz")
+    noise = np.random.default_rng(1).standard_normal(rec.h[20:].shape).astype(np.float32) * 5.0
+    write_npz(dataclasses.replace(rec, h=np.concatenate([rec.h[:20], noise]), v=np.concatenate([rec.v[:20], noise])),
+              altered / "femto" / "Bearing1_3.npz")
+    preds = []
+    for root in (data_dir, altered):
+        template = dataclasses.replace(load_task(task_file(tmp_path, root, name=f"P{len(preds)}")), seed=0)
+        preds.append(predict_protocol(template, protocol=protocol, learning_set=learning, cache_dir=tmp_path / "cache",
+                                      progress=False))
+    a, b = preds
+    assert [p.bearing for p in a] == ["Bearing1_3", "Bearing2_1"]
+    assert a[0].method == "bddn full" and a[0].learning == ("Bearing1_1", "Bearing1_2")
+    assert a[0].t_now_s == 1200.0 and a[0].fpt_s == 480.0 and a[0].predicted_s >= 0
+    assert a[0].predicted_s == b[0].predicted_s and a[0].interval_s == b[0].interval_s
+    assert a[0].mean_life_s == pytest.approx(60.0 * 22.0 - (1200.0 - 480.0))  # lives of 31 min: (23 + 21) / 2 after FPT
+    assert a[1].method == "mean-life rule" and "no source bearing has 6 snapshots after FPT" in a[1].note
+    text = write_report(a, tmp_path / "phm.md", command="probrul phm2012", template=template).read_text()
+    assert "| Bearing1_3 | 20 | 1200 | 480 |" in text and "**Score**" in text

@@ -144,6 +144,18 @@ def test_extended_model_samples_its_sites():
     assert float(narrow.priors["slip_ratio"].high) == 0.02
 
 
+def test_site_walk_stays_inside_the_prior():
+    """A filter's walk (here huge) must not carry a damping ratio past its prior's top: the
+    simulator has no meaning for zeta >= 1 (a real-data diagnose once died of it)."""
+    model = ExtendedDamageModel("extra_resonance", [0.0, 1.0], site_walk=5.0)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        later = model.transition(model.init_particles(256), 1.0, 1)
+    zeta, f = later["resonance_damping"], later["resonance_hz"]
+    assert bool(((zeta >= 0.01 - 1e-12) & (zeta <= 0.1 + 1e-12)).all()) and float(zeta.max()) == pytest.approx(0.1)
+    assert bool(((f >= 1000 - 1e-9) & (f <= 12000 + 1e-9)).all())
+
+
 LIFE = dict(minutes=20, fixed={"initial_width_um": 150.0, "initial_depth_um": 13.0, "width_rate": [20.0, 20.0],
                                "depth_rate": [15.0, 15.0]}, seed=4)
 

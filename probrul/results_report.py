@@ -1,0 +1,211 @@
+"""``probrul results``: RUL-transfer tasks over seeds and variants, and the table of
+``reports/results.md`` (like Tables VI, VII and IX of the paper).
+
+::
+
+    for each task x variant x seed: <runs>/<task>/<variant>/seed<k>/metrics.json
+        (kept when it exists with the same variant, seed and iterations; else ``fit_task``)
+    every metrics.json ──mean and sample sd over seeds──> one row per variant and task,
+        beside the two trivial predictors (deterministic: no spread), each bearing's FPT and
+        scored snapshots; a degenerate task is listed and flagged, never averaged in
+    goals of issue 4 ──> stated as met or missed from the same numbers
+
+A run that fails (bad data, a bug) stops the command: a table with silently missing cells would
+read as a complete one. Cells not run at all (a smaller grid than the report asks about) are
+named in the report.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from probrul.atomic import atomic_path
+
+METRICS = ("rmse", "mae", "picp", "mean_interval_width", "crps")
+HEADERS = ("RMSE", "MAE", "PICP", "width", "CRPS")
+GOAL_RMSE = 0.10
+GOAL_PICP = (0.85, 0.95)
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One fit of the grid: where it lives and, once run, its metrics.json."""
+
+    task: str
+    variant: str
+    seed: int
+    path: Path
+    metrics: dict | None = None
+
+
+def run_dir(runs: Path, task: str, variant: str, seed: int) -> Path:
+    return Path(runs) / task / variant / f"seed{seed}"
+
+
+def _reusable(metrics_path: Path, variant: str, seed: int, iterations: int | None) -> dict | None:
+    if not metrics_path.is_file():
+        return None
+    m = json.loads(metrics_path.read_text())
+    if m.get("variant") != variant or m.get("seed") != seed:
+        return None
+    if iterations is not None and "network" in m and m["network"]["iterations"] != iterations:
+        return None
+    return m
+
+
+def run_grid(
+    task_files: Sequence[str | Path],
+    variants: Sequence[str],
+    seeds: Sequence[int],
+    runs: str | Path,
+    *,
+    iterations: int | None = None,
+    fit: bool = True,
+    progress: bool = True,
+) -> list[Cell]:
+    """Fit every (task, variant, seed) whose metrics.json is missing or stale (``fit=False``:
+    skip it); return the cells that have metrics.
+
+    Raises:
+        ConfigError, DataError: from ``load_task`` / ``fit_task``, naming the task file.
+    """
+    from probrul.config import load_task
+    from probrul.inference.fit import fit_task, override_task
+
+    tasks = [load_task(f) for f in task_files]  # every file validated before the first fit
+    cells = []
+    for task in tasks:
+        for variant in variants:
+            for seed in seeds:
+                out = run_dir(Path(runs), task.name, variant, seed)
+                metrics = _reusable(out / "metrics.json", variant, seed, iterations)
+                if metrics is None and not fit:
+                    continue
+                if metrics is None:
+                    t = override_task(task, seed=seed, variant=variant, iterations=iterations)
+                    if progress:
+                        print(f"fit {task.name} {variant} seed {seed} -> {out}", flush=True)
+                    metrics = fit_task(t, out, progress=progress).metrics
+                cells.append(Cell(task.name, variant, seed, out, metrics))
+    return cells
+
+
+def summarize(cells: Sequence[Cell]) -> dict:
+    """{task: {"variants": {variant: {metric: (mean, sd, n)}, "beats": k, "seeds": [...]},
+    "trivial": {...}, "bearings": [...], "degenerate": bool, "reasons": [...]}}."""
+    out: dict = {}
+    for cell in cells:
+        m = cell.metrics
+        entry = out.setdefault(cell.task, {"variants": {}, "bearings": m["bearings"], "degenerate": False,
+                                           "reasons": [], "trivial": None, "scored": m["scored_snapshots"],
+                                           "iterations": set()})
+        entry["degenerate"] |= bool(m["degenerate"])
+        for r in m["degenerate_reasons"]:
+            if r not in entry["reasons"]:
+                entry["reasons"].append(r)
+        if "metrics" not in m:
+            continue
+        entry["trivial"] = entry["trivial"] or m["trivial"]
+        entry["iterations"].add(m["network"]["iterations"])
+        v = entry["variants"].setdefault(cell.variant, {"rows": [], "seeds": [], "beats": 0})
+        v["rows"].append([m["metrics"][k] for k in METRICS])
+        v["seeds"].append(cell.seed)
+        v["beats"] += bool(m["beats_trivial"])
+    for entry in out.values():
+        for v in entry["variants"].values():
+            rows = np.asarray(v["rows"], dtype=float)
+            v["mean"] = rows.mean(axis=0)
+            v["sd"] = rows.std(axis=0, ddof=1) if len(rows) > 1 else np.full(len(METRICS), np.nan)
+    return out
+
+
+def _pm(mean: float, sd: float) -> str:
+    return f"{mean:.3f}" if not np.isfinite(sd) else f"{mean:.3f} ± {sd:.3f}"
+
+
+def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], command: str) -> str:
+    """The report: one table per task, then the goals of issue 4 checked on the same numbers."""
+    lines = [
+        "# RUL transfer on PRONOSTIA (tasks F1-F6)",
+        "",
+        "Generated by `probrul results`; every number below is read from the runs' metrics.json.",
+        "Regenerate with:",
+        "",
+        "```",
+        command,
+        "```",
+        "",
+        "Normalised RUL: 1 at each bearing's FPT, 0 at its last snapshot. Interval: 90 % central interval of "
+        "the posterior predictive (200 draws). Mean ± sample sd over the seeds that ran (n in the last column); "
+        "the trivial predictors are deterministic. *beats* counts the seeds whose RMSE and MAE are both below both "
+        "trivial predictors': a result counts only there.",
+        "",
+    ]
+    full_vs_v1, goals = [], []
+    for task in sorted(summary):
+        entry = summary[task]
+        lines += [f"## {task}", ""]
+        bearings = ", ".join(
+            f"{b['bearing'].split(':')[-1]} ({b['role']}, FPT "
+            + ("never" if b["fpt_min"] is None else f"{b['fpt_min']:.1f} min")
+            + f", {b['snapshots']} snapshots{'' if b['used'] else ', dropped'})"
+            for b in entry["bearings"]
+        )
+        lines += [f"Bearings: {bearings}. Scored snapshots of the test bearing: {entry['scored']}.", ""]
+        if entry["degenerate"]:
+            lines += ["**Degenerate task** (not averaged into any conclusion): " + "; ".join(entry["reasons"]) + ".", ""]
+        if not entry["variants"]:
+            lines += ["Nothing was trained: no score.", ""]
+            continue
+        lines += [f"Training iterations: {', '.join(str(i) for i in sorted(entry['iterations']))}.", ""]
+        lines += ["| model | " + " | ".join(HEADERS) + " | beats | n |", "|---" * (len(HEADERS) + 3) + "|"]
+        for name in [v for v in variants if v in entry["variants"]]:
+            v = entry["variants"][name]
+            cols = " | ".join(_pm(m, s) for m, s in zip(v["mean"], v["sd"]))
+            lines.append(f"| {name} | {cols} | {v['beats']}/{len(v['seeds'])} | {len(v['seeds'])} |")
+        for name, t in entry["trivial"].items():
+            lines.append(f"| trivial: {name.replace('_', '-')} | {t['rmse']:.3f} | {t['mae']:.3f} | | | | | |")
+        missing = [f"{v} seed {s}" for v in variants for s in seeds
+                   if s not in entry["variants"].get(v, {"seeds": []})["seeds"]]
+        if missing:
+            lines += ["", "Not run (grid cut to the time available): " + ", ".join(missing) + "."]
+        lines.append("")
+        if entry["degenerate"]:
+            continue
+        rows = entry["variants"]
+        if "full" in rows and "V1" in rows:
+            full_vs_v1.append((task, rows["full"]["mean"][0], rows["V1"]["mean"][0]))
+        if "full" in rows:
+            goals.append((task, rows["full"]["mean"][0], rows["full"]["mean"][2]))
+    lines += ["## Goals of issue 4, checked", ""]
+    if goals:
+        for task, r, p in goals:
+            ok_r, ok_p = r <= GOAL_RMSE, GOAL_PICP[0] <= p <= GOAL_PICP[1]
+            lines.append(f"- {task} full: RMSE {r:.3f} ({'meets' if ok_r else 'misses'} <= {GOAL_RMSE:g}); "
+                         f"PICP {p:.2f} ({'meets' if ok_p else 'misses'} {GOAL_PICP[0]:g}-{GOAL_PICP[1]:g}).")
+    if full_vs_v1:
+        better = [t for t, f, v in full_vs_v1 if f < v]
+        lines.append(f"- Full model better than V1 (mean RMSE) on {len(better)} of {len(full_vs_v1)} non-degenerate "
+                     f"tasks ({', '.join(better) or 'none'}); the goal asks 5 of 6.")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def write_results(cells: Sequence[Cell], out: str | Path, *, variants, seeds, command: str) -> Path:
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    text = markdown(summarize(cells), variants=variants, seeds=seeds, command=command)
+    with atomic_path(out) as tmp:
+        tmp.write_text(text)
+    return out
+
+
+def command_line(argv: Sequence[str], command: str) -> str:
+    """``probrul COMMAND ARGV...`` quoted for a shell, as the reports print it."""
+    return f"probrul {command} " + " ".join(shlex.quote(a) for a in argv)
