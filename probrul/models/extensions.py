@@ -431,7 +431,7 @@ class ExtendedDamageModel:
         for site, prior in self._extra_priors.items():
             if prior.event_shape != () or tuple(prior.batch_shape) != ():
                 raise ConfigError(f"prior {site!r} must be scalar, had batch shape {tuple(prior.batch_shape)}")
-        self._bounds = {site: b for site, prior in self._extra_priors.items()
+        self._bounds = {site: b for site, prior in self.variant.priors(self.horizon_min).items()
                         if site in self.variant.sites and (b := prior_bounds(prior)) is not None}
 
 
@@ -478,8 +478,10 @@ class ExtendedDamageModel:
                 value = out[site]
                 walk = dist.LogNormal(torch.zeros((), dtype=value.dtype), self.site_walk * math.sqrt(dt_min))
                 out[site] = value * pyro.sample(f"{site}_walk_{t}", walk.expand(value.shape))
-        # The walk and the filter's Liu-West jitter may step past a bounded prior (a damping ratio
-        # above 1 has no meaning): keep each extra site inside its prior's range.
+        # The walk and the filter's Liu-West jitter may carry a site out of the range the
+        # simulator is built for (a damping ratio above 1 has no meaning): keep each extra site
+        # inside the variant's default prior range. Not inside a narrower prior a caller gave
+        # (criticism's empirical-Bayes pass): the jitter may still correct a range set too tight.
         for site, bounds in self._bounds.items():
             out[site] = out[site].clamp(*bounds)
         return out
