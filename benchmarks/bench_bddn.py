@@ -1,6 +1,6 @@
 """Cost of the BDDN's CNN and of one training step, against a naive CNN, on CPU.
 
-    python benchmarks/bench_bddn.py [--batch 256] [--threads N] [--repeat 5]
+    python benchmarks/bench_bddn.py [--batch 256] [--threads N] [--repeat 5] [--write reports/benchmarks.md]
 
 Every number is milliseconds per forward + backward pass of one batch of 80 x 80 one-channel
 images, best of ``--repeat``, measured in this process; ratios are naive / probrul.
@@ -21,6 +21,7 @@ images, best of ``--repeat``, measured in this process; ratios are naive / probr
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
 
@@ -110,16 +111,18 @@ def main(argv=None) -> None:
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--write", default=None, help="replace this benchmark's section of a markdown file")
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     images = torch.rand(args.batch, 1, 80, 80)
     config = BDDNConfig()
-    print(
+    header = (
         f"torch {torch.__version__}, {torch.get_num_threads()} threads, {platform.processor() or platform.machine()}, "
-        f"batch {args.batch}, best of {args.repeat}"
+        f"batch {args.batch}, best of {args.repeat}, load average {os.getloadavg()[0]:.1f}"
     )
+    print(header)
     rows = {}
     with pyro.get_param_store().scope(), pyro.validation_enabled(False):
         for cl in (False, True):
@@ -134,6 +137,13 @@ def main(argv=None) -> None:
     naive = rows["naive"]
     for name, ms in rows.items():
         print(f"{name:52s} {ms:8.1f} ms/batch   naive / this = {naive / ms:5.1f}")
+    if args.write:
+        from benchmarks_common import replace_section
+
+        table = ["| path | ms per batch (forward + backward) | naive / this |", "|---|---|---|"]
+        table += [f"| {name} | {ms:.1f} | {naive / ms:.1f}x |" for name, ms in rows.items()]
+        command = f"python benchmarks/bench_bddn.py --batch {args.batch} --write {args.write}"
+        replace_section(args.write, "Bayesian CNN and training step", command, "\n".join([*table, "", header + "."]))
 
 
 if __name__ == "__main__":

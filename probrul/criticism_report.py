@@ -56,6 +56,25 @@ def write_diagnosis(diagnosis: Diagnosis, record: BearingRecord, out_dir: str | 
     return path
 
 
+def summary_table(json_paths) -> str:
+    """Markdown table of several diagnoses (the JSON files ``probrul diagnose`` wrote): per
+    bearing its cause and number of misfits, per extension its gain (delta ELPD +- SE), how many
+    misfits it removes (passing or reduced) and which checks it breaks."""
+    rows = [json.loads(Path(p).read_text()) for p in json_paths]
+    names = sorted({name for r in rows for name in r["candidates"]})
+    lines = ["| bearing | cause | base misfits | " + " | ".join(f"`{n}`: delta ELPD (SE); removed; broken" for n in names)
+             + " |", "|---" * (3 + len(names)) + "|"]
+    for r in rows:
+        cells = []
+        for n in names:
+            c = r["candidates"].get(n)
+            cells.append("not fitted" if c is None else (
+                f"{c['delta_elpd']:+.0f} ({c['se']:.0f}); {len(c['checks_fixed']) + len(c['checks_reduced'])}; "
+                + (", ".join(f"`{b}`" for b in c["checks_broken"]) or "none")))
+        lines.append(f"| {r['bearing']} | `{r['cause']}` | {len(r['misfits'])} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def _comparison_fit(d: Diagnosis) -> ModelFit | None:
     """The extension shown beside the base: the cause, else the largest ELPD gain."""
     if d.cause in d.candidates:

@@ -109,7 +109,7 @@ def summarize(cells: Sequence[Cell]) -> dict:
         for r in m["degenerate_reasons"]:
             if r not in entry["reasons"]:
                 entry["reasons"].append(r)
-        if "metrics" not in m:
+        if not m.get("metrics"):  # nothing was trained (a degenerate task)
             continue
         entry["trivial"] = entry["trivial"] or m["trivial"]
         entry["iterations"].add(m["network"]["iterations"])
@@ -189,6 +189,9 @@ def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], co
             ok_r, ok_p = r <= GOAL_RMSE, GOAL_PICP[0] <= p <= GOAL_PICP[1]
             lines.append(f"- {task} full: RMSE {r:.3f} ({'meets' if ok_r else 'misses'} <= {GOAL_RMSE:g}); "
                          f"PICP {p:.2f} ({'meets' if ok_p else 'misses'} {GOAL_PICP[0]:g}-{GOAL_PICP[1]:g}).")
+    for task, f, v in full_vs_v1:
+        verdict = "physics helps" if f < v else "physics does not help"
+        lines.append(f"- {task}: full (physics) RMSE {f:.3f} against V1 (no physics) {v:.3f}: {verdict} here.")
     if full_vs_v1:
         better = [t for t, f, v in full_vs_v1 if f < v]
         lines.append(f"- Full model better than V1 (mean RMSE) on {len(better)} of {len(full_vs_v1)} non-degenerate "

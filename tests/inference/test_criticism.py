@@ -258,3 +258,20 @@ def test_simulate_help_documents_every_effect(capsys):
         main(["simulate", "--help"])
     text = capsys.readouterr().out
     assert all(f"{name}=" in text for name in EFFECTS)
+
+
+def test_summary_table_of_several_diagnoses(tmp_path):
+    from probrul.criticism_report import summary_table
+
+    rows = [
+        {"bearing": "B1", "cause": "unexplained", "misfits": [{}, {}, {}], "candidates": {
+            "slip": {"delta_elpd": 12.4, "se": 3.0, "checks_fixed": ["a"], "checks_reduced": ["b"], "checks_broken": ["c"]}}},
+        {"bearing": "B2", "cause": "none", "misfits": [], "candidates": {}},
+    ]
+    paths = []
+    for r in rows:
+        paths.append(tmp_path / f"{r['bearing']}.json")
+        paths[-1].write_text(json.dumps(r))
+    table = summary_table(paths).splitlines()
+    assert table[2] == "| B1 | `unexplained` | 3 | +12 (3); 2; `c` |"
+    assert table[3] == "| B2 | `none` | 0 | not fitted |"
