@@ -1,0 +1,34 @@
+"""The results table from metrics.json files: means over seeds, degenerate tasks, verdicts."""
+
+from pathlib import Path
+
+import pytest
+
+from probrul.results_report import Cell, markdown, summarize
+
+BEARINGS = [{"bearing": "pronostia:Bearing2_1", "role": "test", "fpt_min": None, "snapshots": 0, "used": False}]
+
+
+def _cell(task, variant, seed, rmse=None, degenerate=False):
+    m = {"task": task, "variant": variant, "seed": seed, "bearings": BEARINGS, "degenerate": degenerate,
+         "degenerate_reasons": ["test bearing: the FPT rule never fired"] if degenerate else [],
+         "scored_snapshots": 0 if degenerate else 10, "metrics": None}
+    if rmse is not None:
+        m.update(metrics={"rmse": rmse, "mae": rmse, "picp": 0.9, "mean_interval_width": 0.3, "crps": 0.1},
+                 trivial={"constant": {"rmse": 0.3, "mae": 0.25}, "mean_life": {"rmse": 0.4, "mae": 0.35}},
+                 beats_trivial=rmse < 0.25, network={"iterations": 300})
+    return Cell(task, variant, seed, Path("."), m)
+
+
+def test_means_verdicts_and_degenerate_tasks():
+    cells = [_cell("A", "full", 0, 0.1), _cell("A", "full", 1, 0.2), _cell("A", "V1", 0, 0.3),
+             _cell("B", "full", 0, degenerate=True)]
+    summary = summarize(cells)
+    assert summary["A"]["variants"]["full"]["mean"][0] == pytest.approx(0.15)
+    assert summary["A"]["variants"]["full"]["beats"] == 2 and summary["B"]["variants"] == {}
+    text = markdown(summary, variants=["full", "V1"], seeds=[0, 1], command="probrul results")
+    assert "| full | 0.150 ± 0.071 |" in text and "| V1 | 0.300 |" in text
+    assert "Not run (grid cut to the time available): V1 seed 1." in text
+    assert "**Degenerate task**" in text and "Nothing was trained: no score." in text
+    assert "- A: full (physics) RMSE 0.150 against V1 (no physics) 0.300: physics helps here." in text
+    assert "on 1 of 1 non-degenerate tasks (A)" in text
