@@ -130,7 +130,7 @@ def predict_protocol(
         given, actual = protocol[name]
         condition = name.split("_")[0]
         learning = present([b for b in learning_set if b.split("_")[0] == condition])
-        record = load_bearing(check_path(template, ref(name)))
+        record = load_bearing(_path(template, ref(name)))
         given = record.n_snapshots if given is None else int(given)
         dt = record.snapshot_interval_s
         t_now = float(record.t_s[given - 1]) + dt
@@ -164,7 +164,7 @@ def predict_protocol(
     return out
 
 
-def check_path(task: Task, ref: BearingRef) -> Path:
+def _path(task: Task, ref: BearingRef) -> Path:
     from probrul.config import require_task_data
 
     return require_task_data(_with(task, [ref], [], [ref]))[ref]
@@ -184,7 +184,7 @@ def _mean_life_rule(sources, learning: Sequence[str], template: Task, fpt_s, t_n
         return float(max(post_fpt - (t_now - fpt_s), 0.0))
     from probrul.data.readers import load_bearing
 
-    lives = [60.0 * load_bearing(check_path(template, BearingRef(template.source[0].dataset, b))).life_min
+    lives = [60.0 * load_bearing(_path(template, BearingRef(template.source[0].dataset, b))).life_min
              for b in learning]
     return float(max(np.mean(lives) - t_now, 0.0)) if lives else 0.0
 
