@@ -1,7 +1,7 @@
 """Wall time and peak memory of one `probrul fit` of a task, with and without its calibrations cached.
 
     python benchmarks/bench_fit.py [--task tasks/F1.toml] [--variant full] [--cache out/cache]
-                                   [--threads 2] [--write reports/benchmarks.md]
+                                   [--threads 2] [--once] [--write reports/benchmarks.md]
 
 Goal (the issue): one task fit with cached calibration in <= 5 min on 2 cores, peak memory
 <= 4 GB. Each fit runs in its own process (so each peak RSS, ``resource.getrusage``, is its own):
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -53,19 +54,25 @@ def main(argv=None) -> int:
     parser.add_argument("--cache", default="out/cache", help="calibration cache (default out/cache)")
     parser.add_argument("--threads", type=int, default=2, help="torch threads")
     parser.add_argument("--write", default=None, help="replace this benchmark's section of a markdown file")
+    parser.add_argument("--once", action="store_true",
+                        help="one fit only, for a cache that already holds every calibration of the task")
     args = parser.parse_args(argv)
 
     with tempfile.TemporaryDirectory() as tmp:
-        first = _run(args, Path(tmp) / "first")
-        second = _run(args, Path(tmp) / "second")
+        runs = [_run(args, Path(tmp) / "first")]
+        if not args.once:
+            runs.append(_run(args, Path(tmp) / "second"))
+    if args.once and not all(runs[0]["cached"]):
+        raise SystemExit("--once needs every calibration of the task in the cache; run without it first")
+    labels = ["cached calibration"] if args.once else ["first run (fills the cache)", "second run (cached calibration)"]
     lines = []
-    for label, r in (("first run (fills the cache)", first), ("second run (cached calibration)", second)):
+    for label, r in zip(labels, runs):
         n_cached = sum(r["cached"])
         lines.append(f"- {label}: {r['wall_s']:.1f} s, peak RSS {r['peak_gb']:.2f} GB, "
                      f"{n_cached}/{len(r['cached'])} calibrations from the cache; stages (s): {r['timings']}")
-    ok = second["wall_s"] <= GOAL_S and max(first["peak_gb"], second["peak_gb"]) <= GOAL_GB
+    ok = runs[-1]["wall_s"] <= GOAL_S and max(r["peak_gb"] for r in runs) <= GOAL_GB
     lines.append(f"- goal: cached fit <= {GOAL_S:.0f} s and peak <= {GOAL_GB:g} GB: {'met' if ok else 'NOT met'}"
-                 f" ({args.threads} torch thread(s))")
+                 f" ({args.threads} torch thread(s); load average {os.getloadavg()[0]:.1f} at the end)")
     body = "\n".join(lines)
     print(f"{args.task} variant {args.variant}\n{body}")
     if args.write:
