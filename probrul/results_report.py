@@ -180,7 +180,8 @@ def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], co
             continue
         rows = entry["variants"]
         if "full" in rows and "V1" in rows:
-            full_vs_v1.append((task, rows["full"]["mean"][0], rows["V1"]["mean"][0]))
+            spread = float(np.hypot(rows["full"]["sd"][0], rows["V1"]["sd"][0]))
+            full_vs_v1.append((task, rows["full"]["mean"][0], rows["V1"]["mean"][0], spread))
         if "full" in rows:
             goals.append((task, rows["full"]["mean"][0], rows["full"]["mean"][2]))
     lines += ["## Goals of issue 4, checked", ""]
@@ -189,11 +190,13 @@ def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], co
             ok_r, ok_p = r <= GOAL_RMSE, GOAL_PICP[0] <= p <= GOAL_PICP[1]
             lines.append(f"- {task} full: RMSE {r:.3f} ({'meets' if ok_r else 'misses'} <= {GOAL_RMSE:g}); "
                          f"PICP {p:.2f} ({'meets' if ok_p else 'misses'} {GOAL_PICP[0]:g}-{GOAL_PICP[1]:g}).")
-    for task, f, v in full_vs_v1:
+    for task, f, v, spread in full_vs_v1:
         verdict = "physics helps" if f < v else "physics does not help"
+        if np.isfinite(spread) and abs(f - v) <= spread:
+            verdict += ", but by less than the seeds' spread"
         lines.append(f"- {task}: full (physics) RMSE {f:.3f} against V1 (no physics) {v:.3f}: {verdict} here.")
     if full_vs_v1:
-        better = [t for t, f, v in full_vs_v1 if f < v]
+        better = [t for t, f, v, _ in full_vs_v1 if f < v]
         lines.append(f"- Full model better than V1 (mean RMSE) on {len(better)} of {len(full_vs_v1)} non-degenerate "
                      f"tasks ({', '.join(better) or 'none'}); the goal asks 5 of 6.")
     lines.append("")
