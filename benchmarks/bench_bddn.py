@@ -142,7 +142,8 @@ def main(argv=None) -> None:
 
         table = ["| path | ms per batch (forward + backward) | naive / this |", "|---|---|---|"]
         table += [f"| {name} | {ms:.1f} | {naive / ms:.1f}x |" for name, ms in rows.items()]
-        command = f"python benchmarks/bench_bddn.py --batch {args.batch} --write {args.write}"
+        threads = f" --threads {args.threads}" if args.threads else ""
+        command = f"python benchmarks/bench_bddn.py --batch {args.batch}{threads} --repeat {args.repeat} --write {args.write}"
         replace_section(args.write, "Bayesian CNN and training step", command, "\n".join([*table, "", header + "."]))
 
 
