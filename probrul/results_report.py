@@ -106,6 +106,7 @@ def summarize(cells: Sequence[Cell]) -> dict:
                                            "reasons": [], "trivial": None, "scored": m["scored_snapshots"],
                                            "iterations": set()})
         entry["degenerate"] |= bool(m["degenerate"])
+        entry["seconds"] = entry.get("seconds", 0.0) + float(m.get("timings_s", {}).get("total", 0.0))
         for r in m["degenerate_reasons"]:
             if r not in entry["reasons"]:
                 entry["reasons"].append(r)
@@ -144,7 +145,9 @@ def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], co
         "Normalised RUL: 1 at each bearing's FPT, 0 at its last snapshot. Interval: 90 % central interval of "
         "the posterior predictive (200 draws). Mean ± sample sd over the seeds that ran (n in the last column); "
         "the trivial predictors are deterministic. *beats* counts the seeds whose RMSE and MAE are both below both "
-        "trivial predictors': a result counts only there.",
+        "trivial predictors': a result counts only there. Wall time of these fits: "
+        f"{sum(e.get('seconds', 0.0) for e in summary.values()) / 3600:.1f} h on this machine (a calibration "
+        "not yet cached adds its own).",
         "",
     ]
     full_vs_v1, goals = [], []
