@@ -11,6 +11,7 @@ import sys
 
 from probrul.errors import ProbrulError
 
+INTERVAL_HELP = "override [network] interval: posterior, or held_out_source (widened by held-out source error)"
 EPILOG_DATA = """examples:
   probrul data info ../shared/data/femto
   probrul data info ../shared/data/femto/Bearing1_1.npz --json
@@ -252,6 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--seed", type=int, default=None, help="training seed (default the file's; calibration keeps its own)")
     fit.add_argument("--variant", default=None, help="override [variant] name: full, V1..V6, dann, mmd")
     fit.add_argument("--iterations", type=int, default=None, help="override [network] iterations")
+    fit.add_argument("--interval", default=None, help=INTERVAL_HELP)
     fit.add_argument("--json", action="store_true", help="print the metrics row as JSON")
     fit.set_defaults(handler=_cmd_fit)
 
@@ -265,6 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
     res.add_argument("--variants", default="full,V1,V2,V3,V4,V5,V6,dann,mmd", help="comma-separated variant names")
     res.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds (default 0 1 2)")
     res.add_argument("--iterations", type=int, default=None, help="override [network] iterations of every fit")
+    res.add_argument("--interval", default=None, help=INTERVAL_HELP)
     res.add_argument("--runs", default="out/results", help="one folder per fit: RUNS/<task>/<variant>/seed<k>")
     res.add_argument("--out", default="reports/results.md", help="the markdown table")
     res.add_argument("--no-fit", action="store_true", help="only tabulate the fits already in RUNS")
@@ -280,6 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
     phm.add_argument("--variant", default=None, help="override [variant] name: full, V1..V6, dann, mmd")
     phm.add_argument("--seed", type=int, default=None, help="training seed")
     phm.add_argument("--iterations", type=int, default=None, help="override [network] iterations")
+    phm.add_argument("--interval", default=None, help=INTERVAL_HELP)
     phm.add_argument("--out", default="reports/phm2012.md", help="the markdown table")
     phm.add_argument("--json", action="store_true", help="print the predictions as JSON")
     phm.set_defaults(handler=_cmd_phm2012)
@@ -440,7 +444,8 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     from probrul.config import load_task
     from probrul.inference.fit import fit_task, override_task
 
-    task = override_task(load_task(args.task), seed=args.seed, variant=args.variant, iterations=args.iterations)
+    task = override_task(load_task(args.task), seed=args.seed, variant=args.variant, iterations=args.iterations,
+                         interval=args.interval)
     result = fit_task(task, args.out, progress=not args.json)
     m = result.metrics
     row = {
@@ -469,11 +474,13 @@ def _cmd_results(args: argparse.Namespace) -> int:
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown or not variants:
         raise ConfigError(f"--variants: unknown {', '.join(unknown) or '(none given)'}; choose from {', '.join(VARIANTS)}")
-    cells = run_grid(args.tasks, variants, args.seeds, args.runs, iterations=args.iterations, fit=not args.no_fit)
+    cells = run_grid(args.tasks, variants, args.seeds, args.runs, iterations=args.iterations, interval=args.interval,
+                     fit=not args.no_fit)
     argv = [*args.tasks, "--variants", ",".join(variants), "--seeds", *map(str, args.seeds), "--runs", args.runs,
             "--out", args.out]
-    if args.iterations is not None:
-        argv += ["--iterations", str(args.iterations)]
+    for flag, value in (("--iterations", args.iterations), ("--interval", args.interval)):
+        if value is not None:
+            argv += [flag, str(value)]
     path = write_results(cells, args.out, variants=variants, seeds=args.seeds, command=command_line(argv, "results"))
     print(f"{len(cells)} fit(s) tabulated in {path}")
     return 0
@@ -487,10 +494,12 @@ def _cmd_phm2012(args: argparse.Namespace) -> int:
     from probrul.phm2012 import predict_protocol, write_report
     from probrul.results_report import command_line
 
-    template = override_task(load_task(args.task), seed=args.seed, variant=args.variant, iterations=args.iterations)
+    template = override_task(load_task(args.task), seed=args.seed, variant=args.variant, iterations=args.iterations,
+                             interval=args.interval)
     preds = predict_protocol(template, progress=not args.json)
     argv = ["--task", args.task, "--out", args.out]
-    for flag, value in (("--variant", args.variant), ("--seed", args.seed), ("--iterations", args.iterations)):
+    for flag, value in (("--variant", args.variant), ("--seed", args.seed), ("--iterations", args.iterations),
+                        ("--interval", args.interval)):
         if value is not None:
             argv += [flag, str(value)]
     path = write_report(preds, args.out, command=command_line(argv, "phm2012"), template=template)

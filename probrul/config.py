@@ -129,6 +129,9 @@ class NetworkConfig:
         image_size: CWT image side in pixels (80).
         seq_len: snapshots per GRU window L, the current one and L - 1 before it (not in the
             paper; 8 snapshots are 8 min at the 60 s cadence).
+        interval: "posterior" (the paper's: the BDDN's posterior predictive) or
+            "held_out_source" (widened by the error on held-out source bearings,
+            ``probrul.inference.intervals``; one extra training per source bearing).
     """
 
     optimizer: str = "adam"
@@ -142,8 +145,13 @@ class NetworkConfig:
     n_features: int = 16
     image_size: int = 80
     seq_len: int = 8
+    interval: str = "posterior"
 
     def __post_init__(self) -> None:
+        from probrul.inference.intervals import INTERVAL_METHODS
+
+        if self.interval not in INTERVAL_METHODS:
+            raise ConfigError(f"interval must be one of {', '.join(map(repr, INTERVAL_METHODS))}, was {self.interval!r}")
         if self.optimizer != "adam":
             raise ConfigError(f"optimizer must be 'adam' (Table IV; no other is wired), was {self.optimizer!r}")
         _positive(self, "learning_rate", "iterations", "batch_size", "gru_hidden", "image_size", "seq_len")

@@ -117,7 +117,7 @@ def predict_protocol(
     network, variant, seed); its bearings are replaced by the protocol's.
     """
     from probrul.data.readers import load_bearing
-    from probrul.inference.fit import prepare_task, train_prepared
+    from probrul.inference.fit import prepare_task, predict_test_bearing, train_prepared
 
     def ref(name: str) -> BearingRef:
         return BearingRef(template.source[0].dataset, name)
@@ -155,7 +155,7 @@ def predict_protocol(
                                   note="; ".join(notes), **kw))
             continue
         fitted = train_prepared(prepared, task, progress=progress)
-        r = fitted.predict(*prepared.test_inputs, num_samples=NUM_SAMPLES, seed=task.seed)[:, -1]
+        r = predict_test_bearing(prepared, task, fitted, num_samples=NUM_SAMPLES, progress=progress)[0][:, -1]
         draws = rul_seconds(r, t_window_s=60.0 * float(test.t_min[-1]), t_fpt_s=fpt_s, t_now_s=t_now, dt_s=dt)
         lo, hi = interval_from_samples(draws[:, None], 0.9)
         out.append(Prediction(method=f"bddn {task.variant.name}", predicted_s=bayes_action(draws),

@@ -48,13 +48,15 @@ def run_dir(runs: Path, task: str, variant: str, seed: int) -> Path:
     return Path(runs) / task / variant / f"seed{seed}"
 
 
-def _reusable(metrics_path: Path, variant: str, seed: int, iterations: int | None) -> dict | None:
+def _reusable(metrics_path: Path, variant: str, seed: int, iterations: int | None, interval: str | None) -> dict | None:
     if not metrics_path.is_file():
         return None
     m = json.loads(metrics_path.read_text())
     if m.get("variant") != variant or m.get("seed") != seed:
         return None
     if iterations is not None and "network" in m and m["network"]["iterations"] != iterations:
+        return None
+    if interval is not None and (m.get("interval") or {}).get("method", "posterior") != interval:
         return None
     return m
 
@@ -66,6 +68,7 @@ def run_grid(
     runs: str | Path,
     *,
     iterations: int | None = None,
+    interval: str | None = None,
     fit: bool = True,
     progress: bool = True,
 ) -> list[Cell]:
@@ -84,11 +87,11 @@ def run_grid(
         for variant in variants:
             for seed in seeds:
                 out = run_dir(Path(runs), task.name, variant, seed)
-                metrics = _reusable(out / "metrics.json", variant, seed, iterations)
+                metrics = _reusable(out / "metrics.json", variant, seed, iterations, interval)
                 if metrics is None and not fit:
                     continue
                 if metrics is None:
-                    t = override_task(task, seed=seed, variant=variant, iterations=iterations)
+                    t = override_task(task, seed=seed, variant=variant, iterations=iterations, interval=interval)
                     if progress:
                         print(f"fit {task.name} {variant} seed {seed} -> {out}", flush=True)
                     metrics = fit_task(t, out, progress=progress).metrics
@@ -114,7 +117,11 @@ def summarize(cells: Sequence[Cell]) -> dict:
             continue
         entry["trivial"] = entry["trivial"] or m["trivial"]
         entry["iterations"].add(m["network"]["iterations"])
-        v = entry["variants"].setdefault(cell.variant, {"rows": [], "seeds": [], "beats": 0})
+        interval = m.get("interval") or {"method": "posterior"}
+        entry.setdefault("intervals", set()).add(interval["method"])
+        v = entry["variants"].setdefault(cell.variant, {"rows": [], "seeds": [], "beats": 0, "noise_sd": []})
+        if "noise_sd" in interval:
+            v["noise_sd"].append(interval["noise_sd"])
         v["rows"].append([m["metrics"][k] for k in METRICS])
         v["seeds"].append(cell.seed)
         v["beats"] += bool(m["beats_trivial"])
@@ -124,6 +131,15 @@ def summarize(cells: Sequence[Cell]) -> dict:
             v["mean"] = rows.mean(axis=0)
             v["sd"] = rows.std(axis=0, ddof=1) if len(rows) > 1 else np.full(len(METRICS), np.nan)
     return out
+
+
+def _noise_note(entry: dict, variants: Sequence[str]) -> str:
+    """The held-out shift noise sd per variant (mean over seeds), where it was measured."""
+    sds = [(name, np.mean(entry["variants"][name]["noise_sd"])) for name in variants
+           if name in entry["variants"] and entry["variants"][name]["noise_sd"]]
+    if not sds:
+        return ""
+    return "; extra noise sd from held-out sources: " + ", ".join(f"{n} {sd:.3f}" for n, sd in sds)
 
 
 def _pm(mean: float, sd: float) -> str:
@@ -143,7 +159,8 @@ def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], co
         "```",
         "",
         "Normalised RUL: 1 at each bearing's FPT, 0 at its last snapshot. Interval: 90 % central interval of "
-        "the posterior predictive (200 draws). Mean ± sample sd over the seeds that ran (n in the last column); "
+        "the predictive (200 draws): the BDDN's posterior predictive (*posterior*), or that widened by the error "
+        "on each source bearing held out in turn (*held_out_source*, probrul/inference/intervals.py). Mean ± sample sd over the seeds that ran (n in the last column); "
         "the trivial predictors are deterministic. *beats* counts the seeds whose RMSE and MAE are both below both "
         "trivial predictors': a result counts only there. Wall time of these fits: "
         f"{sum(e.get('seconds', 0.0) for e in summary.values()) / 3600:.1f} h on this machine (a calibration "
@@ -166,7 +183,8 @@ def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], co
         if not entry["variants"]:
             lines += ["Nothing was trained: no score.", ""]
             continue
-        lines += [f"Training iterations: {', '.join(str(i) for i in sorted(entry['iterations']))}.", ""]
+        lines += [f"Training iterations: {', '.join(str(i) for i in sorted(entry['iterations']))}. "
+                  f"Intervals: {', '.join(sorted(entry['intervals']))}" + _noise_note(entry, variants) + ".", ""]
         lines += ["| model | " + " | ".join(HEADERS) + " | beats | n |", "|---" * (len(HEADERS) + 3) + "|"]
         for name in [v for v in variants if v in entry["variants"]]:
             v = entry["variants"][name]

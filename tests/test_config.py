@@ -131,11 +131,12 @@ def test_extended_model_takes_its_own_priors(tmp_path):
         ("[variant]\nname = \"V1\"\nsnr_db = 10\n", r"snr_db applies only to variants V4, V6"),
         ("[variant]\nname = \"V5\"\nbias = 2.0\n", r"bias must be in \(-1, 1\)"),
         ("[network]\nn_features = 40\n", r"n_features must be in 1..32"),
+        ("[network]\ninterval = \"conformal\"\n", r"\[network\] interval must be one of 'posterior', 'held_out_source'"),
         ("[task.x]\n", r"unknown key 'x' in \[task\]"),
     ],
     ids=["typo-key", "typo-section", "str-for-float", "float-for-int", "bool-for-int", "scalar-for-list",
          "range", "ensemble", "not-a-task-key", "likelihood", "model", "prior-of-another-model", "summary-set", "fpt-rule",
-         "fixed-min-stranger", "variant", "variant-param", "bias-range", "n-features", "nested-unknown"],
+         "fixed-min-stranger", "variant", "variant-param", "bias-range", "n-features", "interval", "nested-unknown"],
 )
 def test_bad_values(tmp_path, extra, match):
     with pytest.raises(ConfigError, match=match):

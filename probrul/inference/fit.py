@@ -17,6 +17,8 @@
     fit_bddn(one SourceRegion per source bearing, target = adaptation bearings, eq. 28 weights)
     test bearing ──200 posterior predictive draws──> mean, 90 % central interval, metrics
         beside two trivial predictors: 0.5, and the mean-life rule
+        ([network] interval = "held_out_source": draws widened by the error on each source
+         bearing held out in turn, probrul.inference.intervals)
     out/<task>/predictions.nc, metrics.json, rul.png (atomic writes)
 
 Decisions the paper leaves open (probrul's; docs/tasks.md repeats them):
@@ -60,6 +62,7 @@ from probrul.data.fpt import detect_fpt
 from probrul.data.readers import load_bearing
 from probrul.errors import ConfigError
 from probrul.features.inputs import InputScaler, snapshot_inputs, windows
+from probrul.inference.intervals import held_out_source_interval, widen
 from probrul.metrics import crps_from_samples, interval_from_samples, mae, mean_interval_width, picp, rmse
 
 NUM_SAMPLES = 200  # posterior predictive draws of the test bearing
@@ -138,10 +141,11 @@ def default_cache_dir() -> Path:
 
 
 def override_task(
-    task: Task, *, seed: int | None = None, variant: str | None = None, iterations: int | None = None
+    task: Task, *, seed: int | None = None, variant: str | None = None, iterations: int | None = None,
+    interval: str | None = None,
 ) -> Task:
     """``task`` with the CLI's overrides: the training seed (not the calibration's), a variant
-    name (its own defaults of snr_db and bias) and the training iterations."""
+    name (its own defaults of snr_db and bias), the training iterations and the interval method."""
     from probrul.config import VariantConfig
 
     if seed is not None:
@@ -150,6 +154,8 @@ def override_task(
         task = dataclasses.replace(task, variant=VariantConfig(name=variant))
     if iterations is not None:
         task = dataclasses.replace(task, network=dataclasses.replace(task.network, iterations=iterations))
+    if interval is not None:
+        task = dataclasses.replace(task, network=dataclasses.replace(task.network, interval=interval))
     return task
 
 
@@ -336,20 +342,22 @@ def fit_task(
     prepared = prepare_task(task, cache_dir=cache_dir, progress=progress, clock=clock)
     report = dict(prepared.report)
     if not prepared.trainable:
-        report.update(metrics=None, trivial=None, beats_trivial=None, physics_weights=None, timings_s=clock.laps)
+        report.update(metrics=None, trivial=None, beats_trivial=None, physics_weights=None,
+                      interval={"method": task.network.interval}, timings_s=clock.laps)
         out_dir.mkdir(parents=True, exist_ok=True)
         return FitResult(out_dir, report, _write_json(report, out_dir / "metrics.json"))
 
     fitted = train_prepared(prepared, task, progress=progress)
     clock.lap("training")
     test = prepared.test
-    samples = fitted.predict(*prepared.test_inputs, num_samples=num_samples, seed=task.seed)
-    clock.lap("prediction")
+    samples, interval = predict_test_bearing(prepared, task, fitted, num_samples=num_samples, progress=progress,
+                                        clock=clock)
     scores, trivial, trivial_pred = score(test, samples, prepared.sources)
     report.update(
         metrics=scores,
         trivial=trivial,
         beats_trivial=bool(all(scores[m] < min(t[m] for t in trivial.values()) for m in ("rmse", "mae"))),
+        interval=interval,
         network={**dataclasses.asdict(fitted.config), **fitted.settings,
                  "final_loss": float(fitted.history["loss"][-1])},
     )
@@ -378,6 +386,21 @@ def train_prepared(prepared: PreparedTask, task: Task, *, progress: bool = True,
         lr=net.learning_rate, seed=task.seed, variant=task.variant.name, config=config, progress=progress,
     )
     return fit_bddn(prepared.regions, prepared.target, **{**kwargs, **overrides})
+
+
+def predict_test_bearing(
+    prepared: PreparedTask, task: Task, fitted, *, num_samples: int, progress: bool = True, clock: _Clock | None = None
+) -> tuple[np.ndarray, dict]:
+    """Predictive draws (num_samples, n) of the test bearing under ``[network] interval``, and
+    the interval's record for metrics.json (``probrul.inference.intervals``)."""
+    clock = clock or _Clock()
+    samples = fitted.predict(*prepared.test_inputs, num_samples=num_samples, seed=task.seed)
+    clock.lap("prediction")
+    if task.network.interval == "posterior":
+        return samples, {"method": "posterior"}
+    interval = held_out_source_interval(prepared, task, num_samples=num_samples, progress=progress)
+    clock.lap("interval calibration")
+    return widen(samples, interval["noise_sd"], np.random.default_rng([task.seed, 2])), interval
 
 
 def score(test: BearingLife, samples: np.ndarray, sources: list[BearingLife]) -> tuple[dict, dict, dict]:

@@ -182,6 +182,33 @@ def test_short_test_life_is_scored_but_flagged_by_the_cli(data_dir, tmp_path, mo
     assert np.isfinite(m["metrics"]["rmse"]) and not (tmp_path / "cache").exists()
 
 
+def test_held_out_source_interval_trains_without_each_source_and_widens(data_dir, tmp_path, monkeypatch, capsys):
+    """`--interval held_out_source`: one training on all sources, then one without each source
+    bearing (its labels unseen), and the test draws widened by the held-out error."""
+    from probrul.inference import fit
+
+    path = task_file(tmp_path, data_dir, variant="V1")
+    plain = fit_task(load_task(path), tmp_path / "plain", num_samples=DRAWS, progress=False)
+    seen, train = [], fit.train_prepared
+
+    def recording(prepared, task, **kwargs):
+        seen.append(sorted(len(r.rul) for r in prepared.regions))
+        return train(prepared, task, **kwargs)
+
+    monkeypatch.setattr(fit, "train_prepared", recording)
+    assert main(["fit", str(path), "--out", str(tmp_path / "out"), "--interval", "held_out_source", "--json"]) == 0
+    capsys.readouterr()
+    assert seen == [[21, 23], [21], [23]]  # Bearing1_1 (23 snapshots) held out, then Bearing1_2 (21)
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    interval = m["interval"]
+    assert interval["method"] == "held_out_source" and plain.metrics["interval"] == {"method": "posterior"}
+    assert [r["bearing"] for r in interval["held_out"]] == ["pronostia:Bearing1_1", "pronostia:Bearing1_2"]
+    assert all(r["rmse"] > 0 for r in interval["held_out"])
+    assert interval["noise_sd"] > 0  # 20 iterations cannot fit a held-out life
+    assert m["metrics"]["mean_interval_width"] > plain.metrics["metrics"]["mean_interval_width"]
+    assert "interval calibration" in m["timings_s"]
+
+
 def test_missing_data_exits_2_and_writes_nothing(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     path = task_file(tmp_path, tmp_path / "empty")
