@@ -122,6 +122,7 @@ def summarize(cells: Sequence[Cell]) -> dict:
         v = entry["variants"].setdefault(cell.variant, {"rows": [], "seeds": [], "beats": 0, "noise_sd": []})
         if "noise_sd" in interval:
             v["noise_sd"].append(interval["noise_sd"])
+            v.setdefault("posterior_picp", []).append(interval["posterior_metrics"]["picp"])
         v["rows"].append([m["metrics"][k] for k in METRICS])
         v["seeds"].append(cell.seed)
         v["beats"] += bool(m["beats_trivial"])
@@ -134,12 +135,13 @@ def summarize(cells: Sequence[Cell]) -> dict:
 
 
 def _noise_note(entry: dict, variants: Sequence[str]) -> str:
-    """The held-out shift noise sd per variant (mean over seeds), where it was measured."""
-    sds = [(name, np.mean(entry["variants"][name]["noise_sd"])) for name in variants
-           if name in entry["variants"] and entry["variants"][name]["noise_sd"]]
-    if not sds:
+    """The held-out shift noise sd per variant and its PICP before widening, where measured."""
+    rows = [(name, entry["variants"][name]) for name in variants
+            if name in entry["variants"] and entry["variants"][name]["noise_sd"]]
+    if not rows:
         return ""
-    return "; extra noise sd from held-out sources: " + ", ".join(f"{n} {sd:.3f}" for n, sd in sds)
+    return ("; extra noise sd from held-out sources (mean over seeds), and the PICP before widening: "
+            + ", ".join(f"{n} {np.mean(v['noise_sd']):.3f} (PICP {np.mean(v['posterior_picp']):.2f})" for n, v in rows))
 
 
 def _pm(mean: float, sd: float) -> str:

@@ -399,6 +399,7 @@ def predict_test_bearing(
     if task.network.interval == "posterior":
         return samples, {"method": "posterior"}
     interval = held_out_source_interval(prepared, task, num_samples=num_samples, progress=progress)
+    interval["posterior_metrics"] = _scores(prepared.test.rul, samples)  # before widening, for comparison
     clock.lap("interval calibration")
     return widen(samples, interval["noise_sd"], np.random.default_rng([task.seed, 2])), interval
 

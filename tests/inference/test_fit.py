@@ -206,6 +206,7 @@ def test_held_out_source_interval_trains_without_each_source_and_widens(data_dir
     assert all(r["rmse"] > 0 for r in interval["held_out"])
     assert interval["noise_sd"] > 0  # 20 iterations cannot fit a held-out life
     assert m["metrics"]["mean_interval_width"] > plain.metrics["metrics"]["mean_interval_width"]
+    assert m["metrics"]["mean_interval_width"] > interval["posterior_metrics"]["mean_interval_width"]
     assert "interval calibration" in m["timings_s"]
 
 
