@@ -122,7 +122,7 @@ def summarize(cells: Sequence[Cell]) -> dict:
         v = entry["variants"].setdefault(cell.variant, {"rows": [], "seeds": [], "beats": 0, "noise_sd": []})
         if "noise_sd" in interval:
             v["noise_sd"].append(interval["noise_sd"])
-            v.setdefault("posterior_picp", []).append(interval["posterior_metrics"]["picp"])
+            v.setdefault("posterior", []).append([interval["posterior_metrics"][k] for k in ("rmse", "picp")])
         v["rows"].append([m["metrics"][k] for k in METRICS])
         v["seeds"].append(cell.seed)
         v["beats"] += bool(m["beats_trivial"])
@@ -135,13 +135,15 @@ def summarize(cells: Sequence[Cell]) -> dict:
 
 
 def _noise_note(entry: dict, variants: Sequence[str]) -> str:
-    """The held-out shift noise sd per variant and its PICP before widening, where measured."""
+    """The held-out shift noise sd per variant, and its RMSE and PICP before widening, where measured."""
     rows = [(name, entry["variants"][name]) for name in variants
             if name in entry["variants"] and entry["variants"][name]["noise_sd"]]
     if not rows:
         return ""
-    return ("; extra noise sd from held-out sources (mean over seeds), and the PICP before widening: "
-            + ", ".join(f"{n} {np.mean(v['noise_sd']):.3f} (PICP {np.mean(v['posterior_picp']):.2f})" for n, v in rows))
+    # widened draws are clipped to [0, 1], which moves their mean toward the middle: RMSE changes too
+    return ("; extra noise sd from held-out sources, and RMSE and PICP before widening (means over seeds): "
+            + ", ".join(f"{n} {np.mean(v['noise_sd']):.3f} (RMSE {np.mean(v['posterior'], axis=0)[0]:.3f}, "
+                        f"PICP {np.mean(v['posterior'], axis=0)[1]:.2f})" for n, v in rows))
 
 
 def _pm(mean: float, sd: float) -> str:

@@ -38,7 +38,7 @@ def test_held_out_interval_is_stated_with_its_noise_and_the_picp_before_widening
     cells = [_cell("A", "full", s, 0.2) for s in (0, 1)] + [_cell("A", "V1", 0, 0.3)]
     for cell, sd in zip(cells[:2], (0.1, 0.2)):
         cell.metrics["interval"] = {"method": "held_out_source", "noise_sd": sd, "held_out": [],
-                                    "posterior_metrics": {"picp": 0.4 + sd}}
+                                    "posterior_metrics": {"rmse": 0.3, "picp": 0.4 + sd}}
     text = markdown(summarize(cells), variants=["full", "V1"], seeds=[0, 1], command="probrul results")
     assert "Intervals: held_out_source, posterior" in text  # V1 ran without (an older metrics.json)
-    assert "full 0.150 (PICP 0.55)" in text and "V1 0." not in text.split("Intervals:")[1].split("\n")[0]
+    assert "full 0.150 (RMSE 0.300, PICP 0.55)" in text and "V1 0." not in text.split("Intervals:")[1].split("\n")[0]
