@@ -18,6 +18,7 @@ about as much as they differ from each other, and costs one extra training per s
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -84,8 +85,7 @@ def held_out_source_interval(prepared, task, *, num_samples: int, progress: bool
         if prepared.weights is not None:
             w = np.asarray(prepared.weights, dtype=float)[keep]
             weights = w / w.sum()
-        rest = type(prepared)(prepared.lives, prepared.report, [regions[i] for i in keep], prepared.target,
-                              prepared.test_inputs, weights)
+        rest = dataclasses.replace(prepared, regions=[regions[i] for i in keep], weights=weights)
         if progress:
             print(f"interval calibration: training without {life.ref}", flush=True)
         fitted = train_prepared(rest, task, progress=progress)
