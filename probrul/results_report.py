@@ -229,12 +229,44 @@ def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], co
 
 
 def write_results(cells: Sequence[Cell], out: str | Path, *, variants, seeds, command: str) -> Path:
+    """The markdown table at ``out``; where held-out intervals ran, also ``<out stem>-coverage.png``
+    (PICP before and after widening), linked from the table."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    text = markdown(summarize(cells), variants=variants, seeds=seeds, command=command)
+    summary = summarize(cells)
+    text = markdown(summary, variants=variants, seeds=seeds, command=command)
+    figure = coverage_figure(summary, variants, out.with_name(f"{out.stem}-coverage.png"))
+    if figure is not None:
+        text += f"\n![90 % coverage before and after widening]({figure.name})\n"
     with atomic_path(out) as tmp:
         tmp.write_text(text)
     return out
+
+
+def coverage_figure(summary: dict, variants: Sequence[str], path: Path) -> Path | None:
+    """Bars of each (task, variant)'s mean PICP: the posterior's and, widened by held-out
+    sources, the reported one, against the goal band; None when no run widened its intervals."""
+    rows = [(task, name, v) for task in sorted(summary) if not summary[task]["degenerate"]
+            for name in variants if (v := summary[task]["variants"].get(name)) and v["noise_sd"]]
+    if not rows:
+        return None
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(max(4.0, 0.7 * len(rows) + 1.5), 3.5))
+    ax = fig.subplots()
+    x = np.arange(len(rows))
+    before = [np.mean(v["posterior"], axis=0)[1] for _, _, v in rows]
+    after = [v["mean"][METRICS.index("picp")] for _, _, v in rows]
+    ax.axhspan(*GOAL_PICP, color="tab:green", alpha=0.15, label="goal")
+    ax.bar(x - 0.2, before, 0.4, color="0.6", label="posterior")
+    ax.bar(x + 0.2, after, 0.4, color="tab:blue", label="held_out_source")
+    ax.set_xticks(x, [f"{t}\n{n}" for t, n, _ in rows], fontsize=7)
+    ax.set(ylim=(0, 1.05), ylabel="PICP of the 90 % interval", title="Coverage on the test bearing (mean over seeds)")
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    return path
 
 
 def command_line(argv: Sequence[str], command: str) -> str:

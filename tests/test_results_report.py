@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from probrul.results_report import Cell, markdown, summarize
+from probrul.results_report import Cell, markdown, summarize, write_results
 
 BEARINGS = [{"bearing": "pronostia:Bearing2_1", "role": "test", "fpt_min": None, "snapshots": 0, "used": False}]
 
@@ -42,3 +42,15 @@ def test_held_out_interval_is_stated_with_its_noise_and_the_picp_before_widening
     text = markdown(summarize(cells), variants=["full", "V1"], seeds=[0, 1], command="probrul results")
     assert "Intervals: held_out_source, posterior" in text  # V1 ran without (an older metrics.json)
     assert "full 0.150 (RMSE 0.300, PICP 0.55)" in text and "V1 0." not in text.split("Intervals:")[1].split("\n")[0]
+
+
+def test_coverage_figure_only_where_intervals_were_widened(tmp_path):
+    plain = [_cell("A", "full", 0, 0.2)]
+    write_results(plain, tmp_path / "plain.md", variants=["full"], seeds=[0], command="probrul results")
+    assert not (tmp_path / "plain-coverage.png").exists()
+    widened = [_cell("A", "full", 0, 0.2)]
+    widened[0].metrics["interval"] = {"method": "held_out_source", "noise_sd": 0.1, "held_out": [],
+                                      "posterior_metrics": {"rmse": 0.3, "picp": 0.4}}
+    path = write_results(widened, tmp_path / "wide.md", variants=["full"], seeds=[0], command="probrul results")
+    assert (tmp_path / "wide-coverage.png").stat().st_size > 5_000
+    assert "](wide-coverage.png)" in path.read_text()
