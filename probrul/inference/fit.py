@@ -350,8 +350,10 @@ def fit_task(
     fitted = train_prepared(prepared, task, progress=progress)
     clock.lap("training")
     test = prepared.test
-    samples, interval = predict_test_bearing(prepared, task, fitted, num_samples=num_samples, progress=progress,
-                                        clock=clock)
+    samples, interval, posterior = predict_test_bearing(prepared, task, fitted, num_samples=num_samples,
+                                                         progress=progress, clock=clock)
+    if samples is not posterior:
+        interval["posterior_metrics"] = _scores(test.rul, posterior)  # before widening, for comparison
     scores, trivial, trivial_pred = score(test, samples, prepared.sources)
     report.update(
         metrics=scores,
@@ -390,18 +392,18 @@ def train_prepared(prepared: PreparedTask, task: Task, *, progress: bool = True,
 
 def predict_test_bearing(
     prepared: PreparedTask, task: Task, fitted, *, num_samples: int, progress: bool = True, clock: _Clock | None = None
-) -> tuple[np.ndarray, dict]:
-    """Predictive draws (num_samples, n) of the test bearing under ``[network] interval``, and
-    the interval's record for metrics.json (``probrul.inference.intervals``)."""
+) -> tuple[np.ndarray, dict, np.ndarray]:
+    """Predictive draws (num_samples, n) of the test bearing under ``[network] interval``, the
+    interval's record for metrics.json (``probrul.inference.intervals``), and the posterior
+    predictive draws before any widening (the same array under "posterior")."""
     clock = clock or _Clock()
     samples = fitted.predict(*prepared.test_inputs, num_samples=num_samples, seed=task.seed)
     clock.lap("prediction")
     if task.network.interval == "posterior":
-        return samples, {"method": "posterior"}
+        return samples, {"method": "posterior"}, samples
     interval = held_out_source_interval(prepared, task, num_samples=num_samples, progress=progress)
-    interval["posterior_metrics"] = _scores(prepared.test.rul, samples)  # before widening, for comparison
     clock.lap("interval calibration")
-    return widen(samples, interval["noise_sd"], np.random.default_rng([task.seed, 2])), interval
+    return widen(samples, interval["noise_sd"], np.random.default_rng([task.seed, 2])), interval, samples
 
 
 def score(test: BearingLife, samples: np.ndarray, sources: list[BearingLife]) -> tuple[dict, dict, dict]:
