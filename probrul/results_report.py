@@ -214,7 +214,7 @@ def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], co
         for task, r, p in goals:
             ok_r, ok_p = r <= GOAL_RMSE, GOAL_PICP[0] <= p <= GOAL_PICP[1]
             lines.append(f"- {task} full: RMSE {r:.3f} ({'meets' if ok_r else 'misses'} <= {GOAL_RMSE:g}); "
-                         f"PICP {p:.2f} ({'meets' if ok_p else 'misses'} {GOAL_PICP[0]:g}-{GOAL_PICP[1]:g}).")
+                         f"PICP {p:.3f} ({'meets' if ok_p else 'misses'} {GOAL_PICP[0]:g}-{GOAL_PICP[1]:g}).")
     for task, f, v, spread in full_vs_v1:
         verdict = "physics helps" if f < v else "physics does not help"
         if np.isfinite(spread) and abs(f - v) <= spread:
