@@ -52,3 +52,13 @@ def test_widen_adds_the_noise_and_clips():
     np.testing.assert_allclose(wide.std(axis=0), 0.1, rtol=0.05)
     assert widen(np.full((100, 2), 0.95), 0.5, rng).max() <= 1.0
     np.testing.assert_array_equal(widen(samples, 0.0, rng), samples)
+
+
+def test_one_source_bearing_cannot_be_held_out():
+    from types import SimpleNamespace
+
+    from probrul.inference.intervals import held_out_source_interval
+
+    prepared = SimpleNamespace(regions=[object()], sources=[object()], weights=None)
+    out = held_out_source_interval(prepared, task=None, num_samples=10)
+    assert out["noise_sd"] == 0.0 and out["held_out"] == [] and "none can be held out" in out["warning"]
