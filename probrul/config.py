@@ -116,6 +116,11 @@ def _default_calibration() -> CalibrationConfig:
     return CalibrationConfig()
 
 
+#: [network] interval: the BDDN's posterior predictive, or that widened by held-out source error
+#: (probrul.inference.intervals)
+INTERVAL_METHODS = ("posterior", "held_out_source")
+
+
 @dataclass(frozen=True)
 class NetworkConfig:
     """[network]: Table IV hyperparameters, plus sizes the paper leaves out (probrul's choices).
@@ -148,8 +153,6 @@ class NetworkConfig:
     interval: str = "posterior"
 
     def __post_init__(self) -> None:
-        from probrul.inference.intervals import INTERVAL_METHODS
-
         if self.interval not in INTERVAL_METHODS:
             raise ConfigError(f"interval must be one of {', '.join(map(repr, INTERVAL_METHODS))}, was {self.interval!r}")
         if self.optimizer != "adam":

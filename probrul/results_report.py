@@ -131,6 +131,8 @@ def summarize(cells: Sequence[Cell]) -> dict:
             rows = np.asarray(v["rows"], dtype=float)
             v["mean"] = rows.mean(axis=0)
             v["sd"] = rows.std(axis=0, ddof=1) if len(rows) > 1 else np.full(len(METRICS), np.nan)
+            if v["noise_sd"]:  # (RMSE, PICP) before widening, mean over seeds
+                v["posterior_mean"] = np.mean(v.pop("posterior"), axis=0)
     return out
 
 
@@ -142,8 +144,8 @@ def _noise_note(entry: dict, variants: Sequence[str]) -> str:
         return ""
     # widened draws are clipped to [0, 1], which moves their mean toward the middle: RMSE changes too
     return ("; extra noise sd from held-out sources, and RMSE and PICP before widening (means over seeds): "
-            + ", ".join(f"{n} {np.mean(v['noise_sd']):.3f} (RMSE {np.mean(v['posterior'], axis=0)[0]:.3f}, "
-                        f"PICP {np.mean(v['posterior'], axis=0)[1]:.2f})" for n, v in rows))
+            + ", ".join(f"{n} {np.mean(v['noise_sd']):.3f} (RMSE {v['posterior_mean'][0]:.3f}, "
+                        f"PICP {v['posterior_mean'][1]:.2f})" for n, v in rows))
 
 
 def _pm(mean: float, sd: float) -> str:
@@ -164,7 +166,8 @@ def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], co
         "",
         "Normalised RUL: 1 at each bearing's FPT, 0 at its last snapshot. Interval: 90 % central interval of "
         "the predictive (200 draws): the BDDN's posterior predictive (*posterior*), or that widened by the error "
-        "on each source bearing held out in turn (*held_out_source*, probrul/inference/intervals.py). Mean ± sample sd over the seeds that ran (n in the last column); "
+        "on each source bearing held out in turn (*held_out_source*, probrul/inference/intervals.py). "
+        "Mean ± sample sd over the seeds that ran (n in the last column); "
         "the trivial predictors are deterministic. *beats* counts the seeds whose RMSE and MAE are both below both "
         "trivial predictors': a result counts only there. Wall time of these fits: "
         f"{sum(e.get('seconds', 0.0) for e in summary.values()) / 3600:.1f} h on this machine (a calibration "
@@ -255,7 +258,7 @@ def coverage_figure(summary: dict, variants: Sequence[str], path: Path) -> Path 
     fig = Figure(figsize=(max(4.0, 0.7 * len(rows) + 1.5), 3.5))
     ax = fig.subplots()
     x = np.arange(len(rows))
-    before = [np.mean(v["posterior"], axis=0)[1] for _, _, v in rows]
+    before = [v["posterior_mean"][1] for _, _, v in rows]
     after = [v["mean"][METRICS.index("picp")] for _, _, v in rows]
     ax.axhspan(*GOAL_PICP, color="tab:green", alpha=0.15, label="goal")
     ax.bar(x - 0.2, before, 0.4, color="0.6", label="posterior")

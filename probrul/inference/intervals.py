@@ -25,9 +25,6 @@ import numpy as np
 
 from probrul.errors import ConfigError
 
-INTERVAL_METHODS = ("posterior", "held_out_source")
-
-
 def shift_noise_sd(truths: Sequence[np.ndarray], draws: Sequence[np.ndarray]) -> float:
     """The extra noise sd (normalised RUL) that makes the predictive match held-out errors.
 
