@@ -253,7 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--seed", type=int, default=None, help="training seed (default the file's; calibration keeps its own)")
     fit.add_argument("--variant", default=None, help="override [variant] name: full, V1..V6, dann, mmd")
     fit.add_argument("--iterations", type=int, default=None, help="override [network] iterations")
-    fit.add_argument("--interval", default=None, help=INTERVAL_HELP)
+    _add_network_overrides(fit)
     fit.add_argument("--json", action="store_true", help="print the metrics row as JSON")
     fit.set_defaults(handler=_cmd_fit)
 
@@ -267,7 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
     res.add_argument("--variants", default="full,V1,V2,V3,V4,V5,V6,dann,mmd", help="comma-separated variant names")
     res.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds (default 0 1 2)")
     res.add_argument("--iterations", type=int, default=None, help="override [network] iterations of every fit")
-    res.add_argument("--interval", default=None, help=INTERVAL_HELP)
+    _add_network_overrides(res)
     res.add_argument("--runs", default="out/results", help="one folder per fit: RUNS/<task>/<variant>/seed<k>")
     res.add_argument("--out", default="reports/results.md", help="the markdown table")
     res.add_argument("--no-fit", action="store_true", help="only tabulate the fits already in RUNS")
@@ -283,11 +283,17 @@ def build_parser() -> argparse.ArgumentParser:
     phm.add_argument("--variant", default=None, help="override [variant] name: full, V1..V6, dann, mmd")
     phm.add_argument("--seed", type=int, default=None, help="training seed")
     phm.add_argument("--iterations", type=int, default=None, help="override [network] iterations")
-    phm.add_argument("--interval", default=None, help=INTERVAL_HELP)
+    _add_network_overrides(phm)
     phm.add_argument("--out", default="reports/phm2012.md", help="the markdown table")
     phm.add_argument("--json", action="store_true", help="print the predictions as JSON")
     phm.set_defaults(handler=_cmd_phm2012)
     return parser
+
+
+def _add_network_overrides(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--interval", default=None, help=INTERVAL_HELP)
+    parser.add_argument("--elapsed-input", action="store_const", const=True, default=None,
+                        help="set [network] elapsed_input: the regressor also sees the time since FPT")
 
 
 def _data_path(args: argparse.Namespace):
@@ -445,7 +451,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     from probrul.inference.fit import fit_task, override_task
 
     task = override_task(load_task(args.task), seed=args.seed, variant=args.variant, iterations=args.iterations,
-                         interval=args.interval)
+                         interval=args.interval, elapsed_input=args.elapsed_input)
     result = fit_task(task, args.out, progress=not args.json)
     m = result.metrics
     row = {
@@ -475,12 +481,14 @@ def _cmd_results(args: argparse.Namespace) -> int:
     if unknown or not variants:
         raise ConfigError(f"--variants: unknown {', '.join(unknown) or '(none given)'}; choose from {', '.join(VARIANTS)}")
     cells = run_grid(args.tasks, variants, args.seeds, args.runs, iterations=args.iterations, interval=args.interval,
-                     fit=not args.no_fit)
+                     elapsed_input=args.elapsed_input, fit=not args.no_fit)
     argv = [*args.tasks, "--variants", ",".join(variants), "--seeds", *map(str, args.seeds), "--runs", args.runs,
             "--out", args.out]
     for flag, value in (("--iterations", args.iterations), ("--interval", args.interval)):
         if value is not None:
             argv += [flag, str(value)]
+    if args.elapsed_input:
+        argv.append("--elapsed-input")
     path = write_results(cells, args.out, variants=variants, seeds=args.seeds, command=command_line(argv, "results"))
     print(f"{len(cells)} fit(s) tabulated in {path}")
     return 0
@@ -495,13 +503,15 @@ def _cmd_phm2012(args: argparse.Namespace) -> int:
     from probrul.results_report import command_line
 
     template = override_task(load_task(args.task), seed=args.seed, variant=args.variant, iterations=args.iterations,
-                             interval=args.interval)
+                             interval=args.interval, elapsed_input=args.elapsed_input)
     preds = predict_protocol(template, progress=not args.json)
     argv = ["--task", args.task, "--out", args.out]
     for flag, value in (("--variant", args.variant), ("--seed", args.seed), ("--iterations", args.iterations),
                         ("--interval", args.interval)):
         if value is not None:
             argv += [flag, str(value)]
+    if args.elapsed_input:
+        argv.append("--elapsed-input")
     path = write_report(preds, args.out, command=command_line(argv, "phm2012"), template=template)
     if args.json:
         print(json.dumps([dataclasses.asdict(p) for p in preds], indent=2))

@@ -137,6 +137,9 @@ class NetworkConfig:
         interval: "posterior" (the paper's: the BDDN's posterior predictive) or
             "held_out_source" (widened by the error on held-out source bearings,
             ``probrul.inference.intervals``; one extra training per source bearing).
+        elapsed_input: also give the RUL regressor the time since FPT, in units of the mean
+            source life after FPT (not in the paper; it bypasses the feature extractor and the
+            discriminators, ``probrul.models.bddn``).
     """
 
     optimizer: str = "adam"
@@ -151,6 +154,7 @@ class NetworkConfig:
     image_size: int = 80
     seq_len: int = 8
     interval: str = "posterior"
+    elapsed_input: bool = False
 
     def __post_init__(self) -> None:
         if self.interval not in INTERVAL_METHODS:

@@ -48,7 +48,10 @@ def run_dir(runs: Path, task: str, variant: str, seed: int) -> Path:
     return Path(runs) / task / variant / f"seed{seed}"
 
 
-def _reusable(metrics_path: Path, variant: str, seed: int, iterations: int | None, interval: str | None) -> dict | None:
+def _reusable(
+    metrics_path: Path, variant: str, seed: int, iterations: int | None, interval: str | None,
+    elapsed_input: bool | None = None,
+) -> dict | None:
     if not metrics_path.is_file():
         return None
     m = json.loads(metrics_path.read_text())
@@ -57,6 +60,8 @@ def _reusable(metrics_path: Path, variant: str, seed: int, iterations: int | Non
     if iterations is not None and "network" in m and m["network"]["iterations"] != iterations:
         return None
     if interval is not None and (m.get("interval") or {}).get("method", "posterior") != interval:
+        return None
+    if elapsed_input is not None and "network" in m and m["network"].get("elapsed_input", False) != elapsed_input:
         return None
     return m
 
@@ -69,6 +74,7 @@ def run_grid(
     *,
     iterations: int | None = None,
     interval: str | None = None,
+    elapsed_input: bool | None = None,
     fit: bool = True,
     progress: bool = True,
 ) -> list[Cell]:
@@ -87,11 +93,12 @@ def run_grid(
         for variant in variants:
             for seed in seeds:
                 out = run_dir(Path(runs), task.name, variant, seed)
-                metrics = _reusable(out / "metrics.json", variant, seed, iterations, interval)
+                metrics = _reusable(out / "metrics.json", variant, seed, iterations, interval, elapsed_input)
                 if metrics is None and not fit:
                     continue
                 if metrics is None:
-                    t = override_task(task, seed=seed, variant=variant, iterations=iterations, interval=interval)
+                    t = override_task(task, seed=seed, variant=variant, iterations=iterations, interval=interval,
+                                      elapsed_input=elapsed_input)
                     if progress:
                         print(f"fit {task.name} {variant} seed {seed} -> {out}", flush=True)
                     metrics = fit_task(t, out, progress=progress).metrics
@@ -107,7 +114,7 @@ def summarize(cells: Sequence[Cell]) -> dict:
         m = cell.metrics
         entry = out.setdefault(cell.task, {"variants": {}, "bearings": m["bearings"], "degenerate": False,
                                            "reasons": [], "trivial": None, "scored": m["scored_snapshots"],
-                                           "iterations": set()})
+                                           "iterations": set(), "elapsed_input": set()})
         entry["degenerate"] |= bool(m["degenerate"])
         entry["seconds"] = entry.get("seconds", 0.0) + float(m.get("timings_s", {}).get("total", 0.0))
         for r in m["degenerate_reasons"]:
@@ -117,6 +124,7 @@ def summarize(cells: Sequence[Cell]) -> dict:
             continue
         entry["trivial"] = entry["trivial"] or m["trivial"]
         entry["iterations"].add(m["network"]["iterations"])
+        entry["elapsed_input"].add(bool(m["network"].get("elapsed_input", False)))
         interval = m.get("interval") or {"method": "posterior"}
         entry.setdefault("intervals", set()).add(interval["method"])
         v = entry["variants"].setdefault(cell.variant, {"rows": [], "seeds": [], "beats": 0, "noise_sd": []})
@@ -146,6 +154,10 @@ def _noise_note(entry: dict, variants: Sequence[str]) -> str:
     return ("; extra noise sd from held-out sources, and RMSE and PICP before widening (means over seeds): "
             + ", ".join(f"{n} {np.mean(v['noise_sd']):.3f} (RMSE {v['posterior_mean'][0]:.3f}, "
                         f"PICP {v['posterior_mean'][1]:.2f})" for n, v in rows))
+
+
+def _yes_no(flags: set) -> str:
+    return {frozenset({True}): "yes", frozenset({False}): "no"}.get(frozenset(flags), "in some runs")
 
 
 def _pm(mean: float, sd: float) -> str:
@@ -191,6 +203,7 @@ def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], co
             lines += ["Nothing was trained: no score.", ""]
             continue
         lines += [f"Training iterations: {', '.join(str(i) for i in sorted(entry['iterations']))}. "
+                  f"Elapsed time since FPT as an input: {_yes_no(entry['elapsed_input'])}. "
                   f"Intervals: {', '.join(sorted(entry['intervals']))}" + _noise_note(entry, variants) + ".", ""]
         lines += ["| model | " + " | ".join(HEADERS) + " | beats | n |", "|---" * (len(HEADERS) + 3) + "|"]
         for name in [v for v in variants if v in entry["variants"]]:

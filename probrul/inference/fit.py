@@ -142,10 +142,11 @@ def default_cache_dir() -> Path:
 
 def override_task(
     task: Task, *, seed: int | None = None, variant: str | None = None, iterations: int | None = None,
-    interval: str | None = None,
+    interval: str | None = None, elapsed_input: bool | None = None,
 ) -> Task:
     """``task`` with the CLI's overrides: the training seed (not the calibration's), a variant
-    name (its own defaults of snr_db and bias), the training iterations and the interval method."""
+    name (its own defaults of snr_db and bias), the training iterations, the interval method and
+    whether the regressor sees the elapsed time."""
     from probrul.config import VariantConfig
 
     if seed is not None:
@@ -156,6 +157,8 @@ def override_task(
         task = dataclasses.replace(task, network=dataclasses.replace(task.network, iterations=iterations))
     if interval is not None:
         task = dataclasses.replace(task, network=dataclasses.replace(task.network, interval=interval))
+    if elapsed_input is not None:
+        task = dataclasses.replace(task, network=dataclasses.replace(task.network, elapsed_input=elapsed_input))
     return task
 
 
@@ -293,6 +296,8 @@ def prepare_task(
         sim_scaler = InputScaler.fit([sim_raw[s.ref][0] for s in sources], [sim_raw[s.ref][1] for s in sources],
                                      net.n_features, columns=scaler.columns)
 
+    life_scale = mean_source_life(sources)
+
     def inputs(life: BearingLife) -> tuple[np.ndarray, np.ndarray]:
         f, v = scaler.apply(*raw[life.ref])
         images = [v]
@@ -300,6 +305,8 @@ def prepare_task(
             fs, vs = sim_scaler.apply(*sim_raw[life.ref])
             f = np.concatenate([f, fs], axis=1)
             images.append(vs)
+        if net.elapsed_input:  # the last column, as BDDNConfig.elapsed_input expects
+            f = np.concatenate([f, elapsed_since_fpt(life, life_scale)[:, None]], axis=1)
         return windows(f, net.seq_len), np.stack(images, axis=1)
 
     regions = [SourceRegion(*inputs(s), s.rul.astype(np.float32)) for s in sources]
@@ -380,8 +387,9 @@ def train_prepared(prepared: PreparedTask, task: Task, *, progress: bool = True,
 
     net, first = task.network, prepared.regions[0]
     config = BDDNConfig(
-        n_features=first.features.shape[2], in_channels=first.images.shape[1], seq_len=net.seq_len,
-        image_size=net.image_size, gru_hidden=net.gru_hidden, cnn_channels=net.cnn_channels, dropout=net.dropout,
+        n_features=first.features.shape[2] - net.elapsed_input, in_channels=first.images.shape[1],
+        seq_len=net.seq_len, image_size=net.image_size, gru_hidden=net.gru_hidden, cnn_channels=net.cnn_channels,
+        dropout=net.dropout, elapsed_input=net.elapsed_input,
     )
     kwargs = dict(
         region_weights=prepared.weights, alpha=net.alpha, iterations=net.iterations, batch_size=net.batch_size,
@@ -408,10 +416,10 @@ def predict_test_bearing(
 
 def score(test: BearingLife, samples: np.ndarray, sources: list[BearingLife]) -> tuple[dict, dict, dict]:
     """(metrics of the draws, the trivial predictors' RMSE and MAE, their predictions) on ``test``."""
-    mean_life = float(np.mean([s.t_min[-1] - s.t_min[0] for s in sources]))
+    mean_life = mean_source_life(sources)
     trivial_pred = {
         "constant": np.full(len(test.rul), CONSTANT_RUL),
-        "mean_life": np.clip(1.0 - (test.t_min - test.t_min[0]) / mean_life, 0.0, 1.0),
+        "mean_life": np.clip(1.0 - elapsed_since_fpt(test, mean_life), 0.0, 1.0),
     }
     trivial = {name: {"rmse": rmse(test.rul, p), "mae": mae(test.rul, p)} for name, p in trivial_pred.items()}
     trivial["constant"]["value"] = CONSTANT_RUL
@@ -420,6 +428,16 @@ def score(test: BearingLife, samples: np.ndarray, sources: list[BearingLife]) ->
 
 
 # --------------------------------------------------------------------------- helpers
+
+
+def mean_source_life(sources: list[BearingLife]) -> float:
+    """Mean life after FPT of the source bearings, minutes (FPT to last snapshot)."""
+    return float(np.mean([s.t_min[-1] - s.t_min[0] for s in sources]))
+
+
+def elapsed_since_fpt(life: BearingLife, scale_min: float) -> np.ndarray:
+    """Time of each scored snapshot since the bearing's FPT, in units of ``scale_min`` minutes, float32 (n,)."""
+    return ((life.t_min - life.t_min[0]) / scale_min).astype(np.float32)
 
 
 class _Clock:

@@ -434,7 +434,7 @@ def _make_guide(net: BDDN, init_scale: float) -> AutoNormal:
 def _setup_guide(net: BDDN, guide: AutoNormal) -> None:
     """Create the guide's parameters in the current param store (one call on a 2-row dummy)."""
     cfg = net.config
-    f = torch.zeros(2, cfg.seq_len, cfg.n_features)
+    f = torch.zeros(2, cfg.seq_len, cfg.n_features + cfg.elapsed_input)
     v = torch.zeros(2, cfg.in_channels, cfg.image_size, cfg.image_size)
     guide(f, v, torch.zeros(2), None)
 

@@ -113,6 +113,9 @@ class BDDNConfig:
         prior: "iid" or "fan_in" (see the module docstring).
         prior_scale: multiplies the prior standard deviations.
         noise_scale: fixed observation noise sd; None learns it (latent, HalfNormal prior).
+        elapsed_input: the features carry one more column, the elapsed time since FPT (see
+            :func:`probrul.features.inputs.with_elapsed`), which bypasses G and the
+            discriminators and enters the regressor R only.
     """
 
     n_features: int = 16
@@ -128,6 +131,7 @@ class BDDNConfig:
     prior: str = "iid"
     prior_scale: float = 1.0
     noise_scale: float | None = None
+    elapsed_input: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "cnn_channels", tuple(int(c) for c in self.cnn_channels))
@@ -262,16 +266,20 @@ class BDDN(PyroModule):
         prior = prior if prior is not None else PRIORS[config.prior](config.prior_scale)
         self.gru = BayesGRU(config.n_features, config.gru_hidden, prior)
         self.cnn = BayesCNN(config.in_channels, config.cnn_channels, config.cnn_out, prior)
-        self.hidden = BayesLinear(config.fused_dim, config.head_hidden, prior)
+        self.hidden = BayesLinear(config.fused_dim + config.elapsed_input, config.head_hidden, prior)
         self.output = BayesLinear(config.head_hidden, 1, prior)
 
     def extract(self, features: torch.Tensor, images: torch.Tensor) -> torch.Tensor:
         """Feature extractor G: fused feature (B, gru_hidden + cnn_out)."""
+        if self.config.elapsed_input:
+            features = features[..., :-1]
         return torch.cat([self.gru(features), self.cnn(images)], dim=-1)
 
-    def regress(self, fused: torch.Tensor) -> torch.Tensor:
-        """RUL regressor R: mean normalised RUL (B,) in (0, 1)."""
+    def regress(self, fused: torch.Tensor, elapsed: torch.Tensor | None = None) -> torch.Tensor:
+        """RUL regressor R: mean normalised RUL (B,) in (0, 1); ``elapsed`` (B,) when ``elapsed_input``."""
         h = F.dropout(fused, self.config.dropout, self.training)
+        if self.config.elapsed_input:
+            h = torch.cat([h, elapsed[:, None]], dim=-1)
         return torch.sigmoid(self.output(F.relu(self.hidden(h)))).squeeze(-1)
 
     def forward(
@@ -282,7 +290,8 @@ class BDDN(PyroModule):
         obs_scale: torch.Tensor | float | None = None,
     ) -> BDDNOutput:
         fused = self.extract(features, images)
-        mean = self.regress(fused)
+        # the elapsed time of a window is that of its last snapshot, the one it predicts for
+        mean = self.regress(fused, features[:, -1, -1] if self.config.elapsed_input else None)
         if self.config.noise_scale is None:
             noise = pyro.sample("noise_scale", dist.HalfNormal(torch.tensor(NOISE_PRIOR_SCALE, dtype=mean.dtype)))
         else:
@@ -298,9 +307,11 @@ class BDDN(PyroModule):
         cfg = self.config
         f = _as_float32(features, "features")
         v = _as_float32(images, "images")
-        if f.ndim != 3 or f.shape[1:] != (cfg.seq_len, cfg.n_features):
+        width = cfg.n_features + cfg.elapsed_input
+        if f.ndim != 3 or f.shape[1:] != (cfg.seq_len, width):
+            extra = ", the last the elapsed time" if cfg.elapsed_input else ""
             raise DataError(
-                f"features must have shape (n, {cfg.seq_len}, {cfg.n_features}) (n, window L, features), "
+                f"features must have shape (n, {cfg.seq_len}, {width}) (n, window L, features{extra}), "
                 f"got {tuple(f.shape)}"
             )
         if v.ndim != 4 or v.shape[1:] != (cfg.in_channels, cfg.image_size, cfg.image_size):
