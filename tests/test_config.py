@@ -132,11 +132,12 @@ def test_extended_model_takes_its_own_priors(tmp_path):
         ("[variant]\nname = \"V5\"\nbias = 2.0\n", r"bias must be in \(-1, 1\)"),
         ("[network]\nn_features = 40\n", r"n_features must be in 1..32"),
         ("[network]\ninterval = \"conformal\"\n", r"\[network\] interval must be one of 'posterior', 'held_out_source'"),
+        ("[network]\nelapsed_input = \"yes\"\n", r"\[network\] elapsed_input must be true or false, was str 'yes'"),
         ("[task.x]\n", r"unknown key 'x' in \[task\]"),
     ],
     ids=["typo-key", "typo-section", "str-for-float", "float-for-int", "bool-for-int", "scalar-for-list",
          "range", "ensemble", "not-a-task-key", "likelihood", "model", "prior-of-another-model", "summary-set", "fpt-rule",
-         "fixed-min-stranger", "variant", "variant-param", "bias-range", "n-features", "interval", "nested-unknown"],
+         "fixed-min-stranger", "variant", "variant-param", "bias-range", "n-features", "interval", "elapsed-input", "nested-unknown"],
 )
 def test_bad_values(tmp_path, extra, match):
     with pytest.raises(ConfigError, match=match):

@@ -54,3 +54,23 @@ def test_coverage_figure_only_where_intervals_were_widened(tmp_path):
     path = write_results(widened, tmp_path / "wide.md", variants=["full"], seeds=[0], command="probrul results")
     assert (tmp_path / "wide-coverage.png").stat().st_size > 5_000
     assert "](wide-coverage.png)" in path.read_text()
+
+
+def test_elapsed_input_is_stated_and_a_run_without_it_is_refitted(tmp_path):
+    import json
+
+    from probrul.results_report import _reusable
+
+    cells = [_cell("A", "full", 0, 0.2), _cell("A", "full", 1, 0.2)]
+    cells[0].metrics["network"]["elapsed_input"] = True
+    assert "Elapsed time since FPT as an input: in some runs." in markdown(
+        summarize(cells), variants=["full"], seeds=[0, 1], command="probrul results")
+    cells[1].metrics["network"]["elapsed_input"] = True
+    assert "Elapsed time since FPT as an input: yes." in markdown(
+        summarize(cells), variants=["full"], seeds=[0, 1], command="probrul results")
+
+    path = tmp_path / "metrics.json"
+    path.write_text(json.dumps({"variant": "full", "seed": 0, "network": {"iterations": 300}}))  # older: no key
+    assert _reusable(path, "full", 0, 300, None) is not None  # the flag not asked for: any run will do
+    assert _reusable(path, "full", 0, 300, None, elapsed_input=False) is not None
+    assert _reusable(path, "full", 0, 300, None, elapsed_input=True) is None

@@ -280,3 +280,28 @@ def test_phm2012_protocol_reads_nothing_after_truncation(data_dir, tmp_path, cap
     assert a[1].method == "mean-life rule" and "no source bearing has 6 snapshots after FPT" in a[1].note
     text = write_report(a, tmp_path / "phm.md", command="probrul phm2012", template=template).read_text()
     assert "| Bearing1_3 | 20 | 1200 | 480 |" in text and "**Score**" in text
+
+
+def test_elapsed_input_is_the_time_since_fpt_in_mean_source_lives(data_dir, tmp_path, monkeypatch, capsys):
+    """`--elapsed-input`: every window's last column is the time since its bearing's FPT over the
+    mean source life after FPT, the same clock as the mean-life rule, and the fit records it."""
+    from probrul.inference.fit import mean_source_life, override_task, prepare_task
+
+    path = task_file(tmp_path, data_dir, variant="V1")
+    task = override_task(load_task(path), elapsed_input=True)
+    prepared = prepare_task(task, progress=False)
+    scale = mean_source_life(prepared.sources)
+    assert scale == pytest.approx(np.mean([s.t_min[-1] - s.t_min[0] for s in prepared.sources]))
+    test_features = prepared.test_inputs[0]
+    np.testing.assert_allclose(test_features[:, -1, -1], (prepared.test.t_min - prepared.test.t_min[0]) / scale,
+                               rtol=1e-6)
+    for region, life in zip(prepared.regions, prepared.sources):
+        assert region.features[0, -1, -1] == 0.0 and region.features[-1, -1, -1] == pytest.approx(
+            (life.t_min[-1] - life.t_min[0]) / scale)
+
+    monkeypatch.setenv("PROBRUL_CACHE", str(tmp_path / "cache"))
+    assert main(["fit", str(path), "--out", str(tmp_path / "out"), "--elapsed-input", "--json"]) == 0
+    capsys.readouterr()
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert m["network"]["elapsed_input"] is True
+    assert m["network"]["n_features"] == test_features.shape[2] - 1  # the GRU's features, without the clock

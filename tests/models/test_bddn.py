@@ -122,3 +122,23 @@ def test_config_rejects(kwargs, match):
 def test_check_inputs_rejects(features, images, match):
     with pytest.raises(DataError, match=match):
         BDDN(BDDNConfig()).check_inputs(features, images)
+
+
+def test_elapsed_input_reaches_the_regressor_but_not_the_discriminators_features():
+    """With ``elapsed_input`` the last feature column is the time since FPT: it moves the mean RUL
+    and leaves the fused feature (what G gives the discriminators) as it is."""
+    net = BDDN(BDDNConfig(elapsed_input=True))
+    net.eval()
+    f, v = _inputs()
+    early = torch.cat([f, torch.zeros(4, 8, 1)], dim=-1)
+    late = torch.cat([f, torch.full((4, 8, 1), 2.0)], dim=-1)
+    guide = AutoNormal(net, init_loc_fn=init_loc)
+    with pyro.get_param_store().scope(), torch.no_grad():
+        torch.manual_seed(0)
+        guide(early, v)  # LeCun-initialised means: a network whose sigmoid is not saturated
+        median = poutine.condition(net, data=guide.median())
+        out_a, out_b = median(early, v), median(late, v)
+    assert torch.equal(out_a.fused, out_b.fused)
+    assert (out_a.mean - out_b.mean).abs().max() > 1e-3
+    with pytest.raises(DataError, match=r"\(n, 8, 17\).*the last the elapsed time"):
+        net.check_inputs(f, v)
