@@ -69,6 +69,8 @@ NUM_SAMPLES = 200  # posterior predictive draws of the test bearing
 LEVEL = 0.9  # central interval reported and scored by PICP
 CONSTANT_RUL = 0.5  # the constant trivial predictor
 MIN_ADAPTATION = 2  # snapshots after FPT an adaptation bearing needs (labels are not needed)
+# a test FPT after this fraction of the life leaves too little to predict (issue 4, reports/fpt.md)
+LATE_FPT_FRACTION = 0.9
 CHANNEL = "h"  # the signal channel behind the inputs
 CACHE_ENV = "PROBRUL_CACHE"
 DEFAULT_CACHE = Path("out") / "cache"
@@ -487,6 +489,10 @@ def _life(ref: BearingRef, role: str, path: Path, task: Task, min_snapshots: int
         else:
             used = False
             note += "; scored, but flagged" if role == "test" and len(t) else ""
+    elif role == "test" and keep is None and fpt_min > LATE_FPT_FRACTION * record.life_min:
+        # (a truncated record's end of life is unknown: the protocol's test bearings are not judged so)
+        note, used = (f"{cut}: the FPT falls in the last {1 - LATE_FPT_FRACTION:.0%} of the life, too late to be "
+                      "of use (set [fpt] fixed_min or another rule); scored, but flagged"), False
     return BearingLife(
         ref=ref, role=role, path=path, fpt_min=fpt_min, fpt_from="fixed" if fixed is not None else "rule",
         life_min=record.life_min, positions=positions, snapshot_index=selected[positions], t_min=t, rul=rul,

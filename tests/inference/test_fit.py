@@ -305,3 +305,19 @@ def test_elapsed_input_is_the_time_since_fpt_in_mean_source_lives(data_dir, tmp_
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert m["network"]["elapsed_input"] is True
     assert m["network"]["n_features"] == test_features.shape[2] - 1  # the GRU's features, without the clock
+
+
+@pytest.mark.parametrize("fpt, flagged", [(28, True), (26, False)], ids=["last-10-percent", "earlier"])
+def test_test_fpt_in_the_last_tenth_of_life_is_flagged(data_dir, tmp_path, fpt, flagged):
+    """A test bearing whose FPT falls after 90 % of its life (PRONOSTIA's Bearing2_1: 139.3 of
+    151.8 min) is scored but flagged; as a source, or cut short by the PHM protocol, it is not."""
+    from probrul.inference.fit import _life
+
+    task = load_task(task_file(tmp_path, data_dir, fixed={**FIXED_FPT, "Bearing2_1": fpt}))
+    ref = task.test[0]
+    path = data_dir / "femto" / "Bearing2_1.npz"
+    life = _life(ref, "test", path, task, min_snapshots=2)
+    assert len(life.t_min) == 31 - fpt and life.used is not flagged
+    assert (life.note is not None and "last 10% of the life" in life.note) is flagged
+    assert _life(ref, "source", path, task, min_snapshots=2).used
+    assert _life(ref, "test", path, task, min_snapshots=2, keep=30).used  # the protocol's truncation
