@@ -238,8 +238,10 @@ def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], co
         lines.append(f"- {task}: full (physics) RMSE {f:.3f} against V1 (no physics) {v:.3f}: {verdict} here.")
     if full_vs_v1:
         better = [t for t, f, v, _ in full_vs_v1 if f < v]
+        clear = [t for t, f, v, spread in full_vs_v1 if np.isfinite(spread) and v - f > spread]
         lines.append(f"- Full model better than V1 (mean RMSE) on {len(better)} of {len(full_vs_v1)} non-degenerate "
-                     f"tasks ({', '.join(better) or 'none'}); the goal asks 5 of 6.")
+                     f"tasks ({', '.join(better) or 'none'}), by more than the seeds' spread on {len(clear)} "
+                     f"({', '.join(clear) or 'none'}); the goal asks 5 of 6.")
     lines.append("")
     return "\n".join(lines)
 

@@ -31,7 +31,7 @@ def test_means_verdicts_and_degenerate_tasks():
     assert "Not run (grid cut to the time available): V1 seed 1." in text
     assert "**Degenerate task**" in text and "Nothing was trained: no score." in text
     assert "- A: full (physics) RMSE 0.150 against V1 (no physics) 0.300: physics helps here." in text
-    assert "on 1 of 1 non-degenerate tasks (A)" in text
+    assert "on 1 of 1 non-degenerate tasks (A), by more than the seeds' spread on 0 (none)" in text  # V1: one seed
 
 
 def test_held_out_interval_is_stated_with_its_noise_and_the_picp_before_widening():
