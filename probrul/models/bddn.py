@@ -39,6 +39,10 @@ Choices the paper leaves open (probrul's):
   (HalfNormal(0.5) prior) or a fixed one (``noise_scale=0.05``). A Beta likelihood was rejected:
   normalised labels hit 0 and 1 exactly (end of life, FPT), where its log-density is infinite.
   The predictive samples weights and noise, so intervals include both.
+- Elapsed time (``elapsed_input``, not in the paper): the features' last column is the time
+  since FPT; G never sees it and R gets it beside the fused feature. Inside G the discriminators
+  would push the fused feature to forget it, since source and target lives differ in length by
+  construction; in R it lets the regression use the clock that the mean-life rule uses.
 - Discriminators are deterministic: they are trained adversarially to a point estimate and never
   enter the predictive.
 
