@@ -224,12 +224,17 @@ def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], co
             spread = float(np.hypot(rows["full"]["sd"][0], rows["V1"]["sd"][0]))
             full_vs_v1.append((task, rows["full"]["mean"][0], rows["V1"]["mean"][0], spread))
         if "full" in rows:
-            goals.append((task, rows["full"]["mean"][0], rows["full"]["mean"][2]))
+            # widening adds noise and clips it to [0, 1], which moves the mean: the network's
+            # accuracy is the RMSE of the draws before widening
+            before = rows["full"].get("posterior_mean")
+            goals.append((task, rows["full"]["mean"][0] if before is None else before[0], rows["full"]["mean"][2],
+                          before is not None))
     lines += ["## Goals of issue 4, checked", ""]
     if goals:
-        for task, r, p in goals:
+        for task, r, p, widened in goals:
             ok_r, ok_p = r <= GOAL_RMSE, GOAL_PICP[0] <= p <= GOAL_PICP[1]
-            lines.append(f"- {task} full: RMSE {r:.3f} ({'meets' if ok_r else 'misses'} <= {GOAL_RMSE:g}); "
+            lines.append(f"- {task} full: RMSE {r:.3f}{' (before widening)' if widened else ''} "
+                         f"({'meets' if ok_r else 'misses'} <= {GOAL_RMSE:g}); "
                          f"PICP {p:.3f} ({'meets' if ok_p else 'misses'} {GOAL_PICP[0]:g}-{GOAL_PICP[1]:g}).")
     for task, f, v, spread in full_vs_v1:
         verdict = "physics helps" if f < v else "physics does not help"
