@@ -67,7 +67,8 @@ def held_out_source_interval(prepared, task, *, num_samples: int, progress: bool
         out: "noise_sd" is 0.0 and "warning" says why.
 
     The held-out bearing's inputs are scaled by bounds fitted on every source, itself included
-    (the scaler is fitted once per task): if anything, that makes its error optimistic.
+    (the scaler is fitted once per task), and so is the elapsed-input clock (the mean source
+    life counts its life): if anything, that makes its error optimistic.
     """
     from probrul.inference.fit import train_prepared
 
