@@ -296,6 +296,12 @@ def _add_network_overrides(parser: argparse.ArgumentParser) -> None:
                         help="set [network] elapsed_input: the regressor also sees the time since FPT")
 
 
+def _network_override_argv(args: argparse.Namespace) -> list[str]:
+    """The options of :func:`_add_network_overrides` that were given, as the command line states them."""
+    return (["--interval", args.interval] if args.interval is not None else []) + (
+        ["--elapsed-input"] if args.elapsed_input else [])
+
+
 def _data_path(args: argparse.Namespace):
     from probrul.data.readers import resolve_data_path
 
@@ -484,11 +490,9 @@ def _cmd_results(args: argparse.Namespace) -> int:
                      elapsed_input=args.elapsed_input, fit=not args.no_fit)
     argv = [*args.tasks, "--variants", ",".join(variants), "--seeds", *map(str, args.seeds), "--runs", args.runs,
             "--out", args.out]
-    for flag, value in (("--iterations", args.iterations), ("--interval", args.interval)):
-        if value is not None:
-            argv += [flag, str(value)]
-    if args.elapsed_input:
-        argv.append("--elapsed-input")
+    if args.iterations is not None:
+        argv += ["--iterations", str(args.iterations)]
+    argv += _network_override_argv(args)
     path = write_results(cells, args.out, variants=variants, seeds=args.seeds, command=command_line(argv, "results"))
     print(f"{len(cells)} fit(s) tabulated in {path}")
     return 0
@@ -506,12 +510,10 @@ def _cmd_phm2012(args: argparse.Namespace) -> int:
                              interval=args.interval, elapsed_input=args.elapsed_input)
     preds = predict_protocol(template, progress=not args.json)
     argv = ["--task", args.task, "--out", args.out]
-    for flag, value in (("--variant", args.variant), ("--seed", args.seed), ("--iterations", args.iterations),
-                        ("--interval", args.interval)):
+    for flag, value in (("--variant", args.variant), ("--seed", args.seed), ("--iterations", args.iterations)):
         if value is not None:
             argv += [flag, str(value)]
-    if args.elapsed_input:
-        argv.append("--elapsed-input")
+    argv += _network_override_argv(args)
     path = write_report(preds, args.out, command=command_line(argv, "phm2012"), template=template)
     if args.json:
         print(json.dumps([dataclasses.asdict(p) for p in preds], indent=2))

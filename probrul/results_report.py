@@ -157,7 +157,7 @@ def _noise_note(entry: dict, variants: Sequence[str]) -> str:
 
 
 def _yes_no(flags: set) -> str:
-    return {frozenset({True}): "yes", frozenset({False}): "no"}.get(frozenset(flags), "in some runs")
+    return "yes" if flags == {True} else "no" if flags == {False} else "in some runs"
 
 
 def _pm(mean: float, sd: float) -> str:

@@ -155,12 +155,10 @@ def override_task(
         task = dataclasses.replace(task, seed=seed)
     if variant is not None:
         task = dataclasses.replace(task, variant=VariantConfig(name=variant))
-    if iterations is not None:
-        task = dataclasses.replace(task, network=dataclasses.replace(task.network, iterations=iterations))
-    if interval is not None:
-        task = dataclasses.replace(task, network=dataclasses.replace(task.network, interval=interval))
-    if elapsed_input is not None:
-        task = dataclasses.replace(task, network=dataclasses.replace(task.network, elapsed_input=elapsed_input))
+    network = {k: v for k, v in dict(iterations=iterations, interval=interval, elapsed_input=elapsed_input).items()
+               if v is not None}
+    if network:
+        task = dataclasses.replace(task, network=dataclasses.replace(task.network, **network))
     return task
 
 
