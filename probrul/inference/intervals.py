@@ -25,6 +25,7 @@ import numpy as np
 
 from probrul.errors import ConfigError
 
+
 def shift_noise_sd(truths: Sequence[np.ndarray], draws: Sequence[np.ndarray]) -> float:
     """The extra noise sd (normalised RUL) that makes the predictive match held-out errors.
 
