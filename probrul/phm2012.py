@@ -206,7 +206,8 @@ def markdown(preds: Sequence[Prediction], *, command: str, template: Task) -> st
         "```",
         "",
         f"Settings: {template.path} (variant {template.variant.name}, seed {template.seed}, "
-        f"{template.network.iterations} training iterations, {template.network.interval} intervals). "
+        f"{template.network.iterations} training iterations, {template.network.interval} intervals, "
+        f"elapsed time since FPT as an input: {'yes' if template.network.elapsed_input else 'no'}). "
         "Each test bearing is cut at the protocol's "
         "truncation point; the learning bearings of its condition are the labelled sources, its own truncated "
         "record the unlabelled adaptation data. Nothing after truncation is read (the calibration of the whole "

@@ -139,8 +139,10 @@ def summarize(cells: Sequence[Cell]) -> dict:
             rows = np.asarray(v["rows"], dtype=float)
             v["mean"] = rows.mean(axis=0)
             v["sd"] = rows.std(axis=0, ddof=1) if len(rows) > 1 else np.full(len(METRICS), np.nan)
-            if v["noise_sd"]:  # (RMSE, PICP) before widening, mean over seeds
-                v["posterior_mean"] = np.mean(v.pop("posterior"), axis=0)
+            if v["noise_sd"]:  # (RMSE, PICP) before widening, mean and sd over seeds
+                before = np.asarray(v.pop("posterior"), dtype=float)
+                v["posterior_mean"] = before.mean(axis=0)
+                v["posterior_sd"] = before.std(axis=0, ddof=1) if len(before) > 1 else np.full(2, np.nan)
     return out
 
 
@@ -154,6 +156,17 @@ def _noise_note(entry: dict, variants: Sequence[str]) -> str:
     return ("; extra noise sd from held-out sources, and RMSE and PICP before widening (means over seeds): "
             + ", ".join(f"{n} {np.mean(v['noise_sd']):.3f} (RMSE {v['posterior_mean'][0]:.3f}, "
                         f"PICP {v['posterior_mean'][1]:.2f})" for n, v in rows))
+
+
+def _accuracy(v: dict) -> tuple[float, float, bool]:
+    """(mean RMSE, its sd over seeds, whether that is the RMSE before widening) of a variant's row.
+
+    Widening adds noise and clips it to [0, 1], which moves the mean: the network's accuracy is the
+    RMSE of the draws before widening wherever they were widened.
+    """
+    if "posterior_mean" in v:
+        return float(v["posterior_mean"][0]), float(v["posterior_sd"][0]), True
+    return float(v["mean"][0]), float(v["sd"][0]), False
 
 
 def _yes_no(flags: set) -> str:
@@ -221,14 +234,11 @@ def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], co
             continue
         rows = entry["variants"]
         if "full" in rows and "V1" in rows:
-            spread = float(np.hypot(rows["full"]["sd"][0], rows["V1"]["sd"][0]))
-            full_vs_v1.append((task, rows["full"]["mean"][0], rows["V1"]["mean"][0], spread))
+            (f, f_sd, widened), (v1, v1_sd, _) = _accuracy(rows["full"]), _accuracy(rows["V1"])
+            full_vs_v1.append((task, f, v1, float(np.hypot(f_sd, v1_sd)), widened))
         if "full" in rows:
-            # widening adds noise and clips it to [0, 1], which moves the mean: the network's
-            # accuracy is the RMSE of the draws before widening
-            before = rows["full"].get("posterior_mean")
-            goals.append((task, rows["full"]["mean"][0] if before is None else before[0], rows["full"]["mean"][2],
-                          before is not None))
+            r, _, widened = _accuracy(rows["full"])
+            goals.append((task, r, rows["full"]["mean"][2], widened))
     lines += ["## Goals of issue 4, checked", ""]
     if goals:
         for task, r, p, widened in goals:
@@ -236,14 +246,15 @@ def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], co
             lines.append(f"- {task} full: RMSE {r:.3f}{' (before widening)' if widened else ''} "
                          f"({'meets' if ok_r else 'misses'} <= {GOAL_RMSE:g}); "
                          f"PICP {p:.3f} ({'meets' if ok_p else 'misses'} {GOAL_PICP[0]:g}-{GOAL_PICP[1]:g}).")
-    for task, f, v, spread in full_vs_v1:
+    for task, f, v, spread, widened in full_vs_v1:
         verdict = "physics helps" if f < v else "physics does not help"
         if np.isfinite(spread) and abs(f - v) <= spread:
             verdict += ", but by less than the seeds' spread"
-        lines.append(f"- {task}: full (physics) RMSE {f:.3f} against V1 (no physics) {v:.3f}: {verdict} here.")
+        lines.append(f"- {task}: full (physics) RMSE {f:.3f} against V1 (no physics) {v:.3f}"
+                     f"{', both before widening' if widened else ''}: {verdict} here.")
     if full_vs_v1:
-        better = [t for t, f, v, _ in full_vs_v1 if f < v]
-        clear = [t for t, f, v, spread in full_vs_v1 if np.isfinite(spread) and v - f > spread]
+        better = [t for t, f, v, _, _ in full_vs_v1 if f < v]
+        clear = [t for t, f, v, spread, _ in full_vs_v1 if np.isfinite(spread) and v - f > spread]
         lines.append(f"- Full model better than V1 (mean RMSE) on {len(better)} of {len(full_vs_v1)} non-degenerate "
                      f"tasks ({', '.join(better) or 'none'}), by more than the seeds' spread on {len(clear)} "
                      f"({', '.join(clear) or 'none'}); the goal asks 5 of 6.")

@@ -42,6 +42,8 @@ def test_held_out_interval_is_stated_with_its_noise_and_the_picp_before_widening
     text = markdown(summarize(cells), variants=["full", "V1"], seeds=[0, 1], command="probrul results")
     assert "Intervals: held_out_source, posterior" in text  # V1 ran without (an older metrics.json)
     assert "- A full: RMSE 0.300 (before widening) (misses <= 0.1); PICP 0.900" in text  # not the widened 0.200
+    # the widened mean 0.200 would read as beating V1's 0.300; before widening they tie
+    assert "full (physics) RMSE 0.300 against V1 (no physics) 0.300, both before widening: physics does not help" in text
     assert "full 0.150 (RMSE 0.300, PICP 0.55)" in text and "V1 0." not in text.split("Intervals:")[1].split("\n")[0]
 
 

@@ -280,6 +280,7 @@ def test_phm2012_protocol_reads_nothing_after_truncation(data_dir, tmp_path, cap
     assert a[1].method == "mean-life rule" and "no source bearing has 6 snapshots after FPT" in a[1].note
     text = write_report(a, tmp_path / "phm.md", command="probrul phm2012", template=template).read_text()
     assert "| Bearing1_3 | 20 | 1200 | 480 |" in text and "**Score**" in text
+    assert "elapsed time since FPT as an input: no)" in text
 
 
 def test_elapsed_input_is_the_time_since_fpt_in_mean_source_lives(data_dir, tmp_path, monkeypatch, capsys):
