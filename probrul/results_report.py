@@ -131,6 +131,9 @@ def summarize(cells: Sequence[Cell]) -> dict:
         if "noise_sd" in interval:
             v["noise_sd"].append(interval["noise_sd"])
             v.setdefault("posterior", []).append([interval["posterior_metrics"][k] for k in ("rmse", "picp")])
+            for row in interval["held_out"]:
+                if "test_rmse_without" in row:
+                    v.setdefault("without", {}).setdefault(row["bearing"], []).append(row["test_rmse_without"])
         v["rows"].append([m["metrics"][k] for k in METRICS])
         v["seeds"].append(cell.seed)
         v["beats"] += bool(m["beats_trivial"])
@@ -167,6 +170,19 @@ def _accuracy(v: dict) -> tuple[float, float, bool]:
     if "posterior_mean" in v:
         return float(v["posterior_mean"][0]), float(v["posterior_sd"][0]), True
     return float(v["mean"][0]), float(v["sd"][0]), False
+
+
+def _influence_lines(entry: dict, variants: Sequence[str]) -> list[str]:
+    """Per variant with held-out trainings scored on the test bearing: its test RMSE without each
+    source (mean over seeds), beside the RMSE with all of them before widening."""
+    lines = []
+    for name in variants:
+        v = entry["variants"].get(name)
+        if v and v.get("without"):
+            each = ", ".join(f"{b.split(':')[-1]} {np.mean(r):.3f}" for b, r in v["without"].items())
+            lines.append(f"- Test RMSE of {name} trained without each source (mean over seeds; "
+                         f"{v['posterior_mean'][0]:.3f} with all, before widening): {each}.")
+    return lines
 
 
 def _yes_no(flags: set) -> str:
@@ -225,6 +241,9 @@ def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], co
             lines.append(f"| {name} | {cols} | {v['beats']}/{len(v['seeds'])} | {len(v['seeds'])} |")
         for name, t in entry["trivial"].items():
             lines.append(f"| trivial: {name.replace('_', '-')} | {t['rmse']:.3f} | {t['mae']:.3f} | | | | | |")
+        influence = _influence_lines(entry, variants)
+        if influence:
+            lines += ["", *influence]
         missing = [f"{v} seed {s}" for v in variants for s in seeds
                    if s not in entry["variants"].get(v, {"seeds": []})["seeds"]]
         if missing:

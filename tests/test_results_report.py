@@ -37,11 +37,15 @@ def test_means_verdicts_and_degenerate_tasks():
 def test_held_out_interval_is_stated_with_its_noise_and_the_picp_before_widening():
     cells = [_cell("A", "full", s, 0.2) for s in (0, 1)] + [_cell("A", "V1", 0, 0.3)]
     for cell, sd in zip(cells[:2], (0.1, 0.2)):
-        cell.metrics["interval"] = {"method": "held_out_source", "noise_sd": sd, "held_out": [],
+        cell.metrics["interval"] = {"method": "held_out_source", "noise_sd": sd,
+                                    "held_out": [{"bearing": "pronostia:Bearing1_1", "test_rmse_without": 0.2 + sd},
+                                                 {"bearing": "pronostia:Bearing1_2", "test_rmse_without": 0.5}],
                                     "posterior_metrics": {"rmse": 0.3, "picp": 0.4 + sd}}
     text = markdown(summarize(cells), variants=["full", "V1"], seeds=[0, 1], command="probrul results")
     assert "Intervals: held_out_source, posterior" in text  # V1 ran without (an older metrics.json)
     assert "- A full: RMSE 0.300 (before widening) (misses <= 0.1); PICP 0.900" in text  # not the widened 0.200
+    assert ("- Test RMSE of full trained without each source (mean over seeds; 0.300 with all, before widening): "
+            "Bearing1_1 0.350, Bearing1_2 0.500.") in text
     # the widened mean 0.200 would read as beating V1's 0.300; before widening they tie
     assert "full (physics) RMSE 0.300 against V1 (no physics) 0.300, both before widening: physics does not help" in text
     assert "full 0.150 (RMSE 0.300, PICP 0.55)" in text and "V1 0." not in text.split("Intervals:")[1].split("\n")[0]

@@ -358,7 +358,7 @@ def fit_task(
     clock.lap("training")
     test = prepared.test
     samples, interval, posterior = predict_test_bearing(prepared, task, fitted, num_samples=num_samples,
-                                                         progress=progress, clock=clock)
+                                                         progress=progress, clock=clock, score_test=True)
     if samples is not posterior:
         interval["posterior_metrics"] = _scores(test.rul, posterior)  # before widening, for comparison
     scores, trivial, trivial_pred = score(test, samples, prepared.sources)
@@ -399,17 +399,20 @@ def train_prepared(prepared: PreparedTask, task: Task, *, progress: bool = True,
 
 
 def predict_test_bearing(
-    prepared: PreparedTask, task: Task, fitted, *, num_samples: int, progress: bool = True, clock: _Clock | None = None
+    prepared: PreparedTask, task: Task, fitted, *, num_samples: int, progress: bool = True, clock: _Clock | None = None,
+    score_test: bool = False,
 ) -> tuple[np.ndarray, dict, np.ndarray]:
     """Predictive draws (num_samples, n) of the test bearing under ``[network] interval``, the
     interval's record for metrics.json (``probrul.inference.intervals``), and the posterior
-    predictive draws before any widening (the same array under "posterior")."""
+    predictive draws before any widening (the same array under "posterior"). ``score_test``:
+    the record also scores each held-out training on the test bearing (its RUL must be known)."""
     clock = clock or _Clock()
     samples = fitted.predict(*prepared.test_inputs, num_samples=num_samples, seed=task.seed)
     clock.lap("prediction")
     if task.network.interval == "posterior":
         return samples, {"method": "posterior"}, samples
-    interval = held_out_source_interval(prepared, task, num_samples=num_samples, progress=progress)
+    interval = held_out_source_interval(prepared, task, num_samples=num_samples, progress=progress,
+                                        score_test=score_test)
     clock.lap("interval calibration")
     return widen(samples, interval["noise_sd"], np.random.default_rng([task.seed, 2])), interval, samples
 

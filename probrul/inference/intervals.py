@@ -24,6 +24,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from probrul.errors import ConfigError
+from probrul.metrics import rmse
 
 
 def shift_noise_sd(truths: Sequence[np.ndarray], draws: Sequence[np.ndarray]) -> float:
@@ -54,18 +55,23 @@ def widen(samples: np.ndarray, sd: float, rng: np.random.Generator) -> np.ndarra
     return np.clip(samples + rng.normal(0.0, sd, size=samples.shape), 0.0, 1.0).astype(samples.dtype)
 
 
-def held_out_source_interval(prepared, task, *, num_samples: int, progress: bool = True) -> dict:
+def held_out_source_interval(
+    prepared, task, *, num_samples: int, progress: bool = True, score_test: bool = False
+) -> dict:
     """Hold out each source bearing of ``prepared`` in turn and return the shift noise.
 
     Args:
         prepared: a trainable ``probrul.inference.fit.PreparedTask``.
         task: its task; every training uses its ``[network]`` settings and seed.
         num_samples: predictive draws of each held-out bearing.
+        score_test: also score each held-out training on the test bearing ("test_rmse_without":
+            how much the prediction leans on that source). Only where the test's RUL is known:
+            a truncated record's is not.
 
     Returns:
         {"method": "held_out_source", "noise_sd": float, "held_out": [{"bearing", "rmse",
-        "predictive_sd"}, ...]}; with fewer than two kept source bearings nothing can be held
-        out: "noise_sd" is 0.0 and "warning" says why.
+        "predictive_sd"[, "test_rmse_without"]}, ...]}; with fewer than two kept source bearings
+        nothing can be held out: "noise_sd" is 0.0 and "warning" says why.
 
     The held-out bearing's inputs are scaled by bounds fitted on every source, itself included
     (the scaler is fitted once per task), and so is the elapsed-input clock (the mean source
@@ -91,7 +97,9 @@ def held_out_source_interval(prepared, task, *, num_samples: int, progress: bool
         d = fitted.predict(regions[k].features, regions[k].images, num_samples=num_samples, seed=task.seed)
         truths.append(np.asarray(regions[k].rul, dtype=float))
         draws.append(d)
-        rows.append({"bearing": str(life.ref),
-                     "rmse": float(np.sqrt(np.mean((truths[-1] - d.mean(axis=0)) ** 2))),
+        rows.append({"bearing": str(life.ref), "rmse": rmse(truths[-1], d.mean(axis=0)),
                      "predictive_sd": float(np.sqrt(np.mean(d.var(axis=0))))})
+        if score_test:
+            t = fitted.predict(*prepared.test_inputs, num_samples=num_samples, seed=task.seed)
+            rows[-1]["test_rmse_without"] = rmse(prepared.test.rul, t.mean(axis=0))
     return {"method": "held_out_source", "noise_sd": shift_noise_sd(truths, draws), "held_out": rows}

@@ -204,6 +204,9 @@ def test_held_out_source_interval_trains_without_each_source_and_widens(data_dir
     assert interval["method"] == "held_out_source" and plain.metrics["interval"] == {"method": "posterior"}
     assert [r["bearing"] for r in interval["held_out"]] == ["pronostia:Bearing1_1", "pronostia:Bearing1_2"]
     assert all(r["rmse"] > 0 for r in interval["held_out"])
+    # each held-out training also scored on the test bearing: a different net, a different RMSE
+    without = [r["test_rmse_without"] for r in interval["held_out"]]
+    assert all(np.isfinite(without)) and interval["posterior_metrics"]["rmse"] not in without and without[0] != without[1]
     assert interval["noise_sd"] > 0  # 20 iterations cannot fit a held-out life
     assert m["metrics"]["mean_interval_width"] > plain.metrics["metrics"]["mean_interval_width"]
     assert m["metrics"]["mean_interval_width"] > interval["posterior_metrics"]["mean_interval_width"]
