@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 
 from probrul.atomic import atomic_path
-from probrul.config import BearingRef, Task, require_task_data
+from probrul.config import BearingRef, NetworkConfig, Task, require_task_data
 from probrul.data.fpt import detect_fpt
 from probrul.data.readers import load_bearing
 from probrul.errors import ConfigError
@@ -173,6 +173,8 @@ class PreparedTask:
         target: (features, images) of the kept adaptation bearings.
         test_inputs: (features, images) of the test bearing's snapshots after FPT.
         weights: eq. 28 weights of the regions, or None (uniform variants).
+        raw, sim_raw: per kept bearing, its unscaled (features, images) of ``snapshot_inputs``,
+            measured and simulated (empty unless augmenting): what :meth:`without_source` refits.
     """
 
     lives: list[BearingLife]
@@ -181,6 +183,8 @@ class PreparedTask:
     target: tuple | None = None
     test_inputs: tuple | None = None
     weights: np.ndarray | None = None
+    raw: dict = field(default_factory=dict, repr=False)
+    sim_raw: dict = field(default_factory=dict, repr=False)
 
     @property
     def test(self) -> BearingLife:
@@ -194,6 +198,32 @@ class PreparedTask:
     def trainable(self) -> bool:
         """Kept source and adaptation bearings, and at least one test snapshot to score."""
         return bool(self.regions)
+
+    def without_source(self, k: int, network: NetworkConfig) -> tuple[PreparedTask, Any]:
+        """The task with source bearing ``k`` (an index into :attr:`sources`) left out, and k's
+        ``SourceRegion`` as that task's inputs show it.
+
+        Whatever was fitted on the sources is refitted on the others, so k is as unseen as a test
+        bearing: the feature ranking, the min-max bounds, the elapsed clock's mean life, and the
+        eq. 28 weights (renormalised: a softmax over fewer sources).
+        """
+        from probrul.inference.train import SourceRegion
+
+        sources = self.sources
+        if len(sources) < 2:
+            raise ConfigError(f"without_source: {len(sources)} kept source bearing(s), none can be left out")
+        held = sources[k]
+        rest = [s for s in sources if s is not held]
+        inputs, _ = _input_map(rest, self.raw, self.sim_raw, network)
+        weights = None
+        if self.weights is not None:
+            weights = np.delete(np.asarray(self.weights, dtype=float), k)
+            weights = weights / weights.sum()
+        lives = [life for life in self.lives if life is not held]
+        regions, target, test_inputs = _network_inputs(lives, inputs)
+        rest_task = dataclasses.replace(self, lives=lives, regions=regions, target=target, test_inputs=test_inputs,
+                                        weights=weights)
+        return rest_task, SourceRegion(*inputs(held), held.rul.astype(np.float32))
 
 
 def prepare_task(
@@ -218,7 +248,6 @@ def prepare_task(
     """
     from probrul.inference.augment import cached_calibration, physics_samples
     from probrul.inference.mmd import physics_weights
-    from probrul.inference.train import SourceRegion
 
     clock = clock or _Clock()
     paths = require_task_data(task)
@@ -290,37 +319,17 @@ def prepare_task(
             clock.lap("simulation")
         del record
 
-    scaler = InputScaler.fit([raw[s.ref][0] for s in sources], [raw[s.ref][1] for s in sources], net.n_features)
-    sim_scaler = None
-    if variant.augment:
-        sim_scaler = InputScaler.fit([sim_raw[s.ref][0] for s in sources], [sim_raw[s.ref][1] for s in sources],
-                                     net.n_features, columns=scaler.columns)
-
-    life_scale = mean_source_life(sources)
-
-    def inputs(life: BearingLife) -> tuple[np.ndarray, np.ndarray]:
-        f, v = scaler.apply(*raw[life.ref])
-        images = [v]
-        if sim_scaler is not None:
-            fs, vs = sim_scaler.apply(*sim_raw[life.ref])
-            f = np.concatenate([f, fs], axis=1)
-            images.append(vs)
-        if net.elapsed_input:  # the last column, as BDDNConfig.elapsed_input expects
-            f = np.concatenate([f, elapsed_since_fpt(life, life_scale)[:, None]], axis=1)
-        return windows(f, net.seq_len), np.stack(images, axis=1)
-
-    regions = [SourceRegion(*inputs(s), s.rul.astype(np.float32)) for s in sources]
-    target = tuple(np.concatenate(parts) for parts in zip(*(inputs(a) for a in adaptation)))
     weights = None
     if variant.physics_weights:
         weights = physics_weights([phys[s.ref] for s in sources], np.concatenate([phys[a.ref] for a in adaptation]))
+    inputs, feature_names = _input_map(sources, raw, sim_raw, net)
     report.update(
-        features=scaler.names,
+        features=feature_names,
         calibrations=calibrations,
         physics_weights=None if weights is None else {str(s.ref): float(w) for s, w in zip(sources, weights)},
     )
     clock.lap("features")
-    return PreparedTask(lives, report, regions, target, inputs(test), weights)
+    return PreparedTask(lives, report, *_network_inputs(lives, inputs), weights, raw, sim_raw)
 
 
 def fit_task(
@@ -431,6 +440,42 @@ def score(test: BearingLife, samples: np.ndarray, sources: list[BearingLife]) ->
 
 
 # --------------------------------------------------------------------------- helpers
+
+
+def _input_map(sources: list[BearingLife], raw: dict, sim_raw: dict, net: NetworkConfig):
+    """The map from a bearing to its network inputs (windows (n, L, F), images (n, C, S, S)), and
+    the kept feature names, fitted on ``sources`` only: the ranking and min-max bounds of the
+    measured features, those of the simulated ones (if ``sim_raw``), the elapsed clock's scale."""
+    scaler = InputScaler.fit([raw[s.ref][0] for s in sources], [raw[s.ref][1] for s in sources], net.n_features)
+    sim_scaler = None
+    if sim_raw:
+        sim_scaler = InputScaler.fit([sim_raw[s.ref][0] for s in sources], [sim_raw[s.ref][1] for s in sources],
+                                     net.n_features, columns=scaler.columns)
+    life_scale = mean_source_life(sources)
+
+    def inputs(life: BearingLife) -> tuple[np.ndarray, np.ndarray]:
+        f, v = scaler.apply(*raw[life.ref])
+        images = [v]
+        if sim_scaler is not None:
+            fs, vs = sim_scaler.apply(*sim_raw[life.ref])
+            f = np.concatenate([f, fs], axis=1)
+            images.append(vs)
+        if net.elapsed_input:  # the last column, as BDDNConfig.elapsed_input expects
+            f = np.concatenate([f, elapsed_since_fpt(life, life_scale)[:, None]], axis=1)
+        return windows(f, net.seq_len), np.stack(images, axis=1)
+
+    return inputs, scaler.names
+
+
+def _network_inputs(lives: list[BearingLife], inputs) -> tuple[list, tuple, tuple]:
+    """(one ``SourceRegion`` per kept source, the adaptation bearings' inputs concatenated, the
+    test bearing's inputs) of ``lives`` under ``inputs`` (:func:`_input_map`)."""
+    from probrul.inference.train import SourceRegion
+
+    used = [life for life in lives if life.used]
+    regions = [SourceRegion(*inputs(s), s.rul.astype(np.float32)) for s in used if s.role == "source"]
+    target = tuple(np.concatenate(parts) for parts in zip(*(inputs(a) for a in used if a.role == "adaptation")))
+    return regions, target, inputs(lives[-1])
 
 
 def mean_source_life(sources: list[BearingLife]) -> float:

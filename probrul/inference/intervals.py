@@ -7,7 +7,8 @@ covering 0.2-0.7 of the truth (reports/results.md).
 
 ``interval = "held_out_source"`` measures that shift error the way the task meets it: each source
 bearing k in turn is held out, the network is trained on the other sources (same settings, same
-adaptation target, eq. 28 weights renormalised) and predicts k. Its residuals about the held-out
+adaptation target, eq. 28 weights renormalised, the input scaling and the elapsed clock refitted
+on them, so that k is as unseen as the test bearing) and predicts k. Its residuals about the held-out
 predictive mean give the shift error; the final predictive draws get independent Gaussian noise
 whose variance is what the held-out squared error exceeds the held-out predictive variance by,
 averaged with equal weight per held-out bearing (moment matching, so that the widened predictive
@@ -18,7 +19,6 @@ about as much as they differ from each other, and costs one extra training per s
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -72,34 +72,25 @@ def held_out_source_interval(
         {"method": "held_out_source", "noise_sd": float, "held_out": [{"bearing", "rmse",
         "predictive_sd"[, "test_rmse_without"]}, ...]}; with fewer than two kept source bearings
         nothing can be held out: "noise_sd" is 0.0 and "warning" says why.
-
-    The held-out bearing's inputs are scaled by bounds fitted on every source, itself included
-    (the scaler is fitted once per task), and so is the elapsed-input clock (the mean source
-    life counts its life): if anything, that makes its error optimistic.
     """
     from probrul.inference.fit import train_prepared
 
-    regions, sources = prepared.regions, prepared.sources
-    if len(regions) < 2:
+    sources = prepared.sources
+    if len(sources) < 2:
         return {"method": "held_out_source", "noise_sd": 0.0, "held_out": [],
-                "warning": f"{len(regions)} kept source bearing(s): none can be held out; intervals are the posterior's"}
+                "warning": f"{len(sources)} kept source bearing(s): none can be held out; intervals are the posterior's"}
     truths, draws, rows = [], [], []
     for k, life in enumerate(sources):
-        keep = [i for i in range(len(regions)) if i != k]
-        weights = None
-        if prepared.weights is not None:
-            w = np.asarray(prepared.weights, dtype=float)[keep]
-            weights = w / w.sum()
-        rest = dataclasses.replace(prepared, regions=[regions[i] for i in keep], weights=weights)
+        rest, held = prepared.without_source(k, task.network)
         if progress:
             print(f"interval calibration: training without {life.ref}", flush=True)
         fitted = train_prepared(rest, task, progress=progress)
-        d = fitted.predict(regions[k].features, regions[k].images, num_samples=num_samples, seed=task.seed)
-        truths.append(np.asarray(regions[k].rul, dtype=float))
+        d = fitted.predict(held.features, held.images, num_samples=num_samples, seed=task.seed)
+        truths.append(np.asarray(held.rul, dtype=float))
         draws.append(d)
         rows.append({"bearing": str(life.ref), "rmse": rmse(truths[-1], d.mean(axis=0)),
                      "predictive_sd": float(np.sqrt(np.mean(d.var(axis=0))))})
         if score_test:
-            t = fitted.predict(*prepared.test_inputs, num_samples=num_samples, seed=task.seed)
-            rows[-1]["test_rmse_without"] = rmse(prepared.test.rul, t.mean(axis=0))
+            t = fitted.predict(*rest.test_inputs, num_samples=num_samples, seed=task.seed)
+            rows[-1]["test_rmse_without"] = rmse(rest.test.rul, t.mean(axis=0))
     return {"method": "held_out_source", "noise_sd": shift_noise_sd(truths, draws), "held_out": rows}

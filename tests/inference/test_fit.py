@@ -12,6 +12,7 @@ import torch
 from probrul.cli import main
 from probrul.config import load_task
 from probrul.data.record import write_npz
+from probrul.errors import ConfigError
 from probrul.inference import augment
 from probrul.inference.fit import fit_task
 from probrul.simulate import simulate_life
@@ -309,6 +310,33 @@ def test_elapsed_input_is_the_time_since_fpt_in_mean_source_lives(data_dir, tmp_
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert m["network"]["elapsed_input"] is True
     assert m["network"]["n_features"] == test_features.shape[2] - 1  # the GRU's features, without the clock
+
+
+def test_without_source_is_the_task_that_never_had_that_source(data_dir, tmp_path):
+    """The held-out interval's trainings see no trace of the held-out bearing: leaving a source
+    out gives the inputs of a task file without it (ranking, min-max bounds, elapsed clock all
+    refitted), and the held-out bearing is scaled as an unseen one."""
+    from probrul.inference.fit import mean_source_life, override_task, prepare_task
+
+    def prepared(**kwargs):
+        task = override_task(load_task(task_file(tmp_path, data_dir, variant="V1", **kwargs)), elapsed_input=True)
+        return task, prepare_task(task, progress=False)
+
+    task, full = prepared()
+    _, alone = prepared(source=("Bearing1_2",), name="alone")
+    rest, held = full.without_source(0, task.network)
+    assert [str(s.ref) for s in rest.sources] == ["pronostia:Bearing1_2"] and rest.weights is None
+    for got, want in ((rest.regions[0].features, alone.regions[0].features), (rest.target[0], alone.target[0]),
+                      (rest.target[1], alone.target[1]), (rest.test_inputs[0], alone.test_inputs[0])):
+        np.testing.assert_array_equal(got, want)
+    assert not np.array_equal(rest.test_inputs[0], full.test_inputs[0])  # the bounds moved with the sources
+    held_life = full.sources[0]
+    assert len(held.rul) == len(held_life.rul) and held.rul[0] == 1.0
+    # its clock runs in units of the other source's life, so it may pass 1
+    assert held.features[-1, -1, -1] == pytest.approx(
+        (held_life.t_min[-1] - held_life.t_min[0]) / mean_source_life(rest.sources))
+    with pytest.raises(ConfigError, match="none can be left out"):
+        alone.without_source(0, task.network)
 
 
 @pytest.mark.parametrize("fpt, flagged", [(28, True), (26, False)], ids=["last-10-percent", "earlier"])
