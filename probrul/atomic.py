@@ -1,7 +1,8 @@
 """Atomic file writes: write to a temp file in the target's folder, then ``os.replace`` it.
 
 A reader therefore sees either the old file or the complete new one, never a partial write, and
-a failed write leaves no temp file behind.
+a failed write leaves no temp file behind. The file gets the permissions a plain ``open(path,
+"w")`` would give it (an existing file's, else 0o666 less the umask), not ``mkstemp``'s 0o600.
 """
 
 from __future__ import annotations
@@ -34,7 +35,17 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        os.chmod(tmp_path, _plain_write_mode(path))
         os.replace(tmp_path, path)
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise
+
+
+def _plain_write_mode(path: Path) -> int:
+    try:
+        return path.stat().st_mode & 0o7777
+    except FileNotFoundError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
