@@ -12,6 +12,8 @@
     beside the mean-life rule (absolute): mean post-FPT life of the same learning bearings minus
         the time since the test FPT (no FPT yet: mean life minus the time so far)
     ──phm2012_score──> reports/phm2012.md
+    beside each prediction, the rise of the horizontal RMS by truncation over its healthy baseline:
+        about 1 where the given snapshots show no degradation, so no model can read its RUL there
 
 Choices the protocol leaves open (probrul's):
 
@@ -39,7 +41,10 @@ import numpy as np
 
 from probrul.atomic import atomic_path
 from probrul.config import BearingRef, Task, check_task_data
+from probrul.data.fpt import FptRule
+from probrul.data.record import BearingRecord
 from probrul.metrics import interval_from_samples, phm2012_score
+from probrul.signal import rms
 
 # test bearing -> (snapshots given, actual RUL in s) of the protocol; Bearing2_3..2_7 have no
 # snapshot count there: their native test files are already truncated (None: keep all).
@@ -60,6 +65,7 @@ LEARNING_SET = ("Bearing1_1", "Bearing1_2", "Bearing2_1", "Bearing2_2", "Bearing
 WINNER_SCORE = 0.3066  # the academic winner, as the protocol reports it
 R_CLIP = (0.01, 0.99)
 NUM_SAMPLES = 200
+RECENT_SNAPSHOTS = 30  # 5 min of PRONOSTIA: long enough that one impulsive snapshot does not move the median
 
 
 def accuracy(actual_s, predicted_s) -> np.ndarray:
@@ -78,6 +84,15 @@ def bayes_action(rul_draws_s: np.ndarray) -> float:
     candidates = np.unique(draws)
     expected = accuracy(truths[None, :], candidates[:, None]).mean(axis=1)
     return float(candidates[int(np.argmax(expected))])
+
+
+def rms_rise(record: BearingRecord, given: int, rule: FptRule) -> float:
+    """Median RMS of the last ``RECENT_SNAPSHOTS`` of the ``given`` snapshots over that of the FPT
+    rule's healthy baseline (its first B), on the rule's channel."""
+    signal = record.h if rule.channel == "h" else record.v
+    recent = rms(signal[max(given - RECENT_SNAPSHOTS, 0) : given])
+    healthy = rms(signal[: max(rule.baseline(given), 1)])
+    return float(np.median(recent) / np.median(healthy))
 
 
 def rul_seconds(r: np.ndarray, *, t_window_s: float, t_fpt_s: float, t_now_s: float, dt_s: float) -> np.ndarray:
@@ -100,6 +115,7 @@ class Prediction:
     median_s: float | None
     interval_s: tuple[float, float] | None
     mean_life_s: float
+    rms_rise: float
     note: str | None = None
 
 
@@ -147,7 +163,7 @@ def predict_protocol(
             notes.append(f"the record has {record.n_snapshots} snapshots, the protocol's {given} given plus its actual "
                          f"RUL make {implied}: scored against the protocol's actual RUL")
         kw = dict(bearing=name, given=given, t_now_s=t_now, actual_s=actual, fpt_s=fpt_s, learning=tuple(learning),
-                  mean_life_s=mean_life)
+                  mean_life_s=mean_life, rms_rise=rms_rise(record, given, template.fpt.rule))
         if prepared is None or not prepared.trainable:
             notes.append("no learning bearing of this condition in the data" if not learning else "; ".join(
                 prepared.report["degenerate_reasons"]) or "nothing to train")
@@ -212,18 +228,22 @@ def markdown(preds: Sequence[Prediction], *, command: str, template: Task) -> st
         "truncation point; the learning bearings of its condition are the labelled sources, its own truncated "
         "record the unlabelled adaptation data. Nothing after truncation is read (the calibration of the whole "
         "record is read only at snapshots before it: the filter is causal). The point prediction is the Bayes "
-        "action under the challenge's accuracy A (probrul/phm2012.py).",
+        "action under the challenge's accuracy A (probrul/phm2012.py). *RMS rise*: the median RMS of the last "
+        f"{RECENT_SNAPSHOTS} given snapshots over that of the FPT rule's healthy baseline (channel "
+        f"{template.fpt.rule.channel}); near 1, the given record shows no degradation, and its RUL can come only "
+        "from the learning bearings' lives.",
         "",
-        "| bearing | given | now (s) | FPT (s) | learning | method | predicted (s) | median [90 %] (s) | actual (s) "
+        "| bearing | given | now (s) | FPT (s) | RMS rise | learning | method | predicted (s) | median [90 %] (s) | actual (s) "
         "| Er % | A | mean-life rule (s) | A rule |",
-        "|---" * 13 + "|",
+        "|---" * 14 + "|",
     ]
     for p, a, a_rule in zip(preds, model.accuracy, rule.accuracy):
         er = 100.0 * (p.actual_s - p.predicted_s) / p.actual_s
         band = "" if p.median_s is None else f"{p.median_s:.0f} [{p.interval_s[0]:.0f}, {p.interval_s[1]:.0f}]"
         fpt = "none" if p.fpt_s is None else f"{p.fpt_s:.0f}"
         lines.append(
-            f"| {p.bearing} | {p.given} | {p.t_now_s:.0f} | {fpt} | {', '.join(p.learning) or 'none'} | {p.method} "
+            f"| {p.bearing} | {p.given} | {p.t_now_s:.0f} | {fpt} | {p.rms_rise:.2f} | {', '.join(p.learning) or 'none'} "
+            f"| {p.method} "
             f"| {p.predicted_s:.0f} | {band} | {p.actual_s:.0f} | {er:.0f} | {a:.3f} | {p.mean_life_s:.0f} "
             f"| {a_rule:.3f} |"
         )

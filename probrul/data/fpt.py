@@ -65,6 +65,10 @@ class FptRule:
         if not (isinstance(self.run_length, int) and self.run_length >= 1):
             raise ConfigError(f"FptRule.run_length must be an integer >= 1, was {self.run_length!r}")
 
+    def baseline(self, n_snapshots: int) -> int:
+        """B: how many of a record's first snapshots count as healthy."""
+        return min(self.baseline_snapshots, int(self.baseline_max_fraction * n_snapshots))
+
 
 @dataclass(frozen=True)
 class FptResult:
@@ -110,7 +114,7 @@ def detect_fpt(record: BearingRecord, rule: FptRule = FptRule()) -> FptResult:
     """Apply ``rule`` to ``record`` (signals (n_snapshots, n_samples) in g)."""
     signal = record.h if rule.channel == "h" else record.v
     n = record.n_snapshots
-    base = min(rule.baseline_snapshots, int(rule.baseline_max_fraction * n))
+    base = rule.baseline(n)
     if base < _MIN_BASELINE or signal.shape[1] < 2:
         raise DataError(
             f"{record.bearing}: {n} snapshots of {signal.shape[1]} samples are too few for the FPT rule "
