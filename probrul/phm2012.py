@@ -12,7 +12,7 @@
     beside the mean-life rule (absolute): mean post-FPT life of the same learning bearings minus
         the time since the test FPT (no FPT yet: mean life minus the time so far)
     ──phm2012_score──> reports/phm2012.md
-    beside each prediction, the rise of the horizontal RMS by truncation over its healthy baseline:
+    beside each prediction, the rise of the RMS (FPT rule's channel) by truncation over its healthy baseline:
         about 1 where the given snapshots show no degradation, so no model can read its RUL there
 
 Choices the protocol leaves open (probrul's):
