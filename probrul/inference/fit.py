@@ -175,6 +175,8 @@ class PreparedTask:
         weights: eq. 28 weights of the regions, or None (uniform variants).
         raw, sim_raw: per kept bearing, its unscaled (features, images) of ``snapshot_inputs``,
             measured and simulated (empty unless augmenting): what :meth:`without_source` refits.
+        phys: per kept source and adaptation bearing, the calibrated parameter samples that
+            ``weights`` come from (empty for uniform variants).
     """
 
     lives: list[BearingLife]
@@ -185,6 +187,7 @@ class PreparedTask:
     weights: np.ndarray | None = None
     raw: dict = field(default_factory=dict, repr=False)
     sim_raw: dict = field(default_factory=dict, repr=False)
+    phys: dict = field(default_factory=dict, repr=False)
 
     @property
     def test(self) -> BearingLife:
@@ -205,7 +208,7 @@ class PreparedTask:
 
         Whatever was fitted on the sources is refitted on the others, so k is as unseen as a test
         bearing: the feature ranking, the min-max bounds, the elapsed clock's mean life, and the
-        eq. 28 weights (renormalised: a softmax over fewer sources).
+        eq. 28 weights (their standardisation and kernel bandwidth pool every source's samples).
         """
         from probrul.inference.train import SourceRegion
 
@@ -215,14 +218,10 @@ class PreparedTask:
         held = sources[k]
         rest = [s for s in sources if s is not held]
         inputs, _ = _input_map(rest, self.raw, self.sim_raw, network)
-        weights = None
-        if self.weights is not None:
-            weights = np.delete(np.asarray(self.weights, dtype=float), k)
-            weights = weights / weights.sum()
         lives = [life for life in self.lives if life is not held]
         regions, target, test_inputs = _network_inputs(lives, inputs)
         rest_task = dataclasses.replace(self, lives=lives, regions=regions, target=target, test_inputs=test_inputs,
-                                        weights=weights)
+                                        weights=_physics_weights(lives, self.phys))
         return rest_task, SourceRegion(*inputs(held), held.rul.astype(np.float32))
 
 
@@ -247,7 +246,6 @@ def prepare_task(
         ConfigError: the task has no adaptation bearing, or several test bearings.
     """
     from probrul.inference.augment import cached_calibration, physics_samples
-    from probrul.inference.mmd import physics_weights
 
     clock = clock or _Clock()
     paths = require_task_data(task)
@@ -319,9 +317,7 @@ def prepare_task(
             clock.lap("simulation")
         del record
 
-    weights = None
-    if variant.physics_weights:
-        weights = physics_weights([phys[s.ref] for s in sources], np.concatenate([phys[a.ref] for a in adaptation]))
+    weights = _physics_weights(lives, phys)
     inputs, feature_names = _input_map(sources, raw, sim_raw, net)
     report.update(
         features=feature_names,
@@ -329,7 +325,19 @@ def prepare_task(
         physics_weights=None if weights is None else {str(s.ref): float(w) for s, w in zip(sources, weights)},
     )
     clock.lap("features")
-    return PreparedTask(lives, report, *_network_inputs(lives, inputs), weights, raw, sim_raw)
+    return PreparedTask(lives, report, *_network_inputs(lives, inputs), weights, raw, sim_raw, phys)
+
+
+def _physics_weights(lives: list[BearingLife], phys: dict) -> np.ndarray | None:
+    """eq. 28 weights of the kept sources of ``lives`` against their kept adaptation bearings;
+    None without calibrated parameters (uniform variants)."""
+    from probrul.inference.mmd import physics_weights
+
+    if not phys:
+        return None
+    kept = [life for life in lives if life.used]
+    sources = [phys[life.ref] for life in kept if life.role == "source"]
+    return physics_weights(sources, np.concatenate([phys[life.ref] for life in kept if life.role == "adaptation"]))
 
 
 def fit_task(

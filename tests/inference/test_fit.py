@@ -340,6 +340,26 @@ def test_without_source_is_the_task_that_never_had_that_source(data_dir, tmp_pat
         alone.without_source(0, task.network)
 
 
+def test_without_source_refits_the_eq28_weights(data_dir, tmp_path):
+    """With three sources, leaving one out gives the eq. 28 weights of a task file without it:
+    their standardisation and kernel bandwidth pool the remaining samples only, which is not the
+    three-source weights renormalised."""
+    from probrul.inference.fit import prepare_task
+
+    fixed = {**FIXED_FPT, "Bearing2_2": 10}
+
+    def prepared(source, name):
+        task = load_task(task_file(tmp_path, data_dir, source=source, test="Bearing2_2", fixed=fixed, name=name))
+        return task, prepare_task(task, cache_dir=tmp_path / "cache", progress=False)
+
+    task, three = prepared(("Bearing1_1", "Bearing1_2", "Bearing2_1"), "three")
+    _, two = prepared(("Bearing1_1", "Bearing2_1"), "two")
+    rest, _ = three.without_source(1, task.network)
+    np.testing.assert_allclose(rest.weights, two.weights, rtol=1e-12)
+    renormalised = three.weights[[0, 2]] / three.weights[[0, 2]].sum()
+    assert not np.allclose(renormalised, two.weights, rtol=1e-6)
+
+
 @pytest.mark.parametrize("fpt, flagged", [(28, True), (26, False)], ids=["last-10-percent", "earlier"])
 def test_test_fpt_in_the_last_tenth_of_life_is_flagged(data_dir, tmp_path, fpt, flagged):
     """A test bearing whose FPT falls after 90 % of its life (PRONOSTIA's Bearing2_1: 139.3 of
