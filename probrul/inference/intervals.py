@@ -7,8 +7,8 @@ covering 0.2-0.7 of the truth (reports/results.md).
 
 ``interval = "held_out_source"`` measures that shift error the way the task meets it: each source
 bearing k in turn is held out, the network is trained on the other sources (same settings, same
-adaptation target, eq. 28 weights renormalised, the input scaling and the elapsed clock refitted
-on them, so that k is as unseen as the test bearing) and predicts k. Its residuals about the held-out
+adaptation target; the eq. 28 weights, the input scaling and the elapsed clock refitted on them,
+so that k is as unseen as the test bearing) and predicts k. Its residuals about the held-out
 predictive mean give the shift error; the final predictive draws get independent Gaussian noise
 whose variance is what the held-out squared error exceeds the held-out predictive variance by,
 averaged with equal weight per held-out bearing (moment matching, so that the widened predictive
