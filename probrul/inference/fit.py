@@ -47,6 +47,7 @@ Decisions the paper leaves open (probrul's; docs/tasks.md repeats them):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import time
@@ -172,11 +173,10 @@ class PreparedTask:
         regions: one ``SourceRegion`` per kept source bearing; empty if not ``trainable``.
         target: (features, images) of the kept adaptation bearings.
         test_inputs: (features, images) of the test bearing's snapshots after FPT.
-        weights: eq. 28 weights of the regions, or None (uniform variants).
         raw, sim_raw: per kept bearing, its unscaled (features, images) of ``snapshot_inputs``,
             measured and simulated (empty unless augmenting): what :meth:`without_source` refits.
         phys: per kept source and adaptation bearing, the calibrated parameter samples that
-            ``weights`` come from (empty for uniform variants).
+            :attr:`weights` come from (empty for uniform variants).
     """
 
     lives: list[BearingLife]
@@ -184,10 +184,22 @@ class PreparedTask:
     regions: list = field(default_factory=list)
     target: tuple | None = None
     test_inputs: tuple | None = None
-    weights: np.ndarray | None = None
     raw: dict = field(default_factory=dict, repr=False)
     sim_raw: dict = field(default_factory=dict, repr=False)
     phys: dict = field(default_factory=dict, repr=False)
+
+    @functools.cached_property
+    def weights(self) -> np.ndarray | None:
+        """eq. 28 weights of the kept sources against the kept adaptation bearings, in the order of
+        :attr:`regions`; None without calibrated parameters (uniform variants)."""
+        from probrul.inference.mmd import physics_weights
+
+        if not self.phys:
+            return None
+        kept = [life for life in self.lives if life.used]
+        sources = [self.phys[life.ref] for life in kept if life.role == "source"]
+        return physics_weights(sources, np.concatenate([self.phys[life.ref] for life in kept
+                                                        if life.role == "adaptation"]))
 
     @property
     def test(self) -> BearingLife:
@@ -220,8 +232,7 @@ class PreparedTask:
         inputs, _ = _input_map(rest, self.raw, self.sim_raw, network)
         lives = [life for life in self.lives if life is not held]
         regions, target, test_inputs = _network_inputs(lives, inputs)
-        rest_task = dataclasses.replace(self, lives=lives, regions=regions, target=target, test_inputs=test_inputs,
-                                        weights=_physics_weights(lives, self.phys))
+        rest_task = dataclasses.replace(self, lives=lives, regions=regions, target=target, test_inputs=test_inputs)
         return rest_task, SourceRegion(*inputs(held), held.rul.astype(np.float32))
 
 
@@ -317,27 +328,16 @@ def prepare_task(
             clock.lap("simulation")
         del record
 
-    weights = _physics_weights(lives, phys)
     inputs, feature_names = _input_map(sources, raw, sim_raw, net)
+    prepared = PreparedTask(lives, report, *_network_inputs(lives, inputs), raw, sim_raw, phys)
+    weights = prepared.weights
     report.update(
         features=feature_names,
         calibrations=calibrations,
         physics_weights=None if weights is None else {str(s.ref): float(w) for s, w in zip(sources, weights)},
     )
     clock.lap("features")
-    return PreparedTask(lives, report, *_network_inputs(lives, inputs), weights, raw, sim_raw, phys)
-
-
-def _physics_weights(lives: list[BearingLife], phys: dict) -> np.ndarray | None:
-    """eq. 28 weights of the kept sources of ``lives`` against their kept adaptation bearings;
-    None without calibrated parameters (uniform variants)."""
-    from probrul.inference.mmd import physics_weights
-
-    if not phys:
-        return None
-    kept = [life for life in lives if life.used]
-    sources = [phys[life.ref] for life in kept if life.role == "source"]
-    return physics_weights(sources, np.concatenate([phys[life.ref] for life in kept if life.role == "adaptation"]))
+    return prepared
 
 
 def fit_task(
