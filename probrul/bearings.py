@@ -130,3 +130,10 @@ def fault_frequencies(bearing: BearingGeometry, rpm: float) -> FaultFrequencies:
         bpfi=0.5 * n * fr * (1.0 + ratio),
         bsf=0.5 * fr * bearing.pitch_diameter / bearing.ball_diameter * (1.0 - ratio**2),
     )
+
+
+def damage_caps_um(bearing: BearingGeometry) -> tuple[float, float]:
+    """(width, depth) in um at which a race defect has failed and growth stops: one ball spacing
+    (a longer defect always holds a ball) and the ball radius. The calibration grows damage to
+    these caps and the biased variants V5/V6 keep it within them."""
+    return math.pi * bearing.pitch_diameter / bearing.n_balls * 1e6, 0.5 * bearing.ball_diameter * 1e6

@@ -1,17 +1,28 @@
-"""probrul's command line: parse arguments, call one library function, print, exit.
+"""probrul's command line: parse arguments, call one pipeline function, print, exit.
 
-Every ``ProbrulError`` becomes one line on stderr and exit status 2.
+Flags that set a configuration field are generated from its dataclass (``probrul.config``): the
+name is the field's in kebab case, the type and the default shown are the field's, and a flag
+not given leaves the field as the dataclass (or the task file) has it. Every ``ProbrulError``
+becomes one line on stderr and exit status 2. Each command imports its pipeline module when it
+runs, so that a command loads only what it runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
 import sys
+import types
+import typing
 
+from probrul.config import CalibrationConfig, NetworkConfig
+from probrul.config.variants import VARIANTS
+from probrul.data.readers import DEFAULT_WINDOW
 from probrul.errors import ProbrulError
+from probrul.inference.criticism import CriticismConfig, criticism_calibration
 
-INTERVAL_HELP = "override [network] interval: posterior, or held_out_source (widened by held-out source error)"
 EPILOG_DATA = """examples:
   probrul data info ../shared/data/femto
   probrul data info ../shared/data/femto/Bearing1_1.npz --json
@@ -94,10 +105,83 @@ the extension with the largest held-out log predictive gain (> 2 SE) that fails 
 `none` (no misfit) or `unexplained`. Writes DIR/<bearing>.md, DIR/<bearing>/*.png and the JSON.
 """
 
-_DEFAULT_WINDOW = 2560  # samples kept per XJTU-SY file (probrul.data.readers.DEFAULT_WINDOW)
+
+CALIBRATION_HELP = {
+    "cadence_s": "time between calibrated snapshots (s)",
+    "particles": "particles of the filter",
+    "ensemble": "reference models T of eq. 16 (members per particle)",
+    "seed": "seed of the filter",
+    "summary_set": "rms_kurtosis or full",
+    "likelihood": "summaries (eqs. 15-16) or Algorithm 1's raw-signal correlation",
+    "location": "defect race: outer or inner",
+    "ess_threshold": "resample when ESS < this x particles",
+    "max_snapshots": "stop after this many updates",
+    "model": "base, or an extension: slip, inner_race, extra_resonance, growth_change",
+    "noise_g": "known measurement noise std (g), horizontal and vertical; default: RMS of the baseline snapshots",
+}
+NETWORK_HELP = {
+    "iterations": "override [network] iterations",
+    "interval": "override [network] interval: posterior, or held_out_source (widened by held-out source error)",
+    "elapsed_input": "set [network] elapsed_input: the regressor also sees the time since FPT",
+}
 
 
-def _add_data_args(p: argparse.ArgumentParser) -> None:
+def finite_float(text: str) -> float:
+    """argparse type: a finite number (NaN and inf are refused with the option's name)."""
+    value = float(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, was {text!r}")
+    return value
+
+
+def add_config_flags(
+    parser: argparse.ArgumentParser, cls, names: typing.Sequence[str], helps: dict[str, str], *,
+    defaults=None, show_default: bool = True,
+) -> None:
+    """``--field-name`` flags for the fields ``names`` of dataclass ``cls`` (default None: not given).
+
+    ``defaults`` is the instance whose values the help states (default ``cls()``); with
+    ``show_default=False`` the help says nothing of a default (a task file's value applies).
+    """
+    hints = typing.get_type_hints(cls)
+    shown = defaults if defaults is not None else cls()
+    for name in names:
+        hint = hints[name]
+        if isinstance(hint, types.UnionType):  # X | None
+            hint = next(a for a in typing.get_args(hint) if a is not type(None))
+        flag = "--" + name.replace("_", "-")
+        text = helps.get(name, name)
+        if show_default:
+            text += f" (default {_shown(getattr(shown, name))})"
+        if hint is bool:
+            parser.add_argument(flag, dest=name, action="store_const", const=True, default=None, help=text)
+            continue
+        kwargs = {}
+        if typing.get_origin(hint) is tuple:
+            args = typing.get_args(hint)
+            kwargs["nargs"] = "+" if args[-1] is Ellipsis else len(args)
+            hint = args[0]
+        kind = finite_float if hint is float else hint
+        parser.add_argument(flag, dest=name, type=kind, default=None, help=text, **kwargs)
+
+
+def given_fields(args: argparse.Namespace, names: typing.Iterable[str]) -> dict:
+    """The fields among ``names`` that were given on the command line (tuples for nargs)."""
+    values = {name: getattr(args, name) for name in names}
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in values.items() if v is not None}
+
+
+def _shown(value) -> str:
+    return "none" if value is None else " ".join(map(str, value)) if isinstance(value, tuple) else f"{value}"
+
+
+CALIBRATE_FIELDS = ("cadence_s", "particles", "ensemble", "seed", "summary_set", "likelihood", "location",
+                    "ess_threshold", "max_snapshots", "model")
+DIAGNOSE_FIELDS = ("particles", "ensemble", "cadence_s", "max_snapshots", "seed", "noise_g")
+NETWORK_FIELDS = ("iterations", "interval", "elapsed_input")
+
+
+def _add_data_args(p: argparse.ArgumentParser, *, json_flag: bool = True) -> None:
     p.add_argument(
         "path",
         nargs="?",
@@ -106,15 +190,28 @@ def _add_data_args(p: argparse.ArgumentParser) -> None:
         "default: $PROBRUL_DATA, else ../shared/data beside the repository",
     )
     p.add_argument("--data", dest="data_flag", default=None, help="same as PATH")
-    p.add_argument("--rpm", type=float, default=None, help="override the shaft speed (rev/min)")
-    p.add_argument("--load-n", type=float, default=None, help="override the radial load (N)")
+    p.add_argument("--rpm", type=finite_float, default=None, help="override the shaft speed (rev/min)")
+    p.add_argument("--load-n", type=finite_float, default=None, help="override the radial load (N)")
     p.add_argument(
         "--window",
         type=int,
-        default=_DEFAULT_WINDOW,
-        help="XJTU-SY: samples kept from each 32768-sample file (default 2560)",
+        default=DEFAULT_WINDOW,
+        help=f"XJTU-SY: samples kept from each 32768-sample file (default {DEFAULT_WINDOW})",
     )
-    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    if json_flag:
+        p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def _add_task_overrides(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seed", type=int, default=None, help="training seed (default the file's; calibration keeps its own)")
+    p.add_argument("--variant", default=None, choices=list(VARIANTS), help="override [variant] name")
+    add_config_flags(p, NetworkConfig, NETWORK_FIELDS, NETWORK_HELP, show_default=False)
+
+
+def _sub(sub, name: str, help: str, epilog: str | None, handler) -> argparse.ArgumentParser:
+    p = sub.add_parser(name, help=help, epilog=epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.set_defaults(handler=handler)
+    return p
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -126,180 +223,102 @@ def build_parser() -> argparse.ArgumentParser:
 
     data = sub.add_parser("data", help="inspect measured or simulated bearing data")
     data_sub = data.add_subparsers(dest="data_command", metavar="SUBCOMMAND")
-    info = data_sub.add_parser(
-        "info",
-        help="bearing, condition, snapshots, life and fs of each bearing",
-        epilog=EPILOG_DATA,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    _add_data_args(info)
-    info.set_defaults(handler=_cmd_data_info)
+    _add_data_args(_sub(data_sub, "info", "bearing, condition, snapshots, life and fs of each bearing",
+                        EPILOG_DATA, _cmd_data_info))
 
-    fpt = sub.add_parser(
-        "fpt",
-        help="first prediction time from kurtosis",
-        epilog=EPILOG_FPT,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    fpt = _sub(sub, "fpt", "first prediction time from kurtosis", EPILOG_FPT, _cmd_fpt)
     _add_data_args(fpt)
-    fpt.add_argument(
-        "--report",
-        default=None,
-        metavar="OUT.md",
-        help="also write a markdown report (vs the paper's Table I) and kurtosis PNGs beside it",
-    )
-    fpt.set_defaults(handler=_cmd_fpt)
+    fpt.add_argument("--report", default=None, metavar="OUT.md",
+                     help="also write a markdown report (vs the paper's Table I) and kurtosis PNGs beside it")
 
-    sim = sub.add_parser(
-        "simulate",
-        help="simulate vibration of a (damaged) bearing with the 5-DOF model",
-        epilog=EPILOG_SIMULATE,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    sim = _sub(sub, "simulate", "simulate vibration of a (damaged) bearing with the 5-DOF model", EPILOG_SIMULATE,
+               _cmd_simulate)
     sim.add_argument("--bearing", choices=["femto", "xjtu"], default="femto")
-    sim.add_argument("--rpm", type=float, default=None, help="default: the bearing's condition 1")
-    sim.add_argument("--load-n", type=float, default=None, help="default: the bearing's condition 1")
+    sim.add_argument("--rpm", type=finite_float, default=None, help="default: the bearing's condition 1")
+    sim.add_argument("--load-n", type=finite_float, default=None, help="default: the bearing's condition 1")
     sim.add_argument("--defect", choices=["none", "outer", "inner"], default="none")
     sim.add_argument("--stage", choices=["crack", "spall"], default="spall")
-    sim.add_argument("--width-mm", type=float, default=0.0, help="circumferential defect width (mm)")
-    sim.add_argument("--depth-um", type=float, default=0.0, help="defect depth (um)")
-    sim.add_argument("--duration-s", type=float, default=0.1, help="length of the signal (s)")
-    sim.add_argument("--noise-g", type=float, default=None, help="white measurement noise, std in g "
+    sim.add_argument("--width-mm", type=finite_float, default=0.0, help="circumferential defect width (mm)")
+    sim.add_argument("--depth-um", type=finite_float, default=0.0, help="defect depth (um)")
+    sim.add_argument("--duration-s", type=finite_float, default=0.1, help="length of the signal (s)")
+    sim.add_argument("--noise-g", type=finite_float, default=None, help="white measurement noise, std in g "
                      "(default 0, or 0.4 with --life, about PRONOSTIA's healthy level)")
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument("--out", required=True, help="output .npz in the shared data layout")
     life = sim.add_argument_group("run to failure (--life): a damage trajectory of eq. 14, one snapshot per cadence")
     life.add_argument("--life", action="store_true", help="simulate a whole life instead of one signal")
-    life.add_argument("--minutes", type=float, default=240.0, help="length of the life (min)")
-    life.add_argument("--cadence-s", type=float, default=60.0, help="time between snapshots (s)")
-    life.add_argument("--initial-width-um", type=float, default=None, help="fix the initial width (else prior)")
-    life.add_argument("--initial-depth-um", type=float, default=None, help="fix the initial depth (else prior)")
-    life.add_argument("--width-rate", type=float, nargs=2, default=None, metavar=("CRACK", "SPALL"),
+    life.add_argument("--minutes", type=finite_float, default=240.0, help="length of the life (min)")
+    life.add_argument("--cadence-s", type=finite_float, default=60.0, help="time between snapshots (s)")
+    life.add_argument("--initial-width-um", type=finite_float, default=None, help="fix the initial width (else prior)")
+    life.add_argument("--initial-depth-um", type=finite_float, default=None, help="fix the initial depth (else prior)")
+    life.add_argument("--width-rate", type=finite_float, nargs=2, default=None, metavar=("CRACK", "SPALL"),
                       help="fix the width growth rates (um/min at 1 mm)")
     life.add_argument("--effect", action="append", default=[], metavar="NAME=VALUE",
                       help="hide an effect the base model lacks (repeatable; syntax below)")
-    life.add_argument("--depth-rate", type=float, nargs=2, default=None, metavar=("CRACK", "SPALL"),
+    life.add_argument("--depth-rate", type=finite_float, nargs=2, default=None, metavar=("CRACK", "SPALL"),
                       help="fix the depth growth rates (um/min at 1 mm)")
-    sim.set_defaults(handler=_cmd_simulate)
 
-    cal = sub.add_parser(
-        "calibrate",
-        help="track a bearing's damage state with the particle filter (eqs. 14-16, Algorithm 1)",
-        epilog=EPILOG_CALIBRATE,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    cal = _sub(sub, "calibrate", "track a bearing's damage state with the particle filter (eqs. 14-16, Algorithm 1)",
+               EPILOG_CALIBRATE, _cmd_calibrate)
     _add_data_args(cal)
-    cal.add_argument("--cadence-s", type=float, default=60.0, help="time between calibrated snapshots (s)")
-    cal.add_argument("--particles", type=int, default=100)
-    cal.add_argument("--ensemble", type=int, default=5, help="reference models T of eq. 16")
-    cal.add_argument("--seed", type=int, default=0)
-    cal.add_argument("--summary-set", default="rms_kurtosis", help="rms_kurtosis or full")
-    cal.add_argument("--likelihood", default="summaries", choices=["summaries", "correlation"],
-                     help="summaries (eqs. 15-16) or Algorithm 1's raw-signal correlation")
-    cal.add_argument("--location", default="outer", choices=["outer", "inner"], help="defect race")
-    cal.add_argument("--ess-threshold", type=float, default=0.5)
-    cal.add_argument("--max-snapshots", type=int, default=None, help="stop after this many updates")
-    cal.add_argument("--model", default="base",
-                     help="base, or an extension: slip, inner_race, extra_resonance, growth_change")
+    add_config_flags(cal, CalibrationConfig, CALIBRATE_FIELDS, CALIBRATION_HELP)
     cal.add_argument("--out", required=True, help="output netCDF (ArviZ InferenceData)")
-    cal.set_defaults(handler=_cmd_calibrate)
 
-    diag = sub.add_parser(
-        "diagnose",
-        help="model criticism: predictive checks of the base model and a search over extensions",
-        epilog=EPILOG_DIAGNOSE,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    diag.add_argument("path", nargs="?", default=None, help="a bearing (.npz, PRONOSTIA or XJTU-SY folder)")
-    diag.add_argument("--data", dest="data_flag", default=None, help="same as PATH")
-    diag.add_argument("--rpm", type=float, default=None, help="override the shaft speed (rev/min)")
-    diag.add_argument("--load-n", type=float, default=None, help="override the radial load (N)")
-    diag.add_argument("--window", type=int, default=_DEFAULT_WINDOW, help="XJTU-SY: samples kept per file")
+    diag = _sub(sub, "diagnose", "model criticism: predictive checks of the base model and a search over extensions",
+                EPILOG_DIAGNOSE, _cmd_diagnose)
+    _add_data_args(diag, json_flag=False)
     diag.add_argument("--out", default="out/diagnose", metavar="DIR", help="report folder (default out/diagnose)")
     diag.add_argument("--json", default=None, metavar="FILE", help="JSON result (default DIR/<bearing>.json)")
-    diag.add_argument("--particles", type=int, default=100)
-    diag.add_argument("--ensemble", type=int, default=2, help="members per particle (noise draws, eq. 16)")
-    diag.add_argument("--cadence-s", type=float, default=60.0, help="time between calibrated snapshots (s)")
-    diag.add_argument("--max-snapshots", type=int, default=None, help="use only the first K snapshots")
-    diag.add_argument("--seed", type=int, default=0)
-    diag.add_argument("--noise-g", type=float, nargs=2, default=None, metavar=("H", "V"),
-                      help="known measurement noise std (g); default: RMS of the baseline snapshots")
-    diag.add_argument("--extensions", default=None, help="comma-separated candidates (default all)")
-    diag.add_argument("--replicates", type=int, default=4000, help="replicated data sets per model")
-    diag.add_argument("--alpha", type=float, default=0.05, help="Benjamini-Hochberg false discovery rate")
-    diag.set_defaults(handler=_cmd_diagnose)
+    criticism = CriticismConfig()
+    add_config_flags(diag, CalibrationConfig, DIAGNOSE_FIELDS, CALIBRATION_HELP, defaults=criticism.calibration)
+    add_config_flags(diag, CriticismConfig, ("replicates", "alpha"), {
+        "replicates": "replicated data sets per model", "alpha": "Benjamini-Hochberg false discovery rate"})
+    diag.add_argument("--extensions", default=None, help="comma-separated candidates (default all: "
+                      f"{','.join(criticism.extensions)})")
 
-    rep = sub.add_parser(
-        "calibration-report",
-        help="measured vs calibrated-simulation RMS of calibration netCDFs (Figs. 8-9)",
-        epilog="example:\n  probrul calibration-report out/calibration/Bearing1_*.nc --out reports/calibration/README.md",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    rep = _sub(sub, "calibration-report", "measured vs calibrated-simulation RMS of calibration netCDFs (Figs. 8-9)",
+               "example:\n  probrul calibration-report out/calibration/Bearing1_*.nc --out reports/calibration/README.md",
+               _cmd_calibration_report)
     rep.add_argument("runs", nargs="+", help="netCDF files written by probrul calibrate")
     rep.add_argument("--data", default=None, help="data root holding the bearings (default as for PATH)")
     rep.add_argument("--out", required=True, help="markdown report; PNGs go beside it")
     rep.add_argument("--command", default=None, help="the commands that made the runs, quoted in the report")
     rep.add_argument("--json", action="store_true", help="print the scores as JSON")
-    rep.set_defaults(handler=_cmd_calibration_report)
 
-    fit = sub.add_parser(
-        "fit",
-        help="fit and score one RUL-transfer task (a task TOML, docs/tasks.md)",
-        epilog=EPILOG_FIT,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    fit = _sub(sub, "fit", "fit and score one RUL-transfer task (a task TOML, docs/tasks.md)", EPILOG_FIT, _cmd_fit)
     fit.add_argument("task", help="task TOML file, e.g. tasks/F1.toml")
     fit.add_argument("--out", default=None, help="output folder (default out/<task name>)")
-    fit.add_argument("--seed", type=int, default=None, help="training seed (default the file's; calibration keeps its own)")
-    fit.add_argument("--variant", default=None, help="override [variant] name: full, V1..V6, dann, mmd")
-    fit.add_argument("--iterations", type=int, default=None, help="override [network] iterations")
-    _add_network_overrides(fit)
+    _add_task_overrides(fit)
     fit.add_argument("--json", action="store_true", help="print the metrics row as JSON")
-    fit.set_defaults(handler=_cmd_fit)
 
-    res = sub.add_parser(
-        "results",
-        help="fit tasks over variants and seeds and write the results table (reports/results.md)",
-        epilog=EPILOG_RESULTS,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    res = _sub(sub, "results", "fit tasks over variants and seeds and write the results table (reports/results.md)",
+               EPILOG_RESULTS, _cmd_results)
     res.add_argument("tasks", nargs="+", help="task TOML files, e.g. tasks/F*.toml")
-    res.add_argument("--variants", default="full,V1,V2,V3,V4,V5,V6,dann,mmd", help="comma-separated variant names")
+    res.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated variant names")
     res.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds (default 0 1 2)")
-    res.add_argument("--iterations", type=int, default=None, help="override [network] iterations of every fit")
-    _add_network_overrides(res)
+    add_config_flags(res, NetworkConfig, NETWORK_FIELDS, {**NETWORK_HELP, "iterations": "override [network] "
+                     "iterations of every fit"}, show_default=False)
     res.add_argument("--runs", default="out/results", help="one folder per fit: RUNS/<task>/<variant>/seed<k>")
     res.add_argument("--out", default="reports/results.md", help="the markdown table")
     res.add_argument("--no-fit", action="store_true", help="only tabulate the fits already in RUNS")
-    res.set_defaults(handler=_cmd_results)
 
-    phm = sub.add_parser(
-        "phm2012",
-        help="predict the RUL of every PHM 2012 test bearing at its truncation point and score it",
-        epilog=EPILOG_PHM2012,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    phm.add_argument("--task", default="tasks/protocols/PHM2012.toml", help="settings template (default tasks/protocols/PHM2012.toml)")
-    phm.add_argument("--variant", default=None, help="override [variant] name: full, V1..V6, dann, mmd")
-    phm.add_argument("--seed", type=int, default=None, help="training seed")
-    phm.add_argument("--iterations", type=int, default=None, help="override [network] iterations")
-    _add_network_overrides(phm)
+    phm = _sub(sub, "phm2012", "predict the RUL of every PHM 2012 test bearing at its truncation point and score it",
+               EPILOG_PHM2012, _cmd_phm2012)
+    phm.add_argument("--task", default="tasks/protocols/PHM2012.toml",
+                     help="settings template (default tasks/protocols/PHM2012.toml)")
+    _add_task_overrides(phm)
     phm.add_argument("--out", default="reports/phm2012.md", help="the markdown table")
     phm.add_argument("--json", action="store_true", help="print the predictions as JSON")
-    phm.set_defaults(handler=_cmd_phm2012)
     return parser
 
 
-def _add_network_overrides(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--interval", default=None, help=INTERVAL_HELP)
-    parser.add_argument("--elapsed-input", action="store_const", const=True, default=None,
-                        help="set [network] elapsed_input: the regressor also sees the time since FPT")
-
-
 def _network_override_argv(args: argparse.Namespace) -> list[str]:
-    """The options of :func:`_add_network_overrides` that were given, as the command line states them."""
-    return (["--interval", args.interval] if args.interval is not None else []) + (
-        ["--elapsed-input"] if args.elapsed_input else [])
+    """The [network] options that were given, as the command line states them."""
+    argv = []
+    for name, value in given_fields(args, NETWORK_FIELDS).items():
+        flag = "--" + name.replace("_", "-")
+        argv += [flag] if value is True else [flag, str(value)]
+    return argv
 
 
 def _data_path(args: argparse.Namespace):
@@ -308,27 +327,29 @@ def _data_path(args: argparse.Namespace):
     return resolve_data_path(args.path or args.data_flag)
 
 
+def _condition(args: argparse.Namespace) -> dict:
+    return dict(rpm=args.rpm, load_n=args.load_n, window=args.window)
+
+
 def _cmd_data_info(args: argparse.Namespace) -> int:
     from probrul.data.readers import data_info
 
-    rows = data_info(_data_path(args), rpm=args.rpm, load_n=args.load_n, window=args.window)
-    _print_rows(rows, args.json)
+    _print_rows(data_info(_data_path(args), **_condition(args)), args.json)
     return 0
 
 
 def _cmd_fpt(args: argparse.Namespace) -> int:
-    kwargs = dict(rpm=args.rpm, load_n=args.load_n, window=args.window)
     if args.report is None:
         from probrul.data.fpt import fpt_rows
 
-        _print_rows(fpt_rows(_data_path(args), **kwargs), args.json)
+        _print_rows(fpt_rows(_data_path(args), **_condition(args)), args.json)
         return 0
-    from probrul.report import write_fpt_report
+    from probrul.pipeline.fpt import fpt_report
 
     command = " ".join(
         ["probrul fpt", *filter(None, [args.path or args.data_flag]), *_condition_flags(args), "--report", args.report]
     )
-    results = write_fpt_report(_data_path(args), args.report, command=command, **kwargs)
+    results = fpt_report(_data_path(args), args.report, command=command, **_condition(args))
     _print_rows([r.row() for r in results], args.json)
     print(f"wrote {args.report}", file=sys.stderr)
     return 0
@@ -337,18 +358,16 @@ def _cmd_fpt(args: argparse.Namespace) -> int:
 def _condition_flags(args: argparse.Namespace) -> list[str]:
     """The data flags that change the result, as typed, so a report can quote its command."""
     flags = [("--rpm", args.rpm), ("--load-n", args.load_n)]
-    if args.window != _DEFAULT_WINDOW:
+    if args.window != DEFAULT_WINDOW:
         flags.append(("--window", args.window))
     return [f"{name} {value:g}" for name, value in flags if value is not None]
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from probrul.data.record import write_npz
-    from probrul.simulate import simulate_life, simulate_to_npz
+    from probrul.errors import SimulationError
+    from probrul.pipeline.simulate import simulate_life_to_npz, simulate_to_npz
 
     if args.effect and not args.life:
-        from probrul.errors import SimulationError
-
         raise SimulationError("--effect hides an effect in a life; add --life")
     if not args.life:
         path = simulate_to_npz(
@@ -376,7 +395,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         )
         if value is not None
     }
-    record = simulate_life(
+    path = simulate_life_to_npz(
+        args.out,
         bearing=args.bearing,
         rpm=args.rpm,
         load_n=args.load_n,
@@ -388,54 +408,25 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         seed=args.seed,
         effects=args.effect,
     )
-    print(f"wrote {write_npz(record, args.out)}")
+    print(f"wrote {path}")
     return 0
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from pathlib import Path
+    from probrul.pipeline.calibrate import calibrate_bearing
 
-    from probrul.data.readers import load_bearing
-    from probrul.inference.calibrate import CalibrationConfig, calibrate, calibration_inference_data
-    from probrul.posterior import save_netcdf
-
-    config = CalibrationConfig(
-        cadence_s=args.cadence_s,
-        particles=args.particles,
-        ensemble=args.ensemble,
-        seed=args.seed,
-        summary_set=args.summary_set,
-        likelihood=args.likelihood,
-        location=args.location,
-        ess_threshold=args.ess_threshold,
-        max_snapshots=args.max_snapshots,
-        model=args.model,
-    )
-    record = load_bearing(_data_path(args), rpm=args.rpm, load_n=args.load_n, window=args.window)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    checkpoint = out.with_name(out.name + ".ckpt")
-    cal = calibrate(record, config, checkpoint_path=checkpoint, progress=not args.json)
-    save_netcdf(calibration_inference_data(cal), out)
-    checkpoint.unlink(missing_ok=True)
-    row = {
-        "bearing": cal.bearing,
-        "snapshots": int(len(cal.snapshot_index)),
-        "log_evidence": cal.result.log_evidence,
-        "min_ess": float(cal.result.ess.min()),
-        "seconds_per_update": cal.seconds_per_update,
-        "out": str(out),
-    }
-    _print_rows([row], args.json)
+    config = CalibrationConfig(**given_fields(args, CALIBRATE_FIELDS))
+    run = calibrate_bearing(_data_path(args), config, args.out, progress=not args.json, **_condition(args))
+    _print_rows([run.row()], args.json)
     return 0
 
 
 def _cmd_calibration_report(args: argparse.Namespace) -> int:
-    from probrul.calibration_report import write_calibration_report
     from probrul.data.readers import resolve_data_path
+    from probrul.pipeline.calibrate import calibration_report
 
     command = args.command or " ".join(["probrul calibration-report", *args.runs, "--out", args.out])
-    fits = write_calibration_report(args.runs, args.out, data_root=resolve_data_path(args.data), command=command)
+    fits = calibration_report(args.runs, resolve_data_path(args.data), args.out, command=command)
     rows = [
         {
             "bearing": f.bearing,
@@ -452,13 +443,17 @@ def _cmd_calibration_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_fit(args: argparse.Namespace) -> int:
-    from probrul.config import load_task
-    from probrul.inference.fit import fit_task, override_task
+def _load_overridden_task(path: str, args: argparse.Namespace):
+    from probrul.config import load_task, override_task
 
-    task = override_task(load_task(args.task), seed=args.seed, variant=args.variant, iterations=args.iterations,
-                         interval=args.interval, elapsed_input=args.elapsed_input)
-    result = fit_task(task, args.out, progress=not args.json)
+    return override_task(load_task(path), seed=args.seed, variant=args.variant,
+                         **given_fields(args, NETWORK_FIELDS))
+
+
+def _cmd_fit(args: argparse.Namespace) -> int:
+    from probrul.pipeline.fit import fit_task
+
+    result = fit_task(_load_overridden_task(args.task, args), args.out, progress=not args.json)
     m = result.metrics
     row = {
         "task": m["task"],
@@ -478,43 +473,34 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 
 
 def _cmd_results(args: argparse.Namespace) -> int:
-    from probrul.config import VARIANTS
     from probrul.errors import ConfigError
-    from probrul.results_report import command_line, run_grid, write_results
+    from probrul.pipeline.grid import results
+    from probrul.reports._common import command_line
 
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown or not variants:
         raise ConfigError(f"--variants: unknown {', '.join(unknown) or '(none given)'}; choose from {', '.join(VARIANTS)}")
-    cells = run_grid(args.tasks, variants, args.seeds, args.runs, iterations=args.iterations, interval=args.interval,
-                     elapsed_input=args.elapsed_input, fit=not args.no_fit)
     argv = [*args.tasks, "--variants", ",".join(variants), "--seeds", *map(str, args.seeds), "--runs", args.runs,
-            "--out", args.out]
-    if args.iterations is not None:
-        argv += ["--iterations", str(args.iterations)]
-    argv += _network_override_argv(args)
-    path = write_results(cells, args.out, variants=variants, seeds=args.seeds, command=command_line(argv, "results"))
+            "--out", args.out, *_network_override_argv(args)]
+    network = given_fields(args, NETWORK_FIELDS)
+    cells, path = results(args.tasks, variants, args.seeds, args.runs, args.out, command=command_line(argv, "results"),
+                          fit=not args.no_fit, **network)
     print(f"{len(cells)} fit(s) tabulated in {path}")
     return 0
 
 
 def _cmd_phm2012(args: argparse.Namespace) -> int:
-    import dataclasses
+    from probrul.pipeline.phm2012 import phm2012
+    from probrul.reports._common import command_line
 
-    from probrul.config import load_task
-    from probrul.inference.fit import override_task
-    from probrul.phm2012 import predict_protocol, write_report
-    from probrul.results_report import command_line
-
-    template = override_task(load_task(args.task), seed=args.seed, variant=args.variant, iterations=args.iterations,
-                             interval=args.interval, elapsed_input=args.elapsed_input)
-    preds = predict_protocol(template, progress=not args.json)
+    template = _load_overridden_task(args.task, args)
     argv = ["--task", args.task, "--out", args.out]
-    for flag, value in (("--variant", args.variant), ("--seed", args.seed), ("--iterations", args.iterations)):
+    for flag, value in (("--variant", args.variant), ("--seed", args.seed)):
         if value is not None:
             argv += [flag, str(value)]
     argv += _network_override_argv(args)
-    path = write_report(preds, args.out, command=command_line(argv, "phm2012"), template=template)
+    preds, path = phm2012(template, args.out, command=command_line(argv, "phm2012"), progress=not args.json)
     if args.json:
         print(json.dumps([dataclasses.asdict(p) for p in preds], indent=2))
     else:
@@ -523,29 +509,16 @@ def _cmd_phm2012(args: argparse.Namespace) -> int:
 
 
 def _cmd_diagnose(args: argparse.Namespace) -> int:
-    from pathlib import Path
+    from probrul.pipeline.diagnose import diagnose_bearing
 
-    from probrul.criticism_report import write_diagnosis, write_json
-    from probrul.data.readers import load_bearing
-    from probrul.inference.criticism import CriticismConfig, criticism_calibration, diagnose
-    from probrul.models.extensions import EXTENSIONS
-
-    calibration = criticism_calibration(
-        particles=args.particles,
-        ensemble=args.ensemble,
-        cadence_s=args.cadence_s,
-        max_snapshots=args.max_snapshots,
-        seed=args.seed,
-        noise_g=None if args.noise_g is None else tuple(args.noise_g),
-    )
-    extensions = EXTENSIONS if args.extensions is None else tuple(e.strip() for e in args.extensions.split(",") if e.strip())
-    config = CriticismConfig(calibration=calibration, extensions=extensions, alpha=args.alpha, replicates=args.replicates)
-    record = load_bearing(_data_path(args), rpm=args.rpm, load_n=args.load_n, window=args.window)
-    result = diagnose(record, config, progress=True)
-    out = Path(args.out)
+    criticism = CriticismConfig(calibration=criticism_calibration(**given_fields(args, DIAGNOSE_FIELDS)),
+                                **given_fields(args, ("replicates", "alpha")))
+    if args.extensions is not None:
+        extensions = tuple(e.strip() for e in args.extensions.split(",") if e.strip())
+        criticism = dataclasses.replace(criticism, extensions=extensions)
     command = "probrul diagnose " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["diagnose"] else "probrul diagnose ..."
-    report = write_diagnosis(result, record, out, command=command)
-    json_path = write_json(result, args.json or out / f"{result.bearing}.json")
+    result, report, json_path = diagnose_bearing(_data_path(args), criticism, args.out, command=command,
+                                                 json_path=args.json, **_condition(args))
     gain = result.to_json()["gain"] or {}
     row = {
         "bearing": result.bearing,

@@ -1,10 +1,9 @@
-"""Calibrated simulations as extra training inputs (Section III-C, Table VIII V2-V6), the cached
-calibrations behind them, and the parameter samples of eq. 28's physics weights.
+"""Calibrated simulations as extra training inputs (Section III-C, Table VIII V2-V6) and the
+parameter samples of eq. 28's physics weights, from a calibration's InferenceData (made and
+cached by ``probrul.pipeline.calibrate``).
 
 ::
 
-    record + CalibrationConfig + priors ──sha256 of settings and data file──> <cache>/calibration/<bearing>-<key>.nc
-        (missing: calibrate over the whole life, Algorithm 1, and write it; present: read it)
     posterior at the scored snapshots ──one draw per snapshot──> width, depth, stage
         (V5/V6: theta_alpha = theta_t + alpha (theta_0 - theta_t), theta_0 the first snapshot's mean)
         ──simulate_batch, one batch per bearing──+ white noise of the calibration's noise_g (eq. 15)
@@ -18,104 +17,20 @@ Choices the paper leaves open (probrul's): the simulations use the nominal Table
 calibration's T reference models of eq. 16 are perturbations around it); the rates in the
 eq. 28 samples are those of each draw's current stage; the biased width and depth are kept within
 the caps the calibration grows them to (one ball spacing, half a ball diameter).
-
-The cache key covers every CalibrationConfig field, the priors, the probrul version and the data
-(a file's bytes; a folder's file names, sizes and modification times), so a changed setting or
-file is calibrated afresh; an interrupted calibration resumes from ``<path>.ckpt``.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
-import os
-from dataclasses import asdict
-from pathlib import Path
 
 import arviz as az
 import numpy as np
 
-import probrul
+from probrul.bearings import damage_caps_um
 from probrul.data.record import BearingRecord
-from probrul.errors import CalibrationError
-from probrul.inference.calibrate import CalibrationConfig, calibrate, calibration_inference_data, select_snapshots
 from probrul.models.damage import CRACK, SPALL
 from probrul.models.extensions import ModelVariant, get_variant
-from probrul.posterior import load_netcdf, save_netcdf
 
-_CHUNK = 1 << 20  # bytes per read when hashing a data file
 _LOG_FLOOR = 1e-3  # um or um/min: log of a zero-sized prior draw
-
-
-def data_fingerprint(path: str | os.PathLike) -> str:
-    """sha256 of a data file's bytes, or of a folder's (relative name, size, mtime_ns) listing."""
-    path = Path(path)
-    digest = hashlib.sha256()
-    if path.is_file():
-        with open(path, "rb") as fh:
-            while block := fh.read(_CHUNK):
-                digest.update(block)
-    else:
-        for p in sorted(q for q in path.rglob("*") if q.is_file()):
-            st = p.stat()
-            digest.update(f"{p.relative_to(path)}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
-    return digest.hexdigest()
-
-
-def calibration_key(config: CalibrationConfig, priors, data_path: str | os.PathLike) -> str:
-    """16 hex digits identifying a calibration: its settings, priors, probrul version and data."""
-    blob = json.dumps(
-        {
-            "config": asdict(config),
-            "priors": {k: dict(v) for k, v in sorted((priors or {}).items())},
-            "probrul": probrul.__version__,
-            "data": data_fingerprint(data_path),
-        },
-        sort_keys=True,
-        default=str,
-    )
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-
-def calibration_path(cache_dir: str | os.PathLike, name: str, key: str) -> Path:
-    """``<cache_dir>/calibration/<name>-<key>.nc``."""
-    return Path(cache_dir) / "calibration" / f"{name}-{key}.nc"
-
-
-def cached_calibration(
-    record: BearingRecord,
-    data_path: str | os.PathLike,
-    config: CalibrationConfig,
-    *,
-    cache_dir: str | os.PathLike,
-    name: str | None = None,
-    priors=None,
-    progress: bool = True,
-) -> tuple[az.InferenceData, Path, bool]:
-    """The calibration of ``record`` over its whole life: (InferenceData, its path, read from cache).
-
-    Raises:
-        CalibrationError: a cached file whose snapshots are not those of ``record`` at the cadence.
-    """
-    path = calibration_path(cache_dir, name or record.bearing, calibration_key(config, priors, data_path))
-    expected = select_snapshots(record, config.cadence_s)
-    if path.is_file():
-        idata = load_netcdf(path)
-        got = np.asarray(idata.observed_data["snapshot_index"].values)
-        if not np.array_equal(got, expected):
-            raise CalibrationError(
-                f"{path}: cached calibration has {got.size} snapshots, {record.bearing} at {config.cadence_s:g} s has "
-                f"{expected.size}; delete the file to recalibrate"
-            )
-        return idata, path, True
-    path.parent.mkdir(parents=True, exist_ok=True)
-    checkpoint = path.with_name(path.name + ".ckpt")
-    cal = calibrate(record, config, priors=dict(priors) if priors else None, checkpoint_path=checkpoint,
-                    progress=progress)
-    idata = calibration_inference_data(cal)
-    save_netcdf(idata, path)
-    checkpoint.unlink(missing_ok=True)
-    return idata, path, False
 
 
 def noise_g(idata: az.InferenceData) -> tuple[float, float]:
@@ -150,11 +65,7 @@ def bias_states(
     states: dict[str, np.ndarray], theta_0: dict[str, float], alpha: float, record: BearingRecord
 ) -> dict[str, np.ndarray]:
     """V5/V6: width and depth moved to theta + alpha (theta_0 - theta), within the calibration's caps."""
-    geometry = record.geometry
-    caps = {
-        "width_um": np.pi * geometry.pitch_diameter / geometry.n_balls * 1e6,
-        "depth_um": 0.5 * geometry.ball_diameter * 1e6,
-    }
+    caps = dict(zip(("width_um", "depth_um"), damage_caps_um(record.geometry)))
     out = dict(states)
     for site, cap in caps.items():
         out[site] = np.clip(states[site] + alpha * (theta_0[site] - states[site]), 0.0, cap)

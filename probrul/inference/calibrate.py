@@ -5,6 +5,9 @@
         --5-DOF batch (eqs. 6-13), T ensemble members each (eq. 16), + noise v (eq. 15)-->
         simulated summaries --Gaussian, var = sd^2 + gamma^2--> weights --> SIR (Algorithm 1)
 
+The likelihood is the ``vibration_<t>`` observation site (``pyro.factor``) of the damage model
+(``ObservedDamageModel``): the filter reads it from a Pyro trace of that site.
+
 Each update simulates n_particles x T snapshots in one numba batch. The measurement noise v of
 eq. 15 is white, with the RMS of each channel over the first ``baseline_snapshots`` selected
 snapshots (the healthy start); the summaries' own noise ``sd`` is their spread over the same
@@ -39,10 +42,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from probrul.bearings import damage_caps_um
+from probrul.config.calibration import CalibrationConfig
 from probrul.data.record import BearingRecord
 from probrul.errors import ConfigError, DataError
 from probrul.inference.smc import FilterResult, StepSummary, run_filter
-from probrul.models.damage import SPALL, DamageStateModel
+from probrul.models.damage import SPALL, DamageStateModel, ObservedDamageModel
 from probrul.models.extensions import ExtendedDamageModel, get_variant
 from probrul.models.likelihood import (
     SummaryNoise,
@@ -56,76 +61,7 @@ from probrul.models.likelihood import (
     summary_names,
 )
 
-LIKELIHOODS = ("summaries", "correlation")
-MODEL_VARIANCES = ("particle", "pooled")
-SUMMARY_SD_METHODS = ("std", "robust")
 REGULARIZED_SITES = ("width_um", "depth_um", "width_rate", "depth_rate")
-
-
-@dataclass(frozen=True)
-class CalibrationConfig:
-    """Settings of one calibration run (defaults: the paper's 100 particles, 60 s cadence).
-
-    ``rate_walk`` and ``noise_scale`` go to :class:`DamageStateModel`; ``ensemble_spread`` is
-    the relative spread of the T reference models of eq. 16; ``jump_rate`` allows sudden
-    damage events (see :class:`DamageStateModel`); ``shrinkage`` is the Liu-West
-    kernel applied to width, depth and rates after each resampling (1 switches it off).
-    ``likelihood_dof``: Student-t errors of that many degrees of freedom on the summaries (None:
-    Gaussian), so one impulsive snapshot cannot force a damage jump that monotone growth never
-    undoes. ``model``, ``model_variance``, ``summary_sd_method`` and ``record_set``: module docstring.
-    """
-
-    cadence_s: float = 60.0
-    particles: int = 100
-    ensemble: int = 5
-    ensemble_spread: float = 0.1
-    seed: int = 0
-    summary_set: str = "rms_kurtosis"
-    likelihood: str = "summaries"
-    location: str = "outer"
-    ess_threshold: float = 0.5
-    baseline_snapshots: int = 10
-    summary_sd_floor: float = 0.1
-    rate_walk: float = 0.02
-    noise_scale: float = 0.1
-    shrinkage: float = 0.9
-    min_log_sd: float = 0.05
-    jump_rate: float = 0.01
-    max_snapshots: int | None = None
-    model: str = "base"
-    model_variance: str = "particle"
-    likelihood_dof: float | None = 4.0
-    summary_sd_method: str = "std"
-    record_set: str | None = None
-    noise_g: tuple[float, float] | None = None
-    site_walk: float = 0.0
-    warmup_temper: float = 1.0
-
-    def __post_init__(self):
-        if self.cadence_s <= 0:
-            raise ConfigError(f"cadence_s must be > 0, was {self.cadence_s}")
-        if self.particles < 2:
-            raise ConfigError(f"particles must be >= 2, was {self.particles}")
-        if self.likelihood not in LIKELIHOODS:
-            raise ConfigError(f"likelihood must be one of {LIKELIHOODS}, was {self.likelihood!r}")
-        if self.location not in ("outer", "inner"):
-            raise ConfigError(f"location must be 'outer' or 'inner', was {self.location!r}")
-        if self.baseline_snapshots < 2:
-            raise ConfigError(f"baseline_snapshots must be >= 2, was {self.baseline_snapshots}")
-        summary_names(self.summary_set)
-        get_variant(self.model)
-        if self.model_variance not in MODEL_VARIANCES:
-            raise ConfigError(f"model_variance must be one of {MODEL_VARIANCES}, was {self.model_variance!r}")
-        if self.summary_sd_method not in SUMMARY_SD_METHODS:
-            raise ConfigError(f"summary_sd_method must be one of {SUMMARY_SD_METHODS}, was {self.summary_sd_method!r}")
-        if self.record_set is not None:
-            summary_names(self.record_set)
-        if not 0 < self.warmup_temper <= 1:
-            raise ConfigError(f"warmup_temper must lie in (0, 1], was {self.warmup_temper!r}")
-        if self.noise_g is not None and not (
-            len(self.noise_g) == 2 and all(np.isfinite(g) and g >= 0 for g in self.noise_g)
-        ):
-            raise ConfigError(f"noise_g must be two stds >= 0 (g), horizontal and vertical, was {self.noise_g!r}")
 
 
 @dataclass(frozen=True)
@@ -161,7 +97,8 @@ def select_snapshots(record: BearingRecord, cadence_s: float, max_snapshots: int
 
 
 class SimulatorLikelihood:
-    """``log_likelihood(state, y_t, t)`` for ``run_filter``: eqs. 15-16 through the simulator.
+    """``log_likelihood(state, y_t, t)``: eqs. 15-16 through the simulator, the value of the
+    ``vibration_<t>`` observation site of ``ObservedDamageModel`` that ``run_filter`` weighs with.
 
     Returns the (N,) log-likelihood and the (N, S) ensemble-mean summaries it predicted.
     ``recorded`` collects, per call, the (N, T, C) summaries of ``config.record_set``.
@@ -293,27 +230,28 @@ def calibrate(
         summary_sd = np.maximum(observed[base].std(axis=0, ddof=1), config.summary_sd_floor)
 
     times_min = record.t_s[idx] / 60.0
+    max_width_um, max_depth_um = damage_caps_um(record.geometry)
     damage_kwargs = dict(
         noise_scale=config.noise_scale,
         rate_walk=config.rate_walk,
         jump_rate=config.jump_rate,
-        # Growth stops at one ball spacing (a longer defect always holds a ball) and at the
-        # ball radius in depth: beyond these the race has failed and the model has no more to say.
-        max_width_um=np.pi * record.geometry.pitch_diameter / record.geometry.n_balls * 1e6,
-        max_depth_um=0.5 * record.geometry.ball_diameter * 1e6,
+        max_width_um=max_width_um,
+        max_depth_um=max_depth_um,
         ball_diameter_um=record.geometry.ball_diameter * 1e6,
     )
     if config.model == "base":
-        model = DamageStateModel(priors, **damage_kwargs)
+        states = DamageStateModel(priors, **damage_kwargs)
     else:
         # A change of the growth rate during the noise baseline could not be told from the
         # initial rate: the change-time prior spans the snapshots after it.
         horizon = (float(times_min[config.baseline_snapshots]), float(times_min[-1]))
-        model = ExtendedDamageModel(
+        states = ExtendedDamageModel(
             config.model, times_min, priors, site_walk=config.site_walk, filtering=True,
             horizon_min=horizon, **damage_kwargs,
         )
     likelihood = SimulatorLikelihood(record, config, noise_g, summary_sd, raw_v=v)
+    # The filter weighs with the model's Pyro observation site, which calls the likelihood.
+    model = ObservedDamageModel(states, likelihood)
     bar = _progress_bar(len(idx), record.bearing) if progress else None
 
     def on_step(step: StepSummary) -> None:
@@ -326,7 +264,6 @@ def calibrate(
             model,
             list(observed),
             times_min,
-            likelihood,
             num_particles=config.particles,
             seed=config.seed,
             ess_threshold=config.ess_threshold,
@@ -365,7 +302,7 @@ def calibrate(
 
 def calibration_inference_data(cal: Calibration):
     """ArviZ InferenceData of a calibration, with the run's settings in its attributes."""
-    from probrul.posterior import to_inference_data
+    from probrul.inference.posterior import to_inference_data
 
     idata = to_inference_data(
         cal.result,

@@ -69,10 +69,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import torch
 
 from probrul.data.record import BearingRecord
 from probrul.errors import ConfigError
-from probrul.inference.calibrate import Calibration, CalibrationConfig, calibrate
+from probrul.inference.calibrate import Calibration, CalibrationConfig, SimulatorLikelihood, calibrate
 from probrul.models.extensions import EXTENSIONS, get_variant
 from probrul.models.priors import prior_bounds
 from probrul.models.likelihood import robust_summary_sd, snapshot_summaries, summary_floors, summary_names
@@ -93,6 +94,7 @@ def criticism_calibration(**overrides) -> CalibrationConfig:
     """The calibration settings criticism uses: ``CalibrationConfig`` defaults plus the shared
     summary set, the pooled eq. 16 variance, the robust noise sd and recorded predictions."""
     settings = dict(
+        ensemble=2,  # members here are noise draws of one model (ensemble_spread 0), not eq. 16's T
         summary_set=LIKELIHOOD_SET,
         record_set=CHECK_SET,
         model_variance="pooled",
@@ -260,25 +262,6 @@ def _issue_gain(gain: dict) -> dict:
     return out
 
 
-# --------------------------------------------------------------------------- pipeline
-
-
-def diagnose(record: BearingRecord, config: CriticismConfig = CriticismConfig(), *, progress: bool = True) -> Diagnosis:
-    """Calibrate the base model and the extensions on ``record``, check them, pick the cause.
-
-    Raises:
-        DataError, CalibrationError: from ``calibrate``.
-    """
-    base = fit_model(record, "base", config, progress=progress)
-    candidates: dict[str, ModelFit] = {}
-    if base.failing or config.always_fit_extensions:
-        for name in config.extensions:
-            candidates[name] = fit_model(record, name, config, progress=progress)
-    gains = {name: _gain(base, fit) for name, fit in candidates.items()}
-    cause = decide(base, candidates, gains, gain_se=config.gain_se)
-    return Diagnosis(record.bearing, cause, base, candidates, gains, config)
-
-
 def fit_model(record: BearingRecord, model: str, config: CriticismConfig, *, progress: bool = False) -> ModelFit:
     """Calibrate ``model`` with the shared settings and run the checks on it.
 
@@ -287,7 +270,7 @@ def fit_model(record: BearingRecord, model: str, config: CriticismConfig, *, pro
     from LogUniform priors around the first pass's posterior mean (half-width 2 x
     ``search_spread`` x its log-sd, at least 2 x ``min_search_sd``), cut to the variant's own
     prior range. Its ELPD is then that of an empirical-Bayes prior, and the gain is charged one
-    nat per searched site (see ``_gain``).
+    nat per searched site (see ``gain``).
     """
     cal_config = replace(config.calibration, model=model)
     priors = None
@@ -461,7 +444,7 @@ def hinge_fit(times_min: np.ndarray, width_um: np.ndarray, *, first: int = 0) ->
     return {"change_time_min": best[1], "growth_factor": best[2]}
 
 
-def _gain(base: ModelFit, fit: ModelFit) -> dict:
+def gain(base: ModelFit, fit: ModelFit) -> dict:
     """ELPD gain of ``fit`` over ``base``, less one nat per site fitted by the two-pass search."""
     diff = fit.elpd_pointwise - base.elpd_pointwise
     se = float(np.sqrt(diff.size) * diff.std(ddof=1)) if diff.size > 1 else float("nan")
@@ -498,3 +481,23 @@ def _statistics(pred: Predictive) -> dict:
 def _autocov1(z: np.ndarray) -> np.ndarray:
     """Lag-1 autocovariance about zero of standardised residuals (..., n)."""
     return (z[..., 1:] * z[..., :-1]).mean(axis=-1)
+
+
+def posterior_mean_simulation(fit: ModelFit, record: BearingRecord, step: int) -> np.ndarray:
+    """(1, T, 2, n_samples) simulated snapshot (g) of ``fit``'s posterior-mean state at ``step``,
+    with the calibration's ensemble and measurement noise: what the report's envelope figure shows."""
+    cal = fit.calibration
+    lik = SimulatorLikelihood(record, cal.config, cal.noise_g, cal.summary_sd)
+    return lik.simulate(_posterior_mean_state(fit, step), step)
+
+
+def _posterior_mean_state(fit: ModelFit, step: int) -> dict:
+    """One particle (tensors of shape (1,)) at the weighted posterior mean of ``fit`` at ``step``."""
+    r = fit.calibration.result
+    w = r.weights[step]
+    state = {}
+    for name, values in r.particles.items():
+        if values.ndim == 2:
+            state[name] = torch.tensor([float(np.sum(w * values[step]))], dtype=torch.float64)
+    state["stage"] = torch.tensor([int(round(float(np.sum(w * r.particles["stage"][step]))))])
+    return state

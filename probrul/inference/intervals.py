@@ -15,6 +15,8 @@ averaged with equal weight per held-out bearing (moment matching, so that the wi
 has the held-out bearings' mean squared error). This is a cross-domain analogue of split
 conformal calibration with a Gaussian shape; it assumes the test bearing differs from the sources
 about as much as they differ from each other, and costs one extra training per source bearing.
+The trainings themselves are run by ``probrul.pipeline.fit.held_out_source_interval``; this
+module holds the arithmetic.
 """
 
 from __future__ import annotations
@@ -53,44 +55,3 @@ def shift_noise_sd(truths: Sequence[np.ndarray], draws: Sequence[np.ndarray]) ->
 def widen(samples: np.ndarray, sd: float, rng: np.random.Generator) -> np.ndarray:
     """``samples`` (num_samples, n) plus independent N(0, sd^2) noise, clipped to [0, 1]."""
     return np.clip(samples + rng.normal(0.0, sd, size=samples.shape), 0.0, 1.0).astype(samples.dtype)
-
-
-def held_out_source_interval(
-    prepared, task, *, num_samples: int, progress: bool = True, score_test: bool = False
-) -> dict:
-    """Hold out each source bearing of ``prepared`` in turn and return the shift noise.
-
-    Args:
-        prepared: a trainable ``probrul.inference.fit.PreparedTask``.
-        task: its task; every training uses its ``[network]`` settings and seed.
-        num_samples: predictive draws of each held-out bearing.
-        score_test: also score each held-out training on the test bearing ("test_rmse_without":
-            how much the prediction leans on that source). Only where the test's RUL is known:
-            a truncated record's is not.
-
-    Returns:
-        {"method": "held_out_source", "noise_sd": float, "held_out": [{"bearing", "rmse",
-        "predictive_sd"[, "test_rmse_without"]}, ...]}; with fewer than two kept source bearings
-        nothing can be held out: "noise_sd" is 0.0 and "warning" says why.
-    """
-    from probrul.inference.fit import train_prepared
-
-    sources = prepared.sources
-    if len(sources) < 2:
-        return {"method": "held_out_source", "noise_sd": 0.0, "held_out": [],
-                "warning": f"{len(sources)} kept source bearing(s): none can be held out; intervals are the posterior's"}
-    truths, draws, rows = [], [], []
-    for k, life in enumerate(sources):
-        rest, held = prepared.without_source(k, task.network)
-        if progress:
-            print(f"interval calibration: training without {life.ref}", flush=True)
-        fitted = train_prepared(rest, task, progress=progress)
-        d = fitted.predict(held.features, held.images, num_samples=num_samples, seed=task.seed)
-        truths.append(np.asarray(held.rul, dtype=float))
-        draws.append(d)
-        rows.append({"bearing": str(life.ref), "rmse": rmse(truths[-1], d.mean(axis=0)),
-                     "predictive_sd": float(np.sqrt(np.mean(d.var(axis=0))))})
-        if score_test:
-            t = fitted.predict(*rest.test_inputs, num_samples=num_samples, seed=task.seed)
-            rows[-1]["test_rmse_without"] = rmse(rest.test.rul, t.mean(axis=0))
-    return {"method": "held_out_source", "noise_sd": shift_noise_sd(truths, draws), "held_out": rows}

@@ -9,9 +9,16 @@ The filter knows nothing of bearings. A model is any object with the two methods
 likelihood is a callable, so the simulator-based likelihood of eqs. 15-16 plugs in unchanged.
 Unlike pyro's ``SMCFilter`` it records, per snapshot, the effective sample size, the
 log-evidence increment ``log sum_i w_{t-1,i} p(y_t | x_t^i)`` (the log mean of the unnormalised
-weights right after a resampling) and whether it resampled. A likelihood may also return what
-it predicted for each particle (e.g. simulated summaries); those are resampled with the
+weights right after a resampling), whether it resampled and each particle's ancestor, so that
+lineages (trajectories) can be traced back from the last snapshot. A likelihood may also return
+what it predicted for each particle (e.g. simulated summaries); those are resampled with the
 particles, so the posterior predictive needs no second simulation.
+
+The likelihood can be the model's own Pyro observation site: a model with an ``observe`` method
+(:class:`ObservedParticleModel`) declares ``pyro.factor`` or ``pyro.sample(..., obs=y)`` sites,
+and ``run_filter`` without a ``log_likelihood`` weighs with their log-probabilities, read from a
+Pyro trace (:func:`observation_log_likelihood`). ``pyro.infer`` tools running the same model
+then see the same likelihood; a test runs a toy model under ``pyro.infer.SMCFilter`` too.
 
 Randomness comes from torch's global generator, but inside ``torch.random.fork_rng`` with the
 filter's own saved state: the caller's stream is untouched, the same seed gives the same
@@ -19,11 +26,11 @@ numbers, and the generator state is part of the checkpoint. A likelihood that dr
 numbers must take them from torch's global generator to stay reproducible.
 
 Checkpoints: with ``checkpoint_path`` the filter writes its state (particles, log-weights,
-generator state, history, next snapshot index) atomically after every snapshot, and a run
-given an existing checkpoint resumes after its last completed snapshot, giving the same numbers
-as an uninterrupted run. A finished run's checkpoint resumes to the finished result. The caller
-must pass the same observations; the checkpoint checks times, particle count, seed and
-threshold.
+generator state, history including the ancestry, next snapshot index) atomically after every
+snapshot, and a run given an existing checkpoint resumes after its last completed snapshot,
+giving the same numbers as an uninterrupted run. A finished run's checkpoint resumes to the
+finished result. The caller must pass the same observations; the checkpoint checks times,
+particle count, seed and threshold.
 """
 
 from __future__ import annotations
@@ -36,12 +43,14 @@ from pathlib import Path
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
+import pyro.poutine as poutine
 import torch
 
 from probrul.atomic import atomic_path
 from probrul.errors import CalibrationError, ConfigError, DataError
 
-_CHECKPOINT_FORMAT = "probrul-sir-checkpoint-1"
+# 2: the history holds the ancestry and the proposals' log-likelihoods.
+_CHECKPOINT_FORMAT = "probrul-sir-checkpoint-2"
 
 
 class ParticleModel(Protocol):
@@ -54,6 +63,15 @@ class ParticleModel(Protocol):
         self, state: Mapping[str, torch.Tensor], dt_min: float, t: int
     ) -> dict[str, torch.Tensor]:
         """Propagate every particle from snapshot t-1 to snapshot t, ``dt_min`` minutes later."""
+
+
+class ObservedParticleModel(ParticleModel, Protocol):
+    """A :class:`ParticleModel` whose measurement is a Pyro observation site of the same model."""
+
+    def observe(self, state: Mapping[str, torch.Tensor], observation: Any, t: int) -> Any:
+        """Observation sites of snapshot t for every particle: ``pyro.factor`` or
+        ``pyro.sample(..., obs=observation)`` with batch shape (N,) or (N, ...). May return what
+        it predicted for each particle, (N, ...), or None."""
 
 
 #: ``log_likelihood(state, observation, step_index) -> (N,)`` log p(y_t | x_t^i), -inf allowed;
@@ -85,6 +103,12 @@ class FilterResult:
         ess: effective sample size 1 / sum w^2 before resampling, shape (T,).
         log_evidence_increments: log p(y_t | y_{<t}) estimates, shape (T,).
         resampled: whether step t resampled, shape (T,), bool.
+        ancestors: ``particles[t][i]`` descends from ``particles[t - 1][ancestors[t, i]]``,
+            shape (T, N), int64: the resampling index of step t, the identity where it did not
+            resample. Row 0 indexes the prior draws, which are not kept.
+        proposal_log_likelihood: log p(y_t | x~_t^j) of the propagated particles before
+            reweighting and resampling, shape (T, N); x~_t^j is the child of
+            ``particles[t - 1][j]`` (of prior draw j at t = 0).
         seed, ess_threshold: the run's settings.
         predicted: what the likelihood predicted for ``particles``, shape (T, N, ...), or
             None if it returned log-likelihoods alone.
@@ -97,6 +121,8 @@ class FilterResult:
     ess: np.ndarray
     log_evidence_increments: np.ndarray
     resampled: np.ndarray
+    ancestors: np.ndarray
+    proposal_log_likelihood: np.ndarray
     seed: int
     ess_threshold: float
     predicted: np.ndarray | None = None
@@ -114,6 +140,31 @@ class FilterResult:
     def weights(self) -> np.ndarray:
         """Normalised weights of ``particles``, shape (T, N)."""
         return np.exp(self.log_weights)
+
+    @property
+    def one_step_log_likelihood(self) -> np.ndarray:
+        """Each proposal's share of the one-step-ahead predictive density, shape (T, N).
+
+        ``log p(y_t | x~_t^j) + log(N w_{t-1,j})``, with w_{t-1,j} the weight of the proposal's
+        parent (1/N at t = 0): the log-mean-exp over j is ``log_evidence_increments[t]``, the
+        estimate of log p(y_t | y_{<t}), to rounding. Not resampled, so j is not ``particles[t]``'s
+        row j; -inf for the children of zero-weight parents.
+        """
+        prior = np.full_like(self.log_weights, -math.log(self.num_particles))
+        prior[1:] = self.log_weights[:-1]
+        return self.proposal_log_likelihood + prior + math.log(self.num_particles)
+
+    def lineages(self, final: np.ndarray) -> np.ndarray:
+        """Row indices (T, M) of the ancestral lineages of ``particles[T - 1][final]``, (M,).
+
+        ``particles[t][lineages[t, m]]`` is lineage m at snapshot t: one trajectory of the
+        filter, ending in ``final[m]``.
+        """
+        rows = np.empty((len(self.times_min), len(final)), dtype=np.int64)
+        rows[-1] = final
+        for t in range(len(self.times_min) - 1, 0, -1):
+            rows[t - 1] = self.ancestors[t][rows[t]]
+        return rows
 
     def weighted_mean(self, name: str) -> np.ndarray:
         """Filtered posterior mean of state ``name`` per snapshot, shape (T, ...)."""
@@ -136,11 +187,55 @@ def systematic_resample(weights: torch.Tensor, u: float) -> torch.Tensor:
     return torch.searchsorted(cdf, points, right=True).clamp_(max=n - 1)
 
 
+def observation_log_likelihood(model: ObservedParticleModel) -> LogLikelihood:
+    """The :data:`LogLikelihood` of ``model.observe``'s observation sites.
+
+    Traces ``model.observe(state, y_t, t)`` with ``pyro.poutine.trace`` and sums, per particle,
+    the log-probabilities of its observed sample sites (``pyro.factor`` included,
+    ``pyro.deterministic`` not): the filter weighs with what ``pyro.infer`` sees in the model.
+    Returns ``(N,)`` log-likelihoods, or those and what ``observe`` returned if not None.
+
+    Raises:
+        ConfigError: ``model`` has no ``observe`` method; at call time, ``observe`` declared
+            no observation site.
+    """
+    if not callable(getattr(model, "observe", None)):
+        raise ConfigError(
+            f"{type(model).__name__} has no 'observe' method; pass a log_likelihood or give the "
+            "model its observation site"
+        )
+
+    def log_likelihood(state, observation, t):
+        trace = poutine.trace(model.observe).get_trace(state, observation, t)
+        trace.compute_log_prob(site_filter=lambda name, site: _is_observation(site))
+        terms = [_per_particle(site["log_prob"])
+                 for site in trace.nodes.values() if _is_observation(site)]
+        if not terms:
+            raise ConfigError(
+                f"{type(model).__name__}.observe declared no observation site at snapshot {t}"
+            )
+        predicted = trace.nodes["_RETURN"]["value"]
+        ll = sum(terms[1:], terms[0])
+        return ll if predicted is None else (ll, predicted)
+
+    return log_likelihood
+
+
+def _is_observation(site: dict) -> bool:
+    return (site["type"] == "sample" and site["is_observed"]
+            and not site["infer"].get("_deterministic", False))
+
+
+def _per_particle(log_prob: torch.Tensor) -> torch.Tensor:
+    """(N, ...) site log-probabilities summed to (N,), as ``pyro.infer.SMCFilter`` does."""
+    return log_prob.reshape(log_prob.shape[0], -1).sum(-1) if log_prob.ndim > 1 else log_prob
+
+
 def run_filter(
     model: ParticleModel,
     observations: Sequence[Any],
     times_min: Sequence[float],
-    log_likelihood: LogLikelihood,
+    log_likelihood: LogLikelihood | None = None,
     *,
     num_particles: int,
     seed: int,
@@ -154,10 +249,12 @@ def run_filter(
     """Filter ``observations`` (one per snapshot) through ``model``; see the module docstring.
 
     Args:
-        model: a :class:`ParticleModel`, e.g. ``probrul.models.damage.DamageStateModel``.
+        model: a :class:`ParticleModel`, e.g. ``probrul.models.damage.DamageStateModel``; an
+            :class:`ObservedParticleModel` if ``log_likelihood`` is None.
         observations: T observations; ``observations[t]`` goes to ``log_likelihood``.
         times_min: the T snapshot times (min), strictly increasing.
-        log_likelihood: ``(state, observations[t], t) -> (N,)`` log-likelihoods.
+        log_likelihood: ``(state, observations[t], t) -> (N,)`` log-likelihoods; default the
+            model's observation sites (:func:`observation_log_likelihood`).
         num_particles: N >= 2.
         seed: seeds the filter's random stream.
         ess_threshold: resample when ESS < ``ess_threshold * N``; in [0, 1]. 1 resamples at
@@ -174,7 +271,8 @@ def run_filter(
             (ESS near 1) spreads again instead of staying a single point.
 
     Raises:
-        ConfigError: bad arguments, or a checkpoint written by a different run.
+        ConfigError: bad arguments, no likelihood (neither given nor ``model.observe``), or
+            a checkpoint written by a different run.
         DataError: a checkpoint that cannot be read.
         CalibrationError: every weight collapsed, or the likelihood returned NaN, +inf or
             the wrong shape; the message names the snapshot index and time.
@@ -182,6 +280,8 @@ def run_filter(
     times = _check_arguments(observations, times_min, num_particles, ess_threshold)
     if not 0.0 < shrinkage <= 1.0:
         raise ConfigError(f"'shrinkage' must lie in (0, 1], was {shrinkage!r}")
+    if log_likelihood is None:
+        log_likelihood = observation_log_likelihood(model)
     fingerprint = {
         "regularize": sorted(regularize),
         "shrinkage": float(shrinkage),
@@ -200,7 +300,8 @@ def run_filter(
             rng_state = torch.get_rng_state()
         run = {"next_step": 0, "state": None, "log_weights": None, "rng_state": rng_state,
                "history": {"particles": {}, "log_weights": [], "log_likelihood": [], "ess": [],
-                           "log_evidence_increments": [], "resampled": [], "predicted": []}}
+                           "log_evidence_increments": [], "resampled": [], "predicted": [],
+                           "ancestors": [], "proposal_log_likelihood": []}}
 
     n = int(num_particles)
     state, log_w, hist = run["state"], run["log_weights"], run["history"]
@@ -223,11 +324,11 @@ def run_filter(
             log_w = unnormalised - increment
             ess = float(1.0 / torch.exp(2.0 * log_w).sum())
             resampled = ess < ess_threshold * n
+            idx = torch.arange(n)  # ancestry of a step that does not resample
             if resampled:
                 idx = systematic_resample(torch.exp(log_w), float(torch.rand((), dtype=torch.float64)))
                 state = {name: value[idx] for name, value in state.items()}
                 state = _liu_west(state, regularize, shrinkage, min_log_sd)
-                ll = ll[idx]
                 predicted = None if predicted is None else predicted[idx]
                 log_w = torch.full((n,), -math.log(n), dtype=torch.float64)
             rng_state = torch.get_rng_state()
@@ -235,7 +336,9 @@ def run_filter(
         for name, value in state.items():
             hist["particles"].setdefault(name, []).append(value.detach().clone())
         hist["log_weights"].append(log_w.clone())
-        hist["log_likelihood"].append(ll.clone())
+        hist["log_likelihood"].append(ll[idx])
+        hist["proposal_log_likelihood"].append(ll.clone())
+        hist["ancestors"].append(idx.clone())
         if predicted is not None:
             hist["predicted"].append(predicted.clone())
         hist["ess"].append(ess)
@@ -254,6 +357,8 @@ def run_filter(
         ess=np.asarray(hist["ess"], dtype=np.float64),
         log_evidence_increments=np.asarray(hist["log_evidence_increments"], dtype=np.float64),
         resampled=np.asarray(hist["resampled"], dtype=bool),
+        ancestors=torch.stack(hist["ancestors"]).numpy(),
+        proposal_log_likelihood=torch.stack(hist["proposal_log_likelihood"]).numpy(),
         seed=int(seed),
         ess_threshold=float(ess_threshold),
         predicted=torch.stack(hist["predicted"]).numpy() if hist["predicted"] else None,
@@ -358,7 +463,13 @@ def _load_checkpoint(path: Path, fingerprint: dict) -> dict:
         raise DataError(
             f"cannot read filter checkpoint {path}: {err}; delete it to start afresh"
         ) from None
-    if not isinstance(payload, dict) or payload.get("format") != _CHECKPOINT_FORMAT:
+    stored_format = payload.get("format") if isinstance(payload, dict) else None
+    if stored_format != _CHECKPOINT_FORMAT:
+        if isinstance(stored_format, str) and stored_format.startswith("probrul-sir-checkpoint-"):
+            raise DataError(
+                f"{path} is a filter checkpoint of format {stored_format!r}, this probrul reads "
+                f"{_CHECKPOINT_FORMAT!r}; delete it to start afresh"
+            )
         raise DataError(f"{path} is not a probrul filter checkpoint; delete it or pass another path")
     for key, value in fingerprint.items():
         stored = payload["fingerprint"].get(key)

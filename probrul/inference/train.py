@@ -30,7 +30,7 @@ Choices the paper leaves open (probrul's):
   regions, all drawn with replacement; so one iteration is one forward/backward pass of
   ``batch_size`` images (Table IV: 256).
 
-Variants (:data:`VARIANTS`, Table VIII; the same flags as ``probrul.config.VARIANTS``): simulation
+Variants (``probrul.config.variants.VARIANTS``, Table VIII): simulation
 augmentation, noise and parameter bias act on the inputs upstream; here a variant selects the
 weights (eq. 28 weights required, or uniform) and the adaptation loss. V1-V2 keep K
 discriminators with uniform weights; the "dann" baseline pools all regions into one
@@ -63,6 +63,7 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from probrul.atomic import atomic_path
+from probrul.config.variants import VARIANTS, Variant
 from probrul.errors import ConfigError, DataError, ProbrulError
 from probrul.inference.mmd import mmd2
 from probrul.models.bddn import BDDN, BDDNConfig, BDDNOutput, Discriminator, _as_float32, grad_reverse, init_loc
@@ -77,40 +78,6 @@ class SourceRegion(NamedTuple):
     images: Any
     rul: Any
 
-
-class Variant(NamedTuple):
-    """What a model variant changes (Table VIII and two baselines).
-
-    Attributes:
-        augment: inputs include the calibrated simulations (upstream).
-        physics_weights: discriminators weighted by eq. 28 (``region_weights`` required), else
-            uniformly (``region_weights`` must be None).
-        sim_noise_snr_db: white noise of this SNR (dB) on the simulated signals (upstream), or None.
-        param_bias: alpha of theta_alpha = theta + alpha (theta_0 - theta) on the calibrated
-            parameters (upstream; the paper runs +0.1 and -0.1), or None.
-        adaptation: "adversarial" (eqs. 25-27) or "mmd".
-        pooled: all source regions as one (a single discriminator for "adversarial").
-    """
-
-    augment: bool
-    physics_weights: bool
-    sim_noise_snr_db: float | None
-    param_bias: float | None
-    adaptation: str
-    pooled: bool
-
-
-VARIANTS: dict[str, Variant] = {
-    "full": Variant(True, True, None, None, "adversarial", False),
-    "V1": Variant(False, False, None, None, "adversarial", False),
-    "V2": Variant(True, False, None, None, "adversarial", False),
-    "V3": Variant(False, True, None, None, "adversarial", False),
-    "V4": Variant(True, True, 10.0, None, "adversarial", False),
-    "V5": Variant(True, True, None, 0.1, "adversarial", False),
-    "V6": Variant(True, True, 10.0, 0.1, "adversarial", False),
-    "dann": Variant(False, False, None, None, "adversarial", True),
-    "mmd": Variant(False, False, None, None, "mmd", True),
-}
 
 #: ``callback(iteration, record) -> bool | None``; record holds this iteration's "loss",
 #: "regression", "domain" and "noise_scale"; returning True stops training after it.

@@ -118,7 +118,7 @@ class BDDNConfig:
         prior_scale: multiplies the prior standard deviations.
         noise_scale: fixed observation noise sd; None learns it (latent, HalfNormal prior).
         elapsed_input: the features carry one more column, the elapsed time since FPT (see
-            :func:`probrul.inference.fit.elapsed_since_fpt`), which bypasses G and the
+            :func:`probrul.pipeline.fit.elapsed_since_fpt`), which bypasses G and the
             discriminators and enters the regressor R only.
     """
 

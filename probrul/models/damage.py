@@ -51,6 +51,9 @@ the rates, :meth:`initial_state` the initial defect, :meth:`transition` one step
 same methods run as one Pyro model over a trajectory (:meth:`model`, :meth:`sample_trajectory`)
 and vectorised over particles for the filter (:meth:`init_particles`, :meth:`transition` on
 states of shape ``(n_particles,)``), which is the protocol of ``probrul.inference.smc``.
+:class:`ObservedDamageModel` adds the measurement as a Pyro observation site of the same model
+(``pyro.factor`` of the vibration log-likelihood, eqs. 15-16), so one Pyro trace holds the prior,
+the transitions and the observations, and the filter weighs with that site.
 
     >>> import pyro.distributions as dist
     >>> model = DamageStateModel(priors={"width_rate": dist.LogNormal(3.0, 0.5)})
@@ -181,7 +184,7 @@ class DamageStateModel:
 
     @property
     def dims(self) -> dict[str, list[str]]:
-        """ArviZ names of the states' trailing axes, for ``probrul.posterior.to_inference_data``."""
+        """ArviZ names of the states' trailing axes, for ``probrul.inference.posterior.to_inference_data``."""
         return {site: ["rate_stage"] for site in RATE_SITES}
 
     @property
@@ -290,6 +293,76 @@ class DamageStateModel:
         arrays = {k: v.detach().numpy() for k, v in out.items()}
         arrays["times_min"] = _check_times(times_min)
         return arrays
+
+
+class ObservedDamageModel:
+    """A damage-state model with its measurement as a Pyro observation site.
+
+    ``observe(state, y_t, t)`` declares ``pyro.factor(f"{site}_{t}", log_lik)``, with
+    ``log_lik`` (N,) from ``likelihood(state, y_t, t)`` (e.g.
+    ``probrul.inference.calibrate.SimulatorLikelihood``, eqs. 15-16), and
+    ``pyro.deterministic(f"{site}_predicted_{t}", ...)`` for what it predicted per particle.
+    ``probrul.inference.smc.run_filter`` without a likelihood reads the factor back from a trace,
+    so the filter and ``pyro.infer`` see one likelihood.
+
+    Args:
+        states: the state model, ``DamageStateModel`` or ``ExtendedDamageModel``.
+        likelihood: ``(state, y_t, t) -> (N,)`` log-likelihoods, or ``((N,), (N, ...))`` with
+            what it predicted for each particle.
+        site: prefix of the observation sites' names.
+    """
+
+    def __init__(self, states, likelihood, *, site: str = "vibration") -> None:
+        self.states = states
+        self.likelihood = likelihood
+        self.site = site
+
+    @property
+    def dims(self) -> dict[str, list[str]]:
+        return self.states.dims
+
+    @property
+    def coords(self) -> dict[str, list[str]]:
+        return self.states.coords
+
+    def init_particles(self, num_particles: int) -> dict[str, torch.Tensor]:
+        return self.states.init_particles(num_particles)
+
+    def transition(
+        self, state: Mapping[str, torch.Tensor], dt_min: float, t: int
+    ) -> dict[str, torch.Tensor]:
+        return self.states.transition(state, dt_min, t)
+
+    def observe(self, state: Mapping[str, torch.Tensor], observation, t: int) -> torch.Tensor | None:
+        """Observation site of snapshot t; returns the predictions (N, ...) or None."""
+        values = self.likelihood(state, observation, t)
+        ll, predicted = values if isinstance(values, tuple) else (values, None)
+        # Unvalidated: a NaN must reach the filter's own check, whose error names the snapshot.
+        with pyro.validation_enabled(False):
+            pyro.factor(f"{self.site}_{t}", torch.as_tensor(ll, dtype=torch.float64))
+        if predicted is None:
+            return None
+        return pyro.deterministic(f"{self.site}_predicted_{t}", torch.as_tensor(predicted))
+
+    def model(
+        self, times_min: Sequence[float], observations: Sequence, num_particles: int = 1
+    ) -> dict[str, torch.Tensor]:
+        """Pyro model of ``num_particles`` independent trajectories and their observation
+        sites at ``times_min`` (min, (T,)); returns each state, shape (N, T, ...)."""
+        times = _check_times(times_min)
+        if len(observations) != len(times):
+            raise ConfigError(
+                f"got {len(observations)} observations for {len(times)} snapshot times"
+            )
+        path = []
+        for t in range(len(times)):
+            if t == 0:
+                state = self.init_particles(num_particles)
+            else:
+                state = self.transition(state, float(times[t] - times[t - 1]), t)
+            self.observe(state, observations[t], t)
+            path.append(state)
+        return {k: torch.stack([s[k] for s in path], dim=1) for k in path[0]}
 
 
 def trajectory(model, times: np.ndarray) -> list[dict[str, torch.Tensor]]:

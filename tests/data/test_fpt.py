@@ -10,7 +10,7 @@ from probrul.cli import main
 from probrul.data.fpt import FptRule, detect_fpt, fpt_results, fpt_rows
 from probrul.data.record import BearingRecord, write_npz
 from probrul.errors import ConfigError, DataError
-from probrul.report import write_fpt_report
+from probrul.pipeline.fpt import fpt_report
 
 N_SNAPSHOTS, N_SAMPLES = 300, 2560
 
@@ -103,7 +103,7 @@ def test_report(tmp_path, capsys):
 
 def test_report_without_plots_names_never(tmp_path):
     write_npz(record(onset=None, bearing="Bearing3_1"), tmp_path / "b.npz")
-    write_fpt_report(tmp_path, tmp_path / "fpt.md", command="probrul fpt x --report y", plots=False)
+    fpt_report(tmp_path, tmp_path / "fpt.md", command="probrul fpt x --report y", plots=False)
     text = (tmp_path / "fpt.md").read_text()
     assert "| Bearing3_1 | never |" in text and "- Never fired: Bearing3_1." in text
     assert "Kurtosis over life" not in text

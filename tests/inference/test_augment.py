@@ -1,13 +1,12 @@
 """Simulated inputs: the cache key, biased parameters, noise at a given SNR, eq. 28 samples."""
 
-import dataclasses
 
 import numpy as np
 import pytest
 
 from probrul.bearings import get_bearing
 from probrul.data.record import BearingRecord
-from probrul.inference.augment import bias_states, calibration_key, physics_samples, posterior_states, simulate_states
+from probrul.inference.augment import bias_states, physics_samples, posterior_states, simulate_states
 from probrul.models.extensions import get_variant
 from probrul.inference.calibrate import CalibrationConfig
 
@@ -28,18 +27,6 @@ class _Posterior:
 def _record(n=2, m=512):
     return BearingRecord("simulated", "b", 1800.0, 4000.0, 25600.0, np.arange(n) * 60.0, np.zeros((n, m), np.float32),
                          np.zeros((n, m), np.float32), get_bearing("femto"))
-
-
-def test_cache_key_follows_settings_priors_and_data(tmp_path):
-    data = tmp_path / "b.npz"
-    data.write_bytes(b"one")
-    cfg = CalibrationConfig(particles=8)
-    key = calibration_key(cfg, {}, data)
-    assert key == calibration_key(cfg, {}, data) and len(key) == 16
-    assert key != calibration_key(dataclasses.replace(cfg, particles=9), {}, data)
-    assert key != calibration_key(cfg, {"width_rate": {"dist": "LogNormal", "loc": 3.0, "scale": 0.5}}, data)
-    data.write_bytes(b"two")
-    assert key != calibration_key(cfg, {}, data)
 
 
 def test_bias_moves_towards_the_first_state_within_the_caps():

@@ -9,7 +9,7 @@ from probrul.data.readers import load_bearing
 from probrul.errors import CalibrationError, ConfigError, DataError
 from probrul.inference import calibrate as calibrate_module
 from probrul.inference.calibrate import CalibrationConfig, calibrate, select_snapshots
-from probrul.simulate import simulate_life
+from probrul.pipeline.simulate import simulate_life
 
 FAST = dict(particles=100, ensemble=2)
 
@@ -35,6 +35,7 @@ def _inside(truth, samples, level=0.9):
     return (truth >= lo) & (truth <= hi)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "site,coverage",
     # Depth is barely identified while the defect is a crack: the ball never reaches the bottom,
@@ -48,18 +49,29 @@ def test_truth_inside_the_90_percent_band(life, tracked, site, coverage):
     assert inside.mean() >= coverage
 
 
+@pytest.mark.slow
 def test_calibrated_simulation_follows_the_measured_rms(tracked):
     measured = tracked.observed[:, 1]
     simulated = tracked.result.predicted[:, :, 1].mean(axis=1)
     assert np.corrcoef(measured, simulated)[0, 1] > 0.95
 
 
-def test_plain_sir_covers_the_truth_less_often(life, tracked):
+@pytest.mark.slow
+def test_plain_sir_covers_the_truth_less_often(life):
     """Without the Liu-West kernel, rate walk and jumps (bare eq. 14 SIR) the cloud collapses
-    onto a few ancestors and the width band misses the truth more often."""
-    plain = calibrate(life, CalibrationConfig(**FAST, shrinkage=1.0, rate_walk=0.0, jump_rate=0.0), progress=False)
+    onto a few ancestors and the width band misses the truth more often. One seed can go
+    either way (seed 2 does), so: over 4 seeds, lower on average by a margin, and in most.
+    Measured with 50 particles: coverage 0.90, 0.90, 0.84, 0.94 with the kernel, 0.23, 0.39,
+    0.87, 0.35 without."""
     truth = np.asarray(life.meta["truth"]["width_um"])
-    assert _inside(truth, plain.result.particles["width_um"]).mean() < _inside(truth, tracked.result.particles["width_um"]).mean()
+    coverage = {"kernel": [], "plain": []}
+    for seed in range(4):
+        for name, extra in (("kernel", {}), ("plain", dict(shrinkage=1.0, rate_walk=0.0, jump_rate=0.0))):
+            run = calibrate(life, CalibrationConfig(particles=50, ensemble=1, seed=seed, **extra), progress=False)
+            coverage[name].append(_inside(truth, run.result.particles["width_um"]).mean())
+    kernel, plain = np.array(coverage["kernel"]), np.array(coverage["plain"])
+    assert plain.mean() < kernel.mean() - 0.15, coverage
+    assert (plain < kernel).sum() >= 3, coverage
 
 
 def test_same_seed_same_numbers(life):

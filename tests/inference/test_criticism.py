@@ -23,10 +23,10 @@ from probrul.inference.criticism import (
     benjamini_hochberg,
     criticism_calibration,
     decide,
-    diagnose,
     run_checks,
 )
-from probrul.simulate import simulate_life
+from probrul.pipeline.diagnose import diagnose
+from probrul.pipeline.simulate import simulate_life
 
 MASTER_SEED = 20261213
 SCENARIO = dict(
@@ -261,7 +261,7 @@ def test_simulate_help_documents_every_effect(capsys):
 
 
 def test_summary_table_of_several_diagnoses(tmp_path):
-    from probrul.criticism_report import summary_table
+    from probrul.reports.criticism import summary_table
 
     rows = [
         {"bearing": "B1", "cause": "unexplained", "misfits": [{}, {}, {}], "candidates": {

@@ -57,7 +57,7 @@ def test_widen_adds_the_noise_and_clips():
 def test_one_source_bearing_cannot_be_held_out():
     from types import SimpleNamespace
 
-    from probrul.inference.intervals import held_out_source_interval
+    from probrul.pipeline.fit import held_out_source_interval
 
     prepared = SimpleNamespace(regions=[object()], sources=[object()], weights=None)
     out = held_out_source_interval(prepared, task=None, num_samples=10)

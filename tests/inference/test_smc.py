@@ -1,14 +1,19 @@
-"""SIR filter: exactness against a Kalman filter, weight collapse, reproducibility, resuming."""
+"""SIR filter: exactness against a Kalman filter and pyro's SMCFilter, weight collapse,
+reproducibility, ancestry, resuming."""
 
 import math
 
 import numpy as np
+import pyro
+import pyro.distributions as dist
 import pytest
 import torch
+from pyro.infer import SMCFilter
+from scipy.special import logsumexp
 
 import probrul.inference.smc as smc
 from probrul.errors import CalibrationError, ConfigError, DataError
-from probrul.inference.smc import run_filter, systematic_resample
+from probrul.inference.smc import observation_log_likelihood, run_filter, systematic_resample
 from probrul.models.damage import DamageStateModel
 
 # Linear-Gaussian toy: x_0 ~ N(M0, P0), x_t = A x_{t-1} + N(0, Q), y_t = x_t + N(0, R).
@@ -17,18 +22,23 @@ T_KF, N_KF = 40, 4000
 TIMES_KF = np.arange(T_KF) * 10.0
 
 
+def _f64(value):
+    return torch.tensor(value, dtype=torch.float64)
+
+
 class LinearGaussian:
-    """The toy as a ParticleModel: the same protocol DamageStateModel implements."""
+    """The toy as a Pyro model in the filter protocol (DamageStateModel's), with its
+    observation as a Pyro site."""
 
     def init_particles(self, num_particles):
-        return {"x": M0 + math.sqrt(P0) * torch.randn(num_particles, dtype=torch.float64)}
+        prior = dist.Normal(_f64(M0), math.sqrt(P0)).expand([num_particles])
+        return {"x": pyro.sample("x_0", prior)}
 
     def transition(self, state, dt_min, t):
-        return {"x": A * state["x"] + math.sqrt(Q) * torch.randn_like(state["x"])}
+        return {"x": pyro.sample(f"x_{t}", dist.Normal(A * state["x"], math.sqrt(Q)))}
 
-
-def gaussian_log_likelihood(state, y, t):
-    return torch.distributions.Normal(state["x"], math.sqrt(R)).log_prob(torch.tensor(y))
+    def observe(self, state, y, t):
+        pyro.sample(f"y_{t}", dist.Normal(state["x"], math.sqrt(R)), obs=_f64(y))
 
 
 @pytest.fixture(scope="module")
@@ -55,8 +65,8 @@ def kalman():
 
 def kalman_discrepancy(kalman, ess_threshold):
     """Worst |mean error| / sd_kf, worst |var / var_kf - 1| over the steps, |log Z error|."""
-    result = run_filter(LinearGaussian(), kalman["ys"], TIMES_KF, gaussian_log_likelihood,
-                        num_particles=N_KF, seed=0, ess_threshold=ess_threshold)
+    result = run_filter(LinearGaussian(), kalman["ys"], TIMES_KF, num_particles=N_KF, seed=0,
+                        ess_threshold=ess_threshold)
     mean = result.weighted_mean("x")
     var = (result.weights * (result.particles["x"] - mean[:, None]) ** 2).sum(axis=1)
     return (
@@ -88,6 +98,135 @@ def test_kalman_check_fails_when_resampling_ignores_the_weights(kalman, monkeypa
     assert mean_err > 10 * TOL_MEAN and log_z_err > 10 * TOL_LOG_Z
 
 
+class SMCFilterAdapter:
+    """pyro.infer.SMCFilter's model protocol, ``init(state, y_0)`` and ``step(state, y_t, t)``,
+    over a model in probrul's filter protocol: latent sites from its ``init_particles`` and
+    ``transition``, weights from its observation sites. SMCFilter keeps no evidence, so the
+    adapter keeps each step's (N,) log-likelihoods, as ``run_filter`` reads them."""
+
+    def __init__(self, model, times_min, num_particles):
+        self.model, self.times_min, self.num_particles = model, times_min, num_particles
+        self.likelihood = observation_log_likelihood(model)
+        self.log_likelihoods = []
+
+    def init(self, state, y):
+        self._observe(state, self.model.init_particles(self.num_particles), y, 0)
+
+    def step(self, state, y, t):
+        dt = float(self.times_min[t] - self.times_min[t - 1])
+        self._observe(state, self.model.transition(dict(state), dt, t), y, t)
+
+    def _observe(self, state, new, y, t):
+        for name, value in new.items():  # item by item: dict.update skips SMCState's checks
+            state[name] = value
+        # the trace inside the likelihood passes the observation sites on to SMCFilter's
+        self.log_likelihoods.append(self.likelihood(new, y, t))
+
+
+class Bootstrap:
+    """A guide without sites: SMCFilter then draws the latent sites from the model's own
+    transition, the bootstrap proposal of run_filter."""
+
+    def init(self, state, *args):
+        pass
+
+    def step(self, state, *args):
+        pass
+
+
+def pyro_smc_filter(ys, num_particles, seed):
+    """pyro.infer.SMCFilter on the toy: filtered means and sds (T,), and the log evidence."""
+    adapter = SMCFilterAdapter(LinearGaussian(), TIMES_KF, num_particles)
+    pyro_filter = SMCFilter(adapter, Bootstrap(), num_particles=num_particles, max_plate_nesting=0,
+                            ess_threshold=ESS_THRESHOLD)
+    means, sds, log_z = [], [], 0.0
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        for t, y in enumerate(ys):
+            if t == 0:
+                before = torch.zeros(num_particles)
+                pyro_filter.init(y)
+            else:  # a copy: SMCFilter updates its log-weights in place
+                before = pyro_filter.get_empirical()["x"].log_weights.clone()
+                pyro_filter.step(y, t)
+            # log sum_i w_{t-1,i} p(y_t | x_t^i), the increment run_filter records
+            log_w = torch.log_softmax(before.double(), 0) + adapter.log_likelihoods[-1]
+            log_z += float(torch.logsumexp(log_w, 0))
+            empirical = pyro_filter.get_empirical()["x"]
+            means.append(float(empirical.mean))
+            sds.append(float(empirical.variance.sqrt()))
+    return np.array(means), np.array(sds), log_z
+
+
+def probrul_filter(ys, num_particles, seed):
+    """run_filter on the toy: filtered means and sds (T,), and the log evidence."""
+    result = run_filter(LinearGaussian(), ys, TIMES_KF, num_particles=num_particles, seed=seed,
+                        ess_threshold=ESS_THRESHOLD)
+    mean = result.weighted_mean("x")
+    var = (result.weights * (result.particles["x"] - mean[:, None]) ** 2).sum(axis=1)
+    return mean, np.sqrt(var), result.log_evidence
+
+
+def replicated(run_one, ys):
+    """Each estimate over R_SMC seeds, averaged, with the standard error of that average.
+
+    The log evidence estimate log Z^ is asymptotically N(log Z - s^2 / 2, s^2) (Berard, Del
+    Moral & Doucet 2014): its average is corrected by s^2 / 2, with s^2 the seeds' variance.
+    """
+    runs = [run_one(ys, N_SMC, seed) for seed in range(R_SMC)]
+    out = {}
+    for key, values in zip(("mean", "sd", "log_z"), map(np.array, zip(*runs))):
+        average = values.mean(axis=0) + (values.var(ddof=1) / 2 if key == "log_z" else 0.0)
+        out[key] = (average, values.std(axis=0, ddof=1) / math.sqrt(R_SMC))
+    return out
+
+
+# R_SMC seeds of N_SMC particles each. The standard error of an average over the seeds has
+# R_SMC - 1 = 19 degrees of freedom; |t_19| > Z_SMC has probability 8e-5, so a correct filter
+# fails one of the 2 x 81 checks against the Kalman filter or the 81 between the filters with
+# probability below 2 %. Z_SMC standard errors are at most 0.17 sd_kf for a filtered mean here;
+# a filter blind to the observation site is off by hundreds of standard errors.
+R_SMC, N_SMC, Z_SMC, ESS_THRESHOLD = 20, 500, 5.0, 0.5
+
+
+@pytest.fixture
+def one_thread():
+    """Torch on one thread: on tensors of N_SMC values two threads mostly wait for each other."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_pyro_smcfilter_and_run_filter_agree_with_the_kalman_filter(kalman, one_thread):
+    exact = {"mean": kalman["mean"], "sd": kalman["sd"], "log_z": kalman["log_z"]}
+    ours = replicated(probrul_filter, kalman["ys"])
+    pyros = replicated(pyro_smc_filter, kalman["ys"])
+    for key in exact:
+        for name, (average, se) in (("run_filter", ours[key]), ("SMCFilter", pyros[key])):
+            z = np.abs(average - exact[key]) / se
+            assert np.max(z) < Z_SMC, f"{name} {key}: {np.max(z):.1f} standard errors off Kalman"
+        z = np.abs(ours[key][0] - pyros[key][0]) / np.hypot(ours[key][1], pyros[key][1])
+        assert np.max(z) < Z_SMC, f"{key}: the filters differ by {np.max(z):.1f} standard errors"
+
+
+def test_observation_site_is_the_likelihood():
+    model = LinearGaussian()
+    state = {"x": torch.linspace(-2.0, 2.0, 5, dtype=torch.float64)}
+    expected = dist.Normal(state["x"], math.sqrt(R)).log_prob(_f64(0.3))
+    torch.testing.assert_close(observation_log_likelihood(model)(state, 0.3, 4), expected)
+
+    class Unobserved(LinearGaussian):
+        def observe(self, state, y, t):
+            pyro.deterministic(f"echo_{t}", state["x"])
+
+    with pytest.raises(ConfigError, match=r"Unobserved.observe declared no observation site at "
+                       r"snapshot 4"):
+        observation_log_likelihood(Unobserved())(state, 0.3, 4)
+    with pytest.raises(ConfigError, match=r"DamageStateModel has no 'observe' method"):
+        run_filter(DamageStateModel(), [1.0], [0.0], num_particles=4, seed=0)
+
+
 def test_systematic_resample_counts_are_floor_or_ceil_of_n_w():
     weights = torch.tensor([0.0, 0.37, 0.0, 0.13, 0.5], dtype=torch.float64)
     for u in (0.0, 0.3, 0.999):
@@ -113,8 +252,8 @@ def assert_same(a, b):
     assert a.particles.keys() == b.particles.keys()
     for name in a.particles:
         np.testing.assert_array_equal(a.particles[name], b.particles[name])
-    for field in ("times_min", "log_weights", "log_likelihood", "ess",
-                  "log_evidence_increments", "resampled", "predicted"):
+    for field in ("times_min", "log_weights", "log_likelihood", "ess", "log_evidence_increments",
+                  "resampled", "ancestors", "proposal_log_likelihood", "predicted"):
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
     assert (a.seed, a.ess_threshold) == (b.seed, b.ess_threshold)
 
@@ -142,6 +281,38 @@ def test_records_ess_evidence_and_resampling():
     for t in range(n_steps):
         state = {name: torch.from_numpy(v[t]) for name, v in result.particles.items()}
         np.testing.assert_allclose(result.log_likelihood[t], log_lik(state, ys[t], t))
+
+
+def test_ancestry_links_each_particle_to_its_parent():
+    """With fixed rates (no rate walk, no jitter) a particle's rates are its parent's, so they
+    reveal the ancestry; along a lineage the width grows, as eq. 14 says."""
+    model, ys, times, log_lik = damage_problem()
+    result = run_filter(model, ys, times, log_lik, num_particles=200, seed=1, ess_threshold=0.5)
+    assert result.ancestors.shape == (len(times), 200) and result.ancestors.dtype == np.int64
+    assert result.resampled.any() and not result.resampled.all()
+    identity = np.arange(200)
+    for t in range(len(times)):
+        if not result.resampled[t]:
+            np.testing.assert_array_equal(result.ancestors[t], identity)
+        np.testing.assert_array_equal(result.log_likelihood[t],
+                                      result.proposal_log_likelihood[t][result.ancestors[t]])
+    rates = result.particles["width_rate"]
+    for t in range(1, len(times)):
+        np.testing.assert_array_equal(rates[t], rates[t - 1][result.ancestors[t]])
+    rows = result.lineages(identity)
+    np.testing.assert_array_equal(rows[-1], identity)
+    path = np.take_along_axis(result.particles["width_um"], rows, axis=1)  # (T, N) trajectories
+    assert (np.diff(path, axis=0) >= 0).all()
+    assert (np.diff(result.particles["width_um"], axis=0) < 0).any()  # draws by index are not paths
+
+
+def test_one_step_log_likelihood_log_mean_exp_is_the_evidence_increment():
+    model, ys, times, log_lik = damage_problem()
+    result = run_filter(model, ys, times, log_lik, num_particles=200, seed=1, ess_threshold=0.5)
+    assert result.resampled.any() and not result.resampled.all()  # unequal prior weights occur
+    assert not np.allclose(result.log_weights[~result.resampled], -math.log(200))
+    per_step = logsumexp(result.one_step_log_likelihood, axis=1) - math.log(200)
+    np.testing.assert_allclose(per_step, result.log_evidence_increments, rtol=1e-12, atol=1e-12)
 
 
 def test_callback_sees_every_snapshot():
@@ -297,6 +468,11 @@ def test_checkpoint_of_another_run_is_refused(tmp_path):
     run_filter(model, ys[:3], times[:3], log_lik, num_particles=20, seed=0, checkpoint_path=checkpoint)
     with pytest.raises(ConfigError, match=r"different 'seed' \(0 != 1\)"):
         run_filter(model, ys[:3], times[:3], log_lik, num_particles=20, seed=1, checkpoint_path=checkpoint)
+    payload = torch.load(checkpoint, weights_only=True)
+    torch.save({**payload, "format": "probrul-sir-checkpoint-1"}, checkpoint)
+    with pytest.raises(DataError, match=r"format 'probrul-sir-checkpoint-1', this probrul reads "
+                       r"'probrul-sir-checkpoint-2'; delete it"):
+        run_filter(model, ys[:3], times[:3], log_lik, num_particles=20, seed=0, checkpoint_path=checkpoint)
     checkpoint.write_bytes(b"not a checkpoint")
     with pytest.raises(DataError, match="cannot read filter checkpoint"):
         run_filter(model, ys[:3], times[:3], log_lik, num_particles=20, seed=0, checkpoint_path=checkpoint)

@@ -6,10 +6,8 @@ import pytest
 import torch
 from pyro.infer import Trace_ELBO
 
-from probrul import config as task_config
 from probrul.errors import ConfigError, DataError
 from probrul.inference.train import (
-    VARIANTS,
     FittedBDDN,
     SourceRegion,
     _make_discriminators,
@@ -82,19 +80,39 @@ def test_zero_weight_discriminator_gets_no_gradient():
     torch.testing.assert_close(fused.grad, -fused_plain.grad)
 
 
-def test_fit_learns_a_known_function_with_calibrated_intervals(toy):
-    source, target = toy
-    fit = fit_bddn(source, target, variant="V1", iterations=100, batch_size=32, lr=1e-2, seed=0, progress=False)
-    test = _region(64, 4)
+NOISE_SD = 0.1  # of the labels of _noisy_region
+
+
+def _noisy_region(n, seed):
+    """RUL = 0.2 + 0.6 x feature 0 of the last snapshot + Normal(0, NOISE_SD) (4 sd from 0 and 1,
+    so clipping to [0, 1] almost never acts): a 90 % predictive interval must cover about 90 %."""
+    g = torch.Generator().manual_seed(seed)
+    features = torch.rand(n, 4, 16, generator=g)
+    images = 0.1 * torch.rand(n, 1, 80, 80, generator=g)
+    truth = 0.2 + 0.6 * features[:, -1, 0]
+    return SourceRegion(features, images, (truth + NOISE_SD * torch.randn(n, generator=g)).clamp(0, 1)), truth.numpy()
+
+
+@pytest.mark.slow
+def test_fit_learns_a_known_function_with_calibrated_intervals():
+    """The mean recovers the noise-free function; the 90 % interval covers 90 % of fresh noisy
+    labels to within 3 binomial standard errors of the number of test points (too narrow and too
+    wide both fail: measured 0.87-0.94 over seeds 0-6; the noise-free label would be covered by
+    any interval that is wide enough)."""
+    (a, _), (b, _), (t, _) = _noisy_region(128, 1), _noisy_region(128, 2), _noisy_region(32, 3)
+    fit = fit_bddn([a, b], t[:2], variant="V1", iterations=100, batch_size=64, lr=1e-2, seed=0, progress=False)
+    test, truth = _noisy_region(400, 4)
     y = test.rul.numpy()
-    samples = fit.predict(test.features, test.images, num_samples=100)
-    assert samples.shape == (100, 64) and samples.min() >= 0 and samples.max() <= 1
-    constant = rmse(y, np.full_like(y, 0.5))
-    assert rmse(y, fit.predict_mean(test.features, test.images)) < 0.6 * constant
-    assert rmse(y, samples.mean(axis=0)) < 0.6 * constant
+    samples = fit.predict(test.features, test.images, num_samples=200)
+    assert samples.shape == (200, 400) and samples.min() >= 0 and samples.max() <= 1
+    constant = rmse(truth, np.full_like(truth, truth.mean()))  # 0.6 / sqrt(12)
+    assert rmse(truth, fit.predict_mean(test.features, test.images)) < 0.6 * constant
+    assert rmse(truth, samples.mean(axis=0)) < 0.6 * constant
     lower, upper = interval_from_samples(samples, 0.9)
-    assert picp(y, lower, upper) > 0.5
-    assert 0.02 < float(np.mean(upper - lower)) < 1.0
+    se = np.sqrt(0.9 * 0.1 / len(y))  # 0.015 for 400 points
+    assert abs(picp(y, lower, upper) - 0.9) < 3 * se
+    # no narrower than the label noise alone allows, and well below the [0, 1] range
+    assert 2 * 1.645 * NOISE_SD * 0.9 < float(np.mean(upper - lower)) < 0.6
     assert fit.history["loss"].shape == (100,) and fit.history["bce"].shape == (100, 2)
 
 
@@ -152,15 +170,6 @@ def test_callback_stops_early(toy):
     fit = fit_bddn(source, target, variant="V1", iterations=50, batch_size=16, progress=False,
                    callback=lambda it, rec: seen.append(rec["loss"]) or it == 2)
     assert len(seen) == 3 and fit.history["loss"].tolist() == seen
-
-
-def test_variants_agree_with_task_config():
-    assert set(VARIANTS) == set(task_config.VARIANTS)
-    for name, v in VARIANTS.items():
-        augment, physics, noisy, biased, adaptation = task_config.VARIANTS[name]
-        assert (v.augment, v.physics_weights, v.sim_noise_snr_db is not None, v.param_bias is not None, v.adaptation) == (
-            augment, physics, noisy, biased, adaptation,
-        ), name
 
 
 @pytest.mark.parametrize(

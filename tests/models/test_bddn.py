@@ -7,7 +7,7 @@ from pyro import poutine
 from pyro.infer.autoguide import AutoNormal
 
 from probrul.errors import ConfigError, DataError
-from probrul.models.bddn import BayesGRU, BDDN, BDDNConfig, grad_reverse, iid_normal_prior, init_loc
+from probrul.models.bddn import NOISE_INIT, BayesGRU, BDDN, BDDNConfig, grad_reverse, iid_normal_prior, init_loc
 
 
 @pytest.fixture(autouse=True)
@@ -26,14 +26,53 @@ def _inputs(n=4, channels=1, seq_len=8, seed=0):
 
 @pytest.mark.parametrize("channels", [1, 2], ids=["one-channel", "h-and-v"])
 def test_shapes(channels):
+    """Shapes, and values that depend on the inputs: with one network fixed (the guide's median
+    at its LeCun initialisation, so the sigmoid is not saturated), each row's outputs are those
+    of the row alone, the fused feature is [GRU(features), CNN(images)] with each half moved by
+    its own input only (every image channel counts), and dropout acts in training only, after G."""
     cfg = BDDNConfig(in_channels=channels, seq_len=5)
     net = BDDN(cfg)
     f, v = _inputs(channels=channels, seq_len=5)
-    out = net(f, v)
-    assert out.fused.shape == (4, cfg.fused_dim) == (4, 64)
-    assert out.mean.shape == (4,)
-    assert bool(((out.mean >= 0) & (out.mean <= 1)).all())  # a prior draw may saturate the sigmoid
-    assert out.noise_scale.shape == () and float(out.noise_scale) > 0
+    prior_draw = net(f, v)
+    assert prior_draw.noise_scale.shape == () and float(prior_draw.noise_scale) > 0
+    assert bool(((prior_draw.mean >= 0) & (prior_draw.mean <= 1)).all())  # a prior draw may saturate
+    f2, v2 = _inputs(channels=channels, seq_len=5, seed=1)
+    g = cfg.gru_hidden
+    with pyro.get_param_store().scope(), torch.no_grad():
+        torch.manual_seed(0)
+        guide = AutoNormal(net, init_loc_fn=init_loc)
+        guide(f, v)
+        fixed = poutine.condition(net, data=guide.median())
+        net.eval()
+        out = fixed(f, v)
+        assert out.fused.shape == (4, cfg.fused_dim) == (4, g + cfg.cnn_out) == (4, 64)
+        assert out.mean.shape == (4,) and out.noise_scale.shape == ()
+        assert bool(torch.isfinite(out.fused).all()) and bool(((out.mean > 0.01) & (out.mean < 0.99)).all())
+        assert float(out.noise_scale) == pytest.approx(NOISE_INIT)
+        assert torch.equal(fixed(f, v).mean, out.mean)  # eval: one network, one answer
+        # rows are independent, and differ because their inputs do
+        alone = fixed(f[2:3], v[2:3])
+        torch.testing.assert_close(alone.fused, out.fused[2:3], rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(alone.mean, out.mean[2:3], rtol=1e-5, atol=1e-6)
+        assert float(out.mean.std()) > 1e-3 and float(torch.cdist(out.fused, out.fused).triu(1).max()) > 1e-2
+        # new features move the GRU half only; new images (or their last channel) the CNN half only
+        by_features, by_images = fixed(f2, v), fixed(f, v2)
+        v_last = v.clone()
+        v_last[:, -1] = v2[:, -1]
+        by_last_channel = fixed(f, v_last)
+        for moved, half, kept in ((by_features, slice(0, g), slice(g, None)), (by_images, slice(g, None), slice(0, g)),
+                                  (by_last_channel, slice(g, None), slice(0, g))):
+            assert (moved.fused[:, half] - out.fused[:, half]).abs().max() > 1e-3
+            assert torch.equal(moved.fused[:, kept], out.fused[:, kept])
+            assert (moved.mean - out.mean).abs().max() > 1e-4
+        # training mode: dropout on the fused feature, before the regressor
+        net.train()
+        torch.manual_seed(1)
+        train_a = fixed(f, v)
+        torch.manual_seed(2)
+        train_b = fixed(f, v)
+        assert torch.equal(train_a.fused, out.fused)
+        assert not torch.allclose(train_a.mean, train_b.mean) and not torch.allclose(train_a.mean, out.mean)
 
 
 def test_observation_site_covers_source_rows_only():

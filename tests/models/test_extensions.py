@@ -19,7 +19,7 @@ from probrul.models.extensions import (
     parse_effects,
 )
 from probrul.models.likelihood import snapshot_summaries, summary_names
-from probrul.simulate import simulate_life
+from probrul.pipeline.simulate import simulate_life
 
 GEOM = get_bearing("femto")
 SPALL = dict(rpm=1800.0, load_n=4000.0, location="outer", stage="spall", width_m=6e-4, depth_m=2e-5)

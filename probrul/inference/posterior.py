@@ -6,20 +6,49 @@
 =====================  ==================================================  ==========================
 group                  variables                                           dims after (chain, draw)
 =====================  ==================================================  ==========================
-posterior              every state and rate of the particles               (time_min, ...)
-log_likelihood         ``<variable>``: log p(y_t | particle)                (time_min,)
+posterior              every state and rate: filtering marginals           (time_min, ...)
+lineage                the same states: ancestral lineages (trajectories)  (time_min, ...)
+log_likelihood         ``<variable>``: one-step-ahead pointwise terms      (time_min,)
 sample_stats           ``ess``, ``log_marginal_likelihood`` (per-step      (time_min,)
                        increment), ``resampled``; equal for every draw
 observed_data          ``<variable>``: per-snapshot summaries, if given     (time_min, summary)
 posterior_predictive   ``<variable>``: the same predicted per particle      (time_min, summary)
 =====================  ==================================================  ==========================
 
-The N particles are the draws of one chain. At snapshots where the filter did not resample,
-the particles carry unequal weights; they are turned into equally weighted draws here by
-systematic resampling with ``seed``, so every posterior draw counts once. The total log
-evidence, particle count, seed and threshold are attributes.
+What a draw means differs between the groups; each group and each of its variables says so in
+its ``semantics`` attribute, which the NetCDF file keeps:
+
+- ``posterior`` holds, at each time t, equally weighted draws of the filtering marginal
+  p(state_t | y_1..y_t): causal, but draw i at t and draw i at t+1 are unrelated particles. At
+  snapshots where the filter did not resample the particles carry unequal weights; they are
+  turned into equally weighted draws here by systematic resampling with ``seed``.
+  ``posterior_predictive`` draw i is what the likelihood simulated for posterior draw i.
+- ``lineage`` draw i is one trajectory: a final particle, drawn by its weight, traced back
+  through the filter's ancestry (``FilterResult.lineages``). The draws sample the smoothing
+  distribution p(state_1..T | y_1..y_T) (genealogy tracing, Kitagawa 1996), so at time t they
+  use data after t. Its last time equals the posterior's. Early times share few ancestors (path
+  degeneracy): there the lineages repeat a handful of values. A site that the filter jitters
+  after resampling (Liu-West) moves along a lineage where it would be static.
+- ``log_likelihood`` draw j at time t is the filter's proposal j before the update at t (not
+  posterior draw j): ``log p(y_t | x~_t^j) + log(N w_{t-1,j})``
+  (``FilterResult.one_step_log_likelihood``), so that its log-mean-exp over draws is the
+  filter's evidence increment log p(y_t | y_1..y_{t-1}) (of the tempered likelihood at the
+  baseline snapshots of a calibration with ``warmup_temper`` < 1). Their sum over time, the
+  prequential log score (one-step-ahead ELPD), is the log evidence, with scipy or xarray::
+
+      (scipy.special.logsumexp(idata.log_likelihood["summaries"], axis=(0, 1)) - np.log(N)).sum()
+      ll = idata.log_likelihood["summaries"]
+      (ll.reduce(scipy.special.logsumexp, dim=("chain", "draw")) - np.log(ll.sizes["draw"])).sum()
+
+  ``az.loo`` on this group is not meaningful: PSIS-LOO assumes draws from the posterior given
+  all data and reweights them by 1 / p(y_t | draw) to leave y_t out, but these draws never saw
+  y_t, and y_1..y_T are a time series, not exchangeable. It warns about the Pareto k values;
+  its ``elpd_loo`` is not the prequential score (only its ``elpd_loo + p_loo``, the lppd, is).
+
+The total log evidence, particle count, seed and threshold are attributes.
 
     >>> import numpy as np
+    >>> from scipy.special import logsumexp
     >>> from probrul.inference.smc import run_filter
     >>> from probrul.models.damage import DamageStateModel
     >>> model = DamageStateModel()
@@ -28,6 +57,11 @@ evidence, particle count, seed and threshold are attributes.
     >>> idata = to_inference_data(result, dims=model.dims, coords=model.coords)
     >>> idata.posterior["width_rate"].dims
     ('chain', 'draw', 'time_min', 'rate_stage')
+    >>> idata.lineage["width_um"].attrs["semantics"].split(":")[0]
+    'ancestral lineage'
+    >>> prequential = (logsumexp(idata.log_likelihood["summaries"], axis=(0, 1)) - np.log(8)).sum()
+    >>> bool(np.isclose(prequential, result.log_evidence))
+    True
 """
 
 from __future__ import annotations
@@ -45,6 +79,20 @@ from probrul.errors import ConfigError, DataError
 from probrul.inference.smc import FilterResult, systematic_resample
 
 _SAMPLE_STATS = ("ess", "log_marginal_likelihood", "resampled")
+#: What a draw means in each group (the ``semantics`` attribute of the group and its variables).
+SEMANTICS = {
+    "posterior": "filtering marginal at each time_min (uses data up to t): equally weighted "
+                 "draws; draw i at t and t+1 are unrelated particles",
+    "posterior_predictive": "what the likelihood simulated for posterior draw i at each time_min "
+                            "(filtering, as posterior)",
+    "lineage": "ancestral lineage: draw i is one trajectory, smoothed (uses data after t); "
+               "early times share few ancestors",
+    "log_likelihood": "one-step-ahead (pre-update) pointwise term log p(y_t | proposal i) + "
+                      "log(N w_{t-1,i}); its log-mean-exp over draws at each time_min is the "
+                      "evidence increment log p(y_t | y_<t); draw i is not posterior draw i",
+    "sample_stats": "filter diagnostics per time_min, the same for every draw",
+    "observed_data": "measured per-snapshot summaries",
+}
 
 
 def to_inference_data(
@@ -82,10 +130,12 @@ def to_inference_data(
     if variable in result.particles or variable in _SAMPLE_STATS:
         raise ConfigError(f"'variable' {variable!r} clashes with a state or sample_stats name")
     ancestors = _equal_weight_ancestors(result, seed)
+    # the lineages end in the posterior draws of the last snapshot
+    lineage_rows = result.lineages(ancestors[-1])
 
-    def draws(values: np.ndarray) -> np.ndarray:
-        # (T, N, ...) weighted per step -> (chain=1, draw=N, T, ...) equally weighted
-        picked = np.take_along_axis(values, _expand(ancestors, values.ndim), axis=1)
+    def draws(values: np.ndarray, rows: np.ndarray = ancestors) -> np.ndarray:
+        # (T, N, ...) per step, picked by rows (T, N) -> (chain=1, draw=N, T, ...)
+        picked = np.take_along_axis(values, _expand(rows, values.ndim), axis=1)
         return np.swapaxes(picked, 0, 1)[np.newaxis]
 
     def per_step(values: np.ndarray) -> np.ndarray:
@@ -99,7 +149,8 @@ def to_inference_data(
     }
     all_dims = {name: ["time_min", *dims.get(name, [])] for name in result.particles}
     all_dims.update({name: ["time_min"] for name in _SAMPLE_STATS})
-    all_coords = {"time_min": result.times_min, **coords}
+    state_coords = {"time_min": result.times_min, **coords}
+    all_coords = dict(state_coords)
 
     if predicted is None:
         predicted = result.predicted
@@ -125,12 +176,20 @@ def to_inference_data(
             "resampling_seed": seed,
         },
     )
-    # Separately, because here the variable has no summary axis: one number per snapshot.
+    # draw j: the filter's proposal j, in its own order (not resampled)
+    one_step = np.swapaxes(result.one_step_log_likelihood, 0, 1)[np.newaxis]
+    lineage = {name: draws(values, lineage_rows) for name, values in result.particles.items()}
+    # Separately: the log-likelihood has no summary axis, and "lineage" is not an ArviZ group
+    # (a dataset, not a dict, keeps add_groups from warning about it).
     idata.add_groups(
-        {"log_likelihood": {variable: draws(result.log_likelihood)}},
-        coords={"time_min": result.times_min},
-        dims={variable: ["time_min"]},
+        log_likelihood=az.dict_to_dataset(
+            {variable: one_step}, coords={"time_min": result.times_min},
+            dims={variable: ["time_min"]},
+        ),
+        lineage=az.dict_to_dataset(lineage, coords=state_coords, dims=all_dims),
     )
+    for group in idata.groups():
+        _label(idata[group], SEMANTICS[group])
     return idata
 
 
@@ -186,6 +245,13 @@ def _equal_weight_ancestors(result: FilterResult, seed: int) -> np.ndarray:
             weights = torch.from_numpy(np.exp(result.log_weights[t]))
             ancestors[t] = systematic_resample(weights, float(rng.random())).numpy()
     return ancestors
+
+
+def _label(dataset, semantics: str) -> None:
+    """Set the ``semantics`` attribute of ``dataset`` and of each of its variables."""
+    dataset.attrs["semantics"] = semantics
+    for name in dataset.data_vars:
+        dataset[name].attrs["semantics"] = semantics
 
 
 def _expand(indices: np.ndarray, ndim: int) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""``probrul fit TASK.toml``: one RUL-transfer task end to end (Sections III-C and IV of the paper).
+"""The fit story, ``probrul fit TASK.toml``: one RUL-transfer task end to end (Sections III-C and IV of the paper).
 
 ::
 
@@ -9,7 +9,7 @@
         (flagged; scored if it has any snapshot, nothing trained if it has none); an unlabelled
         adaptation bearing is kept from 2 snapshots on (with a warning below seq_len + 2)
     each kept bearing ──h channel──> 32 Table II features + CWT image per snapshot
-        (augmenting variants, probrul.inference.augment: cached calibration ──> one posterior
+        (augmenting variants: probrul.pipeline.calibrate's cached calibration ──> one posterior
          draw per snapshot ──> simulated snapshot ──> the same features and image)
     source bearings ──rank (top n_features), min-max──> InputScaler; applied to every bearing
         (simulated inputs: their own min-max on the simulated source, the measured ranking)
@@ -18,8 +18,8 @@
     test bearing ──200 posterior predictive draws──> mean, 90 % central interval, metrics
         beside two trivial predictors: 0.5, and the mean-life rule
         ([network] interval = "held_out_source": draws widened by the error on each source
-         bearing held out in turn, probrul.inference.intervals)
-    out/<task>/predictions.nc, metrics.json, rul.png (atomic writes)
+         bearing held out in turn: held_out_source_interval, probrul.inference.intervals)
+    out/<task>/predictions.nc, metrics.json, rul.png (atomic writes, probrul.reports.fit)
 
 Decisions the paper leaves open (probrul's; docs/tasks.md repeats them):
 
@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import os
 import time
 from dataclasses import dataclass, field
@@ -57,14 +56,29 @@ from typing import Any
 
 import numpy as np
 
-from probrul.atomic import atomic_path
 from probrul.config import BearingRef, NetworkConfig, Task, require_task_data
 from probrul.data.fpt import detect_fpt
 from probrul.data.readers import load_bearing
 from probrul.errors import ConfigError
 from probrul.features.inputs import InputScaler, snapshot_inputs, windows
-from probrul.inference.intervals import held_out_source_interval, widen
+from probrul.inference.augment import (
+    bias_states,
+    calibrated_variant,
+    draw_per_snapshot,
+    first_snapshot_mean,
+    noise_g,
+    physics_samples,
+    posterior_states,
+    simulate_states,
+)
+from probrul.inference.calibrate import select_snapshots
+from probrul.inference.intervals import shift_noise_sd, widen
+from probrul.inference.mmd import physics_weights
+from probrul.inference.train import SourceRegion, fit_bddn
 from probrul.metrics import crps_from_samples, interval_from_samples, mae, mean_interval_width, picp, rmse
+from probrul.models.bddn import BDDNConfig
+from probrul.pipeline.calibrate import cached_calibration, default_cache_dir
+from probrul.reports.fit import write_fit_figure, write_metrics, write_predictions
 
 NUM_SAMPLES = 200  # posterior predictive draws of the test bearing
 LEVEL = 0.9  # central interval reported and scored by PICP
@@ -73,8 +87,6 @@ MIN_ADAPTATION = 2  # snapshots after FPT an adaptation bearing needs (labels ar
 # a test FPT after this fraction of the life leaves too little to predict (issue 4, reports/fpt.md)
 LATE_FPT_FRACTION = 0.9
 CHANNEL = "h"  # the signal channel behind the inputs
-CACHE_ENV = "PROBRUL_CACHE"
-DEFAULT_CACHE = Path("out") / "cache"
 
 
 @dataclass(frozen=True)
@@ -138,31 +150,6 @@ class FitResult:
         return bool(self.metrics["degenerate"])
 
 
-def default_cache_dir() -> Path:
-    """``$PROBRUL_CACHE``, else ``out/cache`` (relative to the working directory)."""
-    return Path(os.environ.get(CACHE_ENV) or DEFAULT_CACHE)
-
-
-def override_task(
-    task: Task, *, seed: int | None = None, variant: str | None = None, iterations: int | None = None,
-    interval: str | None = None, elapsed_input: bool | None = None,
-) -> Task:
-    """``task`` with the CLI's overrides: the training seed (not the calibration's), a variant
-    name (its own defaults of snr_db and bias), the training iterations, the interval method and
-    whether the regressor sees the elapsed time."""
-    from probrul.config import VariantConfig
-
-    if seed is not None:
-        task = dataclasses.replace(task, seed=seed)
-    if variant is not None:
-        task = dataclasses.replace(task, variant=VariantConfig(name=variant))
-    network = {k: v for k, v in dict(iterations=iterations, interval=interval, elapsed_input=elapsed_input).items()
-               if v is not None}
-    if network:
-        task = dataclasses.replace(task, network=dataclasses.replace(task.network, **network))
-    return task
-
-
 @dataclass(frozen=True)
 class PreparedTask:
     """A task cut at FPT and turned into network inputs, ready for ``fit_bddn`` (``prepare_task``).
@@ -192,8 +179,6 @@ class PreparedTask:
     def weights(self) -> np.ndarray | None:
         """eq. 28 weights of the kept sources against the kept adaptation bearings, in the order of
         :attr:`regions`; None without calibrated parameters (uniform variants)."""
-        from probrul.inference.mmd import physics_weights
-
         if not self.phys:
             return None
         kept = [life for life in self.lives if life.used]
@@ -222,8 +207,6 @@ class PreparedTask:
         bearing: the feature ranking, the min-max bounds, the elapsed clock's mean life, and the
         eq. 28 weights (their standardisation and kernel bandwidth pool every source's samples).
         """
-        from probrul.inference.train import SourceRegion
-
         sources = self.sources
         if len(sources) < 2:
             raise ConfigError(f"without_source: {len(sources)} kept source bearing(s), none can be left out")
@@ -256,8 +239,6 @@ def prepare_task(
         DataError: a bearing's data is missing or unreadable.
         ConfigError: the task has no adaptation bearing, or several test bearings.
     """
-    from probrul.inference.augment import cached_calibration, physics_samples
-
     clock = clock or _Clock()
     paths = require_task_data(task)
     if not task.adaptation:
@@ -312,11 +293,12 @@ def prepare_task(
         clock.lap("features")
         if life.ref not in calibrated:
             continue
-        idata, cal_path, cached = cached_calibration(
+        run = cached_calibration(
             record, life.path, task.calibration, cache_dir=cache_dir, name=f"{life.ref.dataset}-{life.ref.bearing}",
             priors=task.priors, progress=progress,
         )
-        calibrations[str(life.ref)] = {"path": str(cal_path), "cached": cached}
+        idata = run.idata
+        calibrations[str(life.ref)] = {"path": str(run.path), "cached": run.cached}
         clock.lap("calibration")
         # one stream per bearing and use, so that variants with the same seed share their draws
         stream = [task.seed, task.bearings.index(life.ref)]
@@ -369,7 +351,7 @@ def fit_task(
         report.update(metrics=None, trivial=None, beats_trivial=None, physics_weights=None,
                       interval={"method": task.network.interval}, timings_s=clock.laps)
         out_dir.mkdir(parents=True, exist_ok=True)
-        return FitResult(out_dir, report, _write_json(report, out_dir / "metrics.json"))
+        return FitResult(out_dir, report, write_metrics(report, out_dir / "metrics.json"))
 
     fitted = train_prepared(prepared, task, progress=progress)
     clock.lap("training")
@@ -388,20 +370,17 @@ def fit_task(
                  "final_loss": float(fitted.history["loss"][-1])},
     )
     out_dir.mkdir(parents=True, exist_ok=True)
-    pred_path = _write_predictions(out_dir / "predictions.nc", test, samples, trivial_pred, report)
-    fig_path = _write_figure(out_dir / "rul.png", test, samples, trivial_pred, report)
+    pred_path = write_predictions(out_dir / "predictions.nc", test, samples, trivial_pred, report)
+    fig_path = write_fit_figure(out_dir / "rul.png", test, samples, trivial_pred, report)
     clock.lap("outputs")
     report["timings_s"] = clock.laps
-    return FitResult(out_dir, report, _write_json(report, out_dir / "metrics.json"), pred_path, fig_path, samples,
+    return FitResult(out_dir, report, write_metrics(report, out_dir / "metrics.json"), pred_path, fig_path, samples,
                      fitted)
 
 
 def train_prepared(prepared: PreparedTask, task: Task, *, progress: bool = True, **overrides):
     """``fit_bddn`` on a prepared task with the ``[network]`` settings; ``overrides`` go to
     ``fit_bddn`` (e.g. ``kl_weight``, ``lr``) for experiments beyond the task file."""
-    from probrul.inference.train import fit_bddn
-    from probrul.models.bddn import BDDNConfig
-
     net, first = task.network, prepared.regions[0]
     config = BDDNConfig(
         n_features=first.features.shape[2] - net.elapsed_input, in_channels=first.images.shape[1],
@@ -478,8 +457,6 @@ def _input_map(sources: list[BearingLife], raw: dict, sim_raw: dict, net: Networ
 def _network_inputs(lives: list[BearingLife], inputs) -> tuple[list, tuple, tuple]:
     """(one ``SourceRegion`` per kept source, the adaptation bearings' inputs concatenated, the
     test bearing's inputs) of ``lives`` under ``inputs`` (:func:`_input_map`)."""
-    from probrul.inference.train import SourceRegion
-
     used = [life for life in lives if life.used]
     regions = [SourceRegion(*inputs(s), s.rul.astype(np.float32)) for s in used if s.role == "source"]
     target = tuple(np.concatenate(parts) for parts in zip(*(inputs(a) for a in used if a.role == "adaptation")))
@@ -516,8 +493,6 @@ class _Clock:
 def _life(ref: BearingRef, role: str, path: Path, task: Task, min_snapshots: int, keep: int | None = None) -> BearingLife:
     """FPT and the post-FPT snapshots of one bearing, or of its first ``keep`` snapshots (loads
     it, keeps nothing of the signals)."""
-    from probrul.inference.calibrate import select_snapshots
-
     record = load_bearing(path)
     if keep is not None:
         record = record.head(keep)
@@ -560,9 +535,6 @@ def _channel(record, index: np.ndarray) -> np.ndarray:
 
 def _simulated(record, idata, life: BearingLife, task: Task, rng: np.random.Generator) -> np.ndarray:
     """(n, n_samples) simulated CHANNEL snapshots of one posterior draw per scored snapshot."""
-    from probrul.inference.augment import bias_states, calibrated_variant, draw_per_snapshot, first_snapshot_mean
-    from probrul.inference.augment import noise_g, posterior_states, simulate_states
-
     states = draw_per_snapshot(posterior_states(idata, life.positions), rng)
     if task.variant.bias is not None:
         states = bias_states(states, first_snapshot_mean(idata), task.variant.bias, record)
@@ -584,65 +556,41 @@ def _scores(truth: np.ndarray, samples: np.ndarray) -> dict:
     }
 
 
-def _write_json(report: dict, path: Path) -> Path:
-    with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
-    return path
+def held_out_source_interval(
+    prepared: PreparedTask, task: Task, *, num_samples: int, progress: bool = True, score_test: bool = False
+) -> dict:
+    """Hold out each source bearing of ``prepared`` in turn and return the shift noise
+    (``[network] interval = "held_out_source"``; the method is told in ``probrul.inference.intervals``).
 
+    Args:
+        prepared: a trainable :class:`PreparedTask`.
+        task: its task; every training uses its ``[network]`` settings and seed.
+        num_samples: predictive draws of each held-out bearing.
+        score_test: also score each held-out training on the test bearing ("test_rmse_without":
+            how much the prediction leans on that source). Only where the test's RUL is known:
+            a truncated record's is not.
 
-def _json_default(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, (np.ndarray, tuple)):
-        return list(value)
-    raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
-
-
-def _write_predictions(path: Path, test: BearingLife, samples, trivial: dict, report: dict) -> Path:
-    """ArviZ netCDF: posterior_predictive rul (chain 1, draw, time_min), observed_data rul, the
-    trivial predictors in constant_data."""
-    import arviz as az
-
-    from probrul.posterior import save_netcdf
-
-    dims = {name: ["time_min"] for name in ("rul", "rul_constant", "rul_mean_life")}
-    idata = az.from_dict(
-        posterior_predictive={"rul": samples[np.newaxis]},
-        observed_data={"rul": test.rul},
-        constant_data={"rul_constant": trivial["constant"], "rul_mean_life": trivial["mean_life"]},
-        coords={"time_min": test.t_min},
-        dims=dims,
-        attrs={
-            "task": report["task"], "variant": report["variant"], "seed": report["seed"],
-            "bearing": str(test.ref), "fpt_min": test.fpt_min, "interval_level": LEVEL,
-            "degenerate": int(report["degenerate"]),
-        },
-    )
-    return save_netcdf(idata, path)
-
-
-def _write_figure(path: Path, test: BearingLife, samples, trivial: dict, report: dict) -> Path:
-    """Figs. 10-11 of the paper: true RUL, predicted mean and 90 % interval, trivial predictors."""
-    from matplotlib.figure import Figure
-
-    t = test.t_min - test.t_min[0]
-    lo, hi = interval_from_samples(samples, LEVEL)
-    fig = Figure(figsize=(7, 4))
-    ax = fig.subplots()
-    ax.fill_between(t, lo, hi, color="tab:blue", alpha=0.25, label=f"{LEVEL:.0%} interval")
-    ax.plot(t, samples.mean(axis=0), color="tab:blue", lw=1.2, label="predicted mean")
-    ax.plot(t, test.rul, color="k", lw=1.2, label="true RUL")
-    ax.plot(t, trivial["constant"], color="0.5", ls="--", lw=0.8, label=f"constant {CONSTANT_RUL:g}")
-    ax.plot(t, trivial["mean_life"], color="tab:orange", ls=":", lw=1, label="mean-life rule")
-    m = report["metrics"]
-    flag = " (degenerate)" if report["degenerate"] else ""
-    ax.set(
-        xlabel=f"time since FPT {test.fpt_min:.1f} min (min)", ylabel="normalised RUL", ylim=(-0.05, 1.05),
-        title=f"{report['task']} {report['variant']} seed {report['seed']}: {test.ref}{flag}\n"
-        f"RMSE {m['rmse']:.3f}, PICP {m['picp']:.2f}, {len(t)} snapshots",
-    )
-    ax.legend(fontsize=7, loc="upper right")
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
-    return path
+    Returns:
+        {"method": "held_out_source", "noise_sd": float, "held_out": [{"bearing", "rmse",
+        "predictive_sd"[, "test_rmse_without"]}, ...]}; with fewer than two kept source bearings
+        nothing can be held out: "noise_sd" is 0.0 and "warning" says why.
+    """
+    sources = prepared.sources
+    if len(sources) < 2:
+        return {"method": "held_out_source", "noise_sd": 0.0, "held_out": [],
+                "warning": f"{len(sources)} kept source bearing(s): none can be held out; intervals are the posterior's"}
+    truths, draws, rows = [], [], []
+    for k, life in enumerate(sources):
+        rest, held = prepared.without_source(k, task.network)
+        if progress:
+            print(f"interval calibration: training without {life.ref}", flush=True)
+        fitted = train_prepared(rest, task, progress=progress)
+        d = fitted.predict(held.features, held.images, num_samples=num_samples, seed=task.seed)
+        truths.append(np.asarray(held.rul, dtype=float))
+        draws.append(d)
+        rows.append({"bearing": str(life.ref), "rmse": rmse(truths[-1], d.mean(axis=0)),
+                     "predictive_sd": float(np.sqrt(np.mean(d.var(axis=0))))})
+        if score_test:
+            t = fitted.predict(*rest.test_inputs, num_samples=num_samples, seed=task.seed)
+            rows[-1]["test_rmse_without"] = rmse(rest.test.rul, t.mean(axis=0))
+    return {"method": "held_out_source", "noise_sd": shift_noise_sd(truths, draws), "held_out": rows}

@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
+import pyro
+import torch
 
 from probrul import __version__
 from probrul.bearings import get_bearing
 from probrul.data.record import BearingRecord, write_npz
 from probrul.errors import SimulationError
+from probrul.models.damage import SPALL, DamageStateModel
 from probrul.models.dynamics import Defect, simulate_batch, simulate_bearing
+from probrul.models.extensions import EffectSpec, ExtendedDamageModel, parse_effects
 
 # Condition 1 of each test rig, used when the user gives no speed or load.
 DEFAULT_CONDITION = {"femto": (1800.0, 4000.0), "xjtu": (2100.0, 12000.0)}
@@ -96,12 +103,6 @@ def simulate_life(
     through the model variants of ``probrul.models.extensions`` with their sites fixed, the same
     code the calibration runs; the fixed values are kept in ``meta["truth"]["effects"]``.
     """
-    import pyro
-    import torch
-
-    from probrul.models.damage import SPALL, DamageStateModel
-    from probrul.models.extensions import EffectSpec, ExtendedDamageModel, parse_effects
-
     if not (minutes > 0 and cadence_s > 0):
         raise SimulationError(f"--minutes and --cadence-s must be > 0, were {minutes!r}, {cadence_s!r}")
     if defect == "none":
@@ -173,3 +174,7 @@ def simulate_life(
         },
     )
 
+
+def simulate_life_to_npz(out: str | os.PathLike, **kwargs) -> Path:
+    """``probrul simulate --life``: :func:`simulate_life` (``kwargs``) written to ``out`` (.npz)."""
+    return write_npz(simulate_life(**kwargs), out)

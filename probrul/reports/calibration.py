@@ -15,116 +15,27 @@ from pathlib import Path
 
 import numpy as np
 
-from probrul.atomic import atomic_path
-from probrul.data.fpt import FptRule, detect_fpt
-from probrul.data.readers import find_bearing, load_bearing
-from probrul.errors import DataError
-from probrul.posterior import load_netcdf
-
-CHANNELS = {"v": "log_rms_v", "h": "log_rms_h"}
-
-
-@dataclass(frozen=True)
-class CalibrationFit:
-    """How well one calibration follows its bearing (RMS in g, times in min)."""
-
-    bearing: str
-    likelihood: str
-    time_min: np.ndarray
-    measured: dict[str, np.ndarray]  # channel -> (T,) RMS
-    simulated: dict[str, np.ndarray]  # channel -> (3, T) 5 %, 50 %, 95 % of the calibrated RMS
-    fpt_min: float | None
-    correlation: dict[str, float]  # after FPT, measured vs posterior-mean simulated RMS
-    relative_error: dict[str, float]  # after FPT, mean |sim - measured| / measured
-    n_after_fpt: int
-    seconds_per_update: float
-    min_ess: float
-    log_evidence: float
-    width_um: np.ndarray  # (3, T) quantiles
-    depth_um: np.ndarray
-
-
-def calibration_fit(nc_path: str | os.PathLike, *, data_path: str | os.PathLike, rule: FptRule = FptRule()) -> CalibrationFit:
-    """Read a calibration netCDF and score it after the FPT of the bearing in ``data_path``."""
-    idata = load_netcdf(nc_path)
-    attrs = idata.posterior.attrs
-    record = load_bearing(data_path)
-    try:
-        fpt_min = detect_fpt(record, rule).fpt_min
-        start = np.inf if fpt_min is None else fpt_min
-    except DataError:  # too short for the kurtosis baseline (a test life): score all of it
-        fpt_min, start = None, -np.inf
-    names = list(idata.observed_data["summary"].values)
-    t = idata.posterior["time_min"].values
-    observed = idata.observed_data["summaries"].values
-    predicted = idata.posterior_predictive["summaries"].values[0]  # (draw, T, S)
-    after = t >= start
-    measured, simulated, corr, rel = {}, {}, {}, {}
-    for ch, name in CHANNELS.items():
-        k = names.index(name)
-        meas = np.exp(observed[:, k])
-        sim = np.exp(predicted[:, :, k])
-        measured[ch] = meas
-        simulated[ch] = np.quantile(sim, [0.05, 0.5, 0.95], axis=0)
-        mean = sim.mean(axis=0)
-        enough = after.sum() >= 3
-        corr[ch] = float(np.corrcoef(meas[after], mean[after])[0, 1]) if enough else float("nan")
-        rel[ch] = float(np.mean(np.abs(mean[after] - meas[after]) / meas[after])) if enough else float("nan")
-    quant = lambda v: np.quantile(idata.posterior[v].values[0], [0.05, 0.5, 0.95], axis=0)  # noqa: E731
-    return CalibrationFit(
-        bearing=str(attrs["bearing"]),
-        likelihood=str(attrs.get("config_likelihood", "summaries")),
-        time_min=t,
-        measured=measured,
-        simulated=simulated,
-        fpt_min=fpt_min,
-        correlation=corr,
-        relative_error=rel,
-        n_after_fpt=int(after.sum()),
-        seconds_per_update=float(attrs["seconds_per_update"]),
-        min_ess=float(idata.sample_stats["ess"].values[0, 0].min()),
-        log_evidence=float(idata.sample_stats["log_marginal_likelihood"].values[0, 0].sum()),
-        width_um=quant("width_um"),
-        depth_um=quant("depth_um"),
-    )
-
+from probrul.inference.calibration_fit import CalibrationFit
+from probrul.reports._common import save_figure, write_text
 
 def write_calibration_report(
-    nc_paths: list[str | os.PathLike],
-    out: str | os.PathLike,
-    *,
-    data_root: str | os.PathLike,
-    command: str,
-    rule: FptRule = FptRule(),
-) -> list[CalibrationFit]:
-    """Write ``out`` (markdown) with one PNG per calibration beside it, and return the fits.
+    fits: list[CalibrationFit], labels: list[str], out: str | os.PathLike, *, command: str
+) -> Path:
+    """Write ``out`` (markdown) with one PNG per calibration beside it (``<label>.png``).
 
-    Each netCDF's bearing is looked up in ``data_root`` (a folder of bearings or ids).
+    ``fits`` come from ``probrul.pipeline.calibrate.calibration_fits``; ``labels`` name each
+    (the netCDF's stem).
     """
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fits = []
-    for path in nc_paths:
-        bearing = str(load_netcdf(path).posterior.attrs["bearing"])
-        fits.append(calibration_fit(path, data_path=_bearing_path(data_root, bearing), rule=rule))
-    figures = {}
-    for fit, path in zip(fits, nc_paths):
-        figures[Path(path).stem] = _plot(fit, out.parent / f"{Path(path).stem}.png")
-    with atomic_path(out) as tmp:
-        tmp.write_text(_markdown(fits, [Path(p).stem for p in nc_paths], figures, command, out.parent))
-    return fits
-
-
-def _bearing_path(root, bearing: str) -> Path:
-    root = Path(root)
-    return root if root.is_file() else find_bearing(root, bearing)
+    figures = {label: _plot(fit, out.parent / f"{label}.png") for fit, label in zip(fits, labels)}
+    return write_text(_markdown(fits, labels, figures, command, out.parent), out)
 
 
 def _markdown(fits, labels, figures, command, base) -> str:
     lines = [
         "# Calibration: measured vs calibrated-simulation RMS",
         "",
-        "Generated by `probrul.calibration_report.write_calibration_report`; regenerate with:",
+        "Generated by `probrul.reports.calibration.write_calibration_report`; regenerate with:",
         "",
         *(f"    {c}" for c in command.splitlines()),
         "",
@@ -200,6 +111,5 @@ def _plot(fit: CalibrationFit, path: Path) -> Path:
     ax.set(xlabel="time (min)", ylabel="damage (um)")
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
+    save_figure(fig, path)
     return path

@@ -10,9 +10,10 @@ Every section has defaults (the paper's, where it gives them: Table IV for [netw
 IV-B for [calibration]), so a task file holds only its bearings and what it changes; there is no
 ``extends``. Unknown keys are errors naming the file, the section and the nearest valid key.
 
-[calibration] builds ``probrul.inference.calibrate.CalibrationConfig`` itself (its keys, defaults
-and checks, less ``max_snapshots`` and ``record_set``), imported by ``load_task`` only: importing
-this module pulls in neither torch nor the simulator.
+[calibration] is ``probrul.config.calibration.CalibrationConfig`` itself (its keys, defaults and
+checks, less ``max_snapshots`` and ``record_set``); [variant] names a row of
+``probrul.config.variants.VARIANTS``. Importing this module pulls in neither torch nor the
+simulator; only a [priors] table is checked against the models' sites, when a task is loaded.
 
 Bearing ids are ``[dataset:]BearingC_N``: ``pronostia:Bearing1_1`` or ``xjtu:Bearing1_1`` (the two
 datasets number their bearings alike); an unqualified id takes ``[task] dataset``.
@@ -30,13 +31,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from probrul.config.calibration import CalibrationConfig
+from probrul.config.variants import VARIANTS, Variant
 from probrul.data.fpt import FptRule
 from probrul.data.readers import DATASET_FOLDERS, locate_bearing, resolve_data_path
 from probrul.errors import ConfigError, DataError
 from probrul.features.timeseries import N_FEATURES
-
-if typing.TYPE_CHECKING:
-    from probrul.inference.calibrate import CalibrationConfig
 
 DATASETS = tuple(DATASET_FOLDERS)  # "pronostia", "xjtu"
 # bearings per operating condition: PRONOSTIA 7, 7, 3 (PHM 2012); XJTU-SY 5 each (Wang et al. 2020)
@@ -100,20 +100,12 @@ class FptConfig:
         return self.fixed_min.get(ref)
 
 
-# [calibration] is probrul.inference.calibrate.CalibrationConfig itself (one schema, its defaults
-# and checks); it is imported when a task is loaded, so that `import probrul.config` stays light.
-# These keys of it are not task settings: a fit needs every snapshot calibrated, and the
+# These keys of [calibration] are not task settings: a fit needs every snapshot calibrated, and the
 # recorded summaries only serve model criticism.
 _NOT_TASK_CALIBRATION = {
     "max_snapshots": "a fit calibrates every snapshot of each life",
     "record_set": "recorded summaries serve model criticism (probrul.inference.criticism), not fits",
 }
-
-
-def _default_calibration() -> CalibrationConfig:
-    from probrul.inference.calibrate import CalibrationConfig
-
-    return CalibrationConfig()
 
 
 #: [network] interval: the BDDN's posterior predictive, or that widened by held-out source error
@@ -174,21 +166,6 @@ class NetworkConfig:
             raise ConfigError(f"n_features must be in 1..{N_FEATURES} (Table II), was {self.n_features!r}")
 
 
-# Table VIII, plus the baselines: name -> (simulation augmentation, eq. 28 physics weights,
-# noisy simulation, biased parameters, adaptation loss).
-VARIANTS: dict[str, tuple[bool, bool, bool, bool, str]] = {
-    "full": (True, True, False, False, "adversarial"),
-    "V1": (False, False, False, False, "adversarial"),
-    "V2": (True, False, False, False, "adversarial"),
-    "V3": (False, True, False, False, "adversarial"),
-    "V4": (True, True, True, False, "adversarial"),
-    "V5": (True, True, False, True, "adversarial"),
-    "V6": (True, True, True, True, "adversarial"),
-    "dann": (False, False, False, False, "adversarial"),
-    "mmd": (False, False, False, False, "mmd"),
-}
-
-
 @dataclass(frozen=True)
 class VariantConfig:
     """[variant]: the model variant of Table VIII or a baseline.
@@ -207,31 +184,31 @@ class VariantConfig:
     def __post_init__(self) -> None:
         if self.name not in VARIANTS:
             raise ConfigError(f"variant name must be one of {', '.join(VARIANTS)}, was {self.name!r}")
-        _, _, noisy, biased, _ = VARIANTS[self.name]
-        for key, applies, default in (("snr_db", noisy, 10.0), ("bias", biased, 0.1)):
+        spec = self.spec
+        for key, default, flag in (("snr_db", spec.default_snr_db, "noisy"), ("bias", spec.default_bias, "biased")):
             value = getattr(self, key)
-            if value is not None and not applies:
-                users = [n for n, flags in VARIANTS.items() if flags[2 if key == "snr_db" else 3]]
+            if value is not None and default is None:
+                users = [n for n, v in VARIANTS.items() if getattr(v, flag)]
                 raise ConfigError(f"{key} applies only to variants {', '.join(users)}, not {self.name!r}; remove it")
-            if value is None and applies:
+            if value is None:
                 object.__setattr__(self, key, default)
         if self.bias is not None and not (-1 < self.bias < 1 and self.bias != 0):
             raise ConfigError(f"bias must be in (-1, 1) and not 0, was {self.bias!r}")
 
     @property
+    def spec(self) -> Variant:
+        """The row of Table VIII (``probrul.config.variants.VARIANTS``) this variant runs."""
+        return VARIANTS[self.name]
+
+    @property
     def augment(self) -> bool:
         """Train on calibrated simulations as well as measurements."""
-        return VARIANTS[self.name][0]
+        return self.spec.augment
 
     @property
     def physics_weights(self) -> bool:
         """Weigh the source discriminators by eq. 28 (else equally)."""
-        return VARIANTS[self.name][1]
-
-    @property
-    def adaptation_loss(self) -> str:
-        """"adversarial" (eq. 25-27) or "mmd" (MMD between source and target features)."""
-        return VARIANTS[self.name][4]
+        return self.spec.physics_weights
 
 
 @dataclass(frozen=True)
@@ -255,7 +232,7 @@ class Task:
     test: tuple[BearingRef, ...]
     data: Path | None = None
     fpt: FptConfig = FptConfig()
-    calibration: CalibrationConfig = field(default_factory=_default_calibration)
+    calibration: CalibrationConfig = CalibrationConfig()
     priors: Mapping[str, Mapping] = field(default_factory=lambda: types.MappingProxyType({}), hash=False)
     network: NetworkConfig = NetworkConfig()
     variant: VariantConfig = VariantConfig()
@@ -321,6 +298,24 @@ def load_task(path: str | Path) -> Task:
         variant=_build(VariantConfig, raw.get("variant", {}), path, "variant"),
         seed=seed,
     )
+
+
+def override_task(
+    task: Task, *, seed: int | None = None, variant: str | None = None, iterations: int | None = None,
+    interval: str | None = None, elapsed_input: bool | None = None,
+) -> Task:
+    """``task`` with the CLI's overrides: the training seed (not the calibration's), a variant
+    name (its own defaults of snr_db and bias), the training iterations, the interval method and
+    whether the regressor sees the elapsed time."""
+    if seed is not None:
+        task = dataclasses.replace(task, seed=seed)
+    if variant is not None:
+        task = dataclasses.replace(task, variant=VariantConfig(name=variant))
+    network = {k: v for k, v in dict(iterations=iterations, interval=interval, elapsed_input=elapsed_input).items()
+               if v is not None}
+    if network:
+        task = dataclasses.replace(task, network=dataclasses.replace(task.network, **network))
+    return task
 
 
 def check_task_data(task: Task) -> list[BearingRef]:
@@ -456,9 +451,7 @@ def _fpt(table, dataset: str | None, task_bearings: set[BearingRef], path: Path)
 
 
 def _calibration(table, seed: int, path: Path) -> CalibrationConfig:
-    """[calibration] as ``probrul.inference.calibrate.CalibrationConfig``; seed defaults to ``seed``."""
-    from probrul.inference.calibrate import CalibrationConfig
-
+    """[calibration] as ``CalibrationConfig``; seed defaults to ``seed``."""
     if isinstance(table, dict):
         for key, why in _NOT_TASK_CALIBRATION.items():
             if key in table:

@@ -13,9 +13,9 @@ from probrul.cli import main
 from probrul.config import load_task
 from probrul.data.record import write_npz
 from probrul.errors import ConfigError
-from probrul.inference import augment
-from probrul.inference.fit import fit_task
-from probrul.simulate import simulate_life
+from probrul.pipeline import calibrate as calibrate_story
+from probrul.pipeline.fit import fit_task
+from probrul.pipeline.simulate import simulate_life
 
 # crack width rates (um/min at 1 mm) of four 30-minute lives, one snapshot a minute
 LIVES = {"Bearing1_1": 30.0, "Bearing1_2": 45.0, "Bearing1_3": 35.0, "Bearing2_1": 40.0}
@@ -89,6 +89,7 @@ def full_run(tmp_path_factory, data_dir, one_thread):
     return task, tmp / "cache", fit_task(task, tmp / "out", cache_dir=tmp / "cache", num_samples=DRAWS, progress=False)
 
 
+@pytest.mark.slow
 def test_outputs_exist_and_load(full_run):
     task, cache, result = full_run
     assert sorted(p.name for p in result.out_dir.iterdir()) == ["metrics.json", "predictions.nc", "rul.png"]
@@ -102,6 +103,7 @@ def test_outputs_exist_and_load(full_run):
     assert result.figure_path.stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_metrics_json_has_every_key(full_run):
     _, _, result = full_run
     m = json.loads(result.metrics_path.read_text())
@@ -120,6 +122,7 @@ def test_metrics_json_has_every_key(full_run):
     assert m["network"]["in_channels"] == 2 and m["network"]["n_features"] == 32  # measured + simulated
 
 
+@pytest.mark.slow
 def test_second_run_reads_the_cache(full_run, tmp_path, monkeypatch):
     task, cache, first = full_run
     assert len(list((cache / "calibration").glob("*.nc"))) == 4  # every bearing, for the simulated inputs
@@ -127,12 +130,13 @@ def test_second_run_reads_the_cache(full_run, tmp_path, monkeypatch):
     def no_calibration(*args, **kwargs):
         raise AssertionError("calibrate() ran although its result is cached")
 
-    monkeypatch.setattr(augment, "calibrate", no_calibration)
+    monkeypatch.setattr(calibrate_story, "calibrate", no_calibration)
     again = fit_task(task, tmp_path / "again", cache_dir=cache, num_samples=DRAWS, progress=False)
     assert all(c["cached"] for c in again.metrics["calibrations"].values())
     np.testing.assert_allclose(again.samples, first.samples, atol=1e-6)  # same seed, same numbers
 
 
+@pytest.mark.slow
 def test_extended_physics_model_is_calibrated_and_simulated(data_dir, tmp_path):
     """``[calibration] model`` selects an extension of probrul.models.extensions for the fit: its
     calibration carries the extension's sites and the simulated inputs pass its sensor path."""
@@ -183,10 +187,11 @@ def test_short_test_life_is_scored_but_flagged_by_the_cli(data_dir, tmp_path, mo
     assert np.isfinite(m["metrics"]["rmse"]) and not (tmp_path / "cache").exists()
 
 
+@pytest.mark.slow
 def test_held_out_source_interval_trains_without_each_source_and_widens(data_dir, tmp_path, monkeypatch, capsys):
     """`--interval held_out_source`: one training on all sources, then one without each source
     bearing (its labels unseen), and the test draws widened by the held-out error."""
-    from probrul.inference import fit
+    from probrul.pipeline import fit
 
     path = task_file(tmp_path, data_dir, variant="V1")
     plain = fit_task(load_task(path), tmp_path / "plain", num_samples=DRAWS, progress=False)
@@ -223,10 +228,11 @@ def test_missing_data_exits_2_and_writes_nothing(tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_results_grid_fits_resumes_and_tabulates(data_dir, tmp_path, capsys, monkeypatch):
     """`probrul results`: fits each cell once, then reads it; the table carries mean ± sd over
     seeds, the trivial rows, each bearing's FPT, and names the cells that were not run."""
-    from probrul.inference import fit
+    from probrul.pipeline import grid
 
     task = task_file(tmp_path, data_dir, variant="V1")
     runs, out = tmp_path / "runs", tmp_path / "results.md"
@@ -238,7 +244,7 @@ def test_results_grid_fits_resumes_and_tabulates(data_dir, tmp_path, capsys, mon
     def no_fit(*args, **kwargs):
         raise AssertionError("a cell with its metrics.json was fitted again")
 
-    monkeypatch.setattr(fit, "fit_task", no_fit)
+    monkeypatch.setattr(grid, "fit_task", no_fit)
     assert main(argv) == 0
     assert {p: p.stat().st_mtime_ns for p in runs.glob("T/V1/seed*/metrics.json")} == first
     seeds = [json.loads(p.read_text())["metrics"]["rmse"] for p in sorted(first)]
@@ -252,6 +258,7 @@ def test_results_grid_fits_resumes_and_tabulates(data_dir, tmp_path, capsys, mon
     assert "--variants: unknown V9" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_phm2012_protocol_reads_nothing_after_truncation(data_dir, tmp_path, capsys):
     """`probrul phm2012` on a miniature protocol: Bearing1_3 cut at 20 of its 30 snapshots is
     predicted from Bearing1_1/1_2; changing its snapshots after the cut changes nothing (the
@@ -260,7 +267,8 @@ def test_phm2012_protocol_reads_nothing_after_truncation(data_dir, tmp_path, cap
     import shutil
 
     from probrul.data.readers import load_bearing
-    from probrul.phm2012 import predict_protocol, write_report
+    from probrul.pipeline.phm2012 import predict_protocol
+    from probrul.reports.phm2012 import write_report
 
     protocol = {"Bearing1_3": (20, 600.0), "Bearing2_1": (None, 100.0)}
     learning = ("Bearing1_1", "Bearing1_2", "Bearing2_2")
@@ -288,10 +296,12 @@ def test_phm2012_protocol_reads_nothing_after_truncation(data_dir, tmp_path, cap
     assert "elapsed time since FPT as an input: no)" in text
 
 
+@pytest.mark.slow
 def test_elapsed_input_is_the_time_since_fpt_in_mean_source_lives(data_dir, tmp_path, monkeypatch, capsys):
     """`--elapsed-input`: every window's last column is the time since its bearing's FPT over the
     mean source life after FPT, the same clock as the mean-life rule, and the fit records it."""
-    from probrul.inference.fit import mean_source_life, override_task, prepare_task
+    from probrul.config import override_task
+    from probrul.pipeline.fit import mean_source_life, prepare_task
 
     path = task_file(tmp_path, data_dir, variant="V1")
     task = override_task(load_task(path), elapsed_input=True)
@@ -317,7 +327,8 @@ def test_without_source_is_the_task_that_never_had_that_source(data_dir, tmp_pat
     """The held-out interval's trainings see no trace of the held-out bearing: leaving a source
     out gives the inputs of a task file without it (ranking, min-max bounds, elapsed clock all
     refitted), and the held-out bearing is scaled as an unseen one."""
-    from probrul.inference.fit import mean_source_life, override_task, prepare_task
+    from probrul.config import override_task
+    from probrul.pipeline.fit import mean_source_life, prepare_task
 
     def prepared(**kwargs):
         task = override_task(load_task(task_file(tmp_path, data_dir, variant="V1", **kwargs)), elapsed_input=True)
@@ -340,11 +351,12 @@ def test_without_source_is_the_task_that_never_had_that_source(data_dir, tmp_pat
         alone.without_source(0, task.network)
 
 
+@pytest.mark.slow
 def test_without_source_refits_the_eq28_weights(data_dir, tmp_path):
     """With three sources, leaving one out gives the eq. 28 weights of a task file without it:
     their standardisation and kernel bandwidth pool the remaining samples only, which is not the
     three-source weights renormalised."""
-    from probrul.inference.fit import prepare_task
+    from probrul.pipeline.fit import prepare_task
 
     fixed = {**FIXED_FPT, "Bearing2_2": 10}
 
@@ -364,7 +376,7 @@ def test_without_source_refits_the_eq28_weights(data_dir, tmp_path):
 def test_test_fpt_in_the_last_tenth_of_life_is_flagged(data_dir, tmp_path, fpt, flagged):
     """A test bearing whose FPT falls after 90 % of its life (PRONOSTIA's Bearing2_1: 139.3 of
     151.8 min) is scored but flagged; as a source, or cut short by the PHM protocol, it is not."""
-    from probrul.inference.fit import _life
+    from probrul.pipeline.fit import _life
 
     task = load_task(task_file(tmp_path, data_dir, fixed={**FIXED_FPT, "Bearing2_1": fpt}))
     ref = task.test[0]

@@ -4,7 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from probrul.results_report import Cell, markdown, summarize, write_results
+from probrul.pipeline.grid import Cell
+from probrul.reports.results import markdown, summarize, write_results
 
 BEARINGS = [{"bearing": "pronostia:Bearing2_1", "role": "test", "fpt_min": None, "snapshots": 0, "used": False}]
 
@@ -66,7 +67,7 @@ def test_coverage_figure_only_where_intervals_were_widened(tmp_path):
 def test_elapsed_input_is_stated_and_a_run_without_it_is_refitted(tmp_path):
     import json
 
-    from probrul.results_report import _reusable
+    from probrul.pipeline.grid import _reusable
 
     cells = [_cell("A", "full", 0, 0.2), _cell("A", "full", 1, 0.2)]
     cells[0].metrics["network"]["elapsed_input"] = True

@@ -1,31 +1,25 @@
-"""``probrul results``: RUL-transfer tasks over seeds and variants, and the table of
-``reports/results.md`` (like Tables VI, VII and IX of the paper).
+"""The table of ``reports/results.md`` (like Tables VI, VII and IX of the paper) from the cells
+of a results grid (``probrul.pipeline.grid.run_grid``: one metrics.json per task x variant x seed).
 
 ::
 
-    for each task x variant x seed: <runs>/<task>/<variant>/seed<k>/metrics.json
-        (kept when it exists with the same variant, seed and iterations; else ``fit_task``)
     every metrics.json ──mean and sample sd over seeds──> one row per variant and task,
         beside the two trivial predictors (deterministic: no spread), each bearing's FPT and
         scored snapshots; a degenerate task is listed and flagged, never averaged in
     goals of issue 4 ──> stated as met or missed from the same numbers
 
-A run that fails (bad data, a bug) stops the command: a table with silently missing cells would
-read as a complete one. Cells not run at all (a smaller grid than the report asks about) are
-named in the report.
+Cells not run at all (a smaller grid than the report asks about) are named in the report.
 """
 
 from __future__ import annotations
 
-import json
-import shlex
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from matplotlib.figure import Figure
 
-from probrul.atomic import atomic_path
+from probrul.reports._common import save_figure, write_text
 
 METRICS = ("rmse", "mae", "picp", "mean_interval_width", "crps")
 HEADERS = ("RMSE", "MAE", "PICP", "width", "CRPS")
@@ -33,81 +27,9 @@ GOAL_RMSE = 0.10
 GOAL_PICP = (0.85, 0.95)
 
 
-@dataclass(frozen=True)
-class Cell:
-    """One fit of the grid: where it lives and, once run, its metrics.json."""
-
-    task: str
-    variant: str
-    seed: int
-    path: Path
-    metrics: dict | None = None
-
-
-def run_dir(runs: Path, task: str, variant: str, seed: int) -> Path:
-    return Path(runs) / task / variant / f"seed{seed}"
-
-
-def _reusable(
-    metrics_path: Path, variant: str, seed: int, iterations: int | None, interval: str | None,
-    elapsed_input: bool | None = None,
-) -> dict | None:
-    if not metrics_path.is_file():
-        return None
-    m = json.loads(metrics_path.read_text())
-    if m.get("variant") != variant or m.get("seed") != seed:
-        return None
-    if iterations is not None and "network" in m and m["network"]["iterations"] != iterations:
-        return None
-    if interval is not None and (m.get("interval") or {}).get("method", "posterior") != interval:
-        return None
-    if elapsed_input is not None and "network" in m and m["network"].get("elapsed_input", False) != elapsed_input:
-        return None
-    return m
-
-
-def run_grid(
-    task_files: Sequence[str | Path],
-    variants: Sequence[str],
-    seeds: Sequence[int],
-    runs: str | Path,
-    *,
-    iterations: int | None = None,
-    interval: str | None = None,
-    elapsed_input: bool | None = None,
-    fit: bool = True,
-    progress: bool = True,
-) -> list[Cell]:
-    """Fit every (task, variant, seed) whose metrics.json is missing or stale (``fit=False``:
-    skip it); return the cells that have metrics.
-
-    Raises:
-        ConfigError, DataError: from ``load_task`` / ``fit_task``, naming the task file.
-    """
-    from probrul.config import load_task
-    from probrul.inference.fit import fit_task, override_task
-
-    tasks = [load_task(f) for f in task_files]  # every file validated before the first fit
-    cells = []
-    for task in tasks:
-        for variant in variants:
-            for seed in seeds:
-                out = run_dir(Path(runs), task.name, variant, seed)
-                metrics = _reusable(out / "metrics.json", variant, seed, iterations, interval, elapsed_input)
-                if metrics is None and not fit:
-                    continue
-                if metrics is None:
-                    t = override_task(task, seed=seed, variant=variant, iterations=iterations, interval=interval,
-                                      elapsed_input=elapsed_input)
-                    if progress:
-                        print(f"fit {task.name} {variant} seed {seed} -> {out}", flush=True)
-                    metrics = fit_task(t, out, progress=progress).metrics
-                cells.append(Cell(task.name, variant, seed, out, metrics))
-    return cells
-
-
-def summarize(cells: Sequence[Cell]) -> dict:
-    """{task: {"variants": {variant: {metric: (mean, sd, n)}, "beats": k, "seeds": [...]},
+def summarize(cells: Sequence) -> dict:
+    """``cells`` (``probrul.pipeline.grid.Cell``: task, variant, seed, metrics) by task:
+    {task: {"variants": {variant: {metric: (mean, sd, n)}, "beats": k, "seeds": [...]},
     "trivial": {...}, "bearings": [...], "degenerate": bool, "reasons": [...]}}."""
     out: dict = {}
     for cell in cells:
@@ -281,19 +203,16 @@ def markdown(summary: dict, *, variants: Sequence[str], seeds: Sequence[int], co
     return "\n".join(lines)
 
 
-def write_results(cells: Sequence[Cell], out: str | Path, *, variants, seeds, command: str) -> Path:
+def write_results(cells: Sequence, out: str | Path, *, variants, seeds, command: str) -> Path:
     """The markdown table at ``out``; where held-out intervals ran, also ``<out stem>-coverage.png``
     (PICP before and after widening), linked from the table."""
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     summary = summarize(cells)
     text = markdown(summary, variants=variants, seeds=seeds, command=command)
     figure = coverage_figure(summary, variants, out.with_name(f"{out.stem}-coverage.png"))
     if figure is not None:
         text += f"\n![90 % coverage before and after widening]({figure.name})\n"
-    with atomic_path(out) as tmp:
-        tmp.write_text(text)
-    return out
+    return write_text(text, out)
 
 
 def coverage_figure(summary: dict, variants: Sequence[str], path: Path) -> Path | None:
@@ -303,8 +222,6 @@ def coverage_figure(summary: dict, variants: Sequence[str], path: Path) -> Path 
             for name in variants if (v := summary[task]["variants"].get(name)) and v["noise_sd"]]
     if not rows:
         return None
-    from matplotlib.figure import Figure
-
     fig = Figure(figsize=(max(4.0, 0.7 * len(rows) + 1.5), 3.5))
     ax = fig.subplots()
     x = np.arange(len(rows))
@@ -317,11 +234,5 @@ def coverage_figure(summary: dict, variants: Sequence[str], path: Path) -> Path 
     ax.set(ylim=(0, 1.05), ylabel="PICP of the 90 % interval", title="Coverage on the test bearing (mean over seeds)")
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
+    save_figure(fig, path)
     return path
-
-
-def command_line(argv: Sequence[str], command: str) -> str:
-    """``probrul COMMAND ARGV...`` quoted for a shell, as the reports print it."""
-    return f"probrul {command} " + " ".join(shlex.quote(a) for a in argv)

@@ -4,7 +4,7 @@ import pytest
 from probrul.bearings import get_bearing
 from probrul.data.fpt import FptRule
 from probrul.data.record import BearingRecord
-from probrul.phm2012 import RECENT_SNAPSHOTS, rms_rise
+from probrul.inference.phm2012 import RECENT_SNAPSHOTS, rms_rise
 
 
 def _record(amplitude: np.ndarray) -> BearingRecord:

@@ -1,17 +1,20 @@
 """ArviZ export of a filter run and atomic NetCDF storage."""
 
 import dataclasses
+import math
+import warnings
 
 import arviz as az
 import numpy as np
 import pytest
+import scipy.special
 import torch
 import xarray as xr
 
 from probrul.errors import ConfigError, DataError
 from probrul.inference.smc import run_filter
 from probrul.models.damage import DamageStateModel
-from probrul.posterior import load_netcdf, save_netcdf, to_inference_data
+from probrul.inference.posterior import SEMANTICS, load_netcdf, save_netcdf, to_inference_data
 
 N, TIMES = 40, np.arange(0.0, 60.0, 10.0)
 SUMMARIES = ["width_um", "depth_um"]
@@ -45,7 +48,7 @@ def idata(model, result):
 
 def test_layout(idata, result):
     assert set(idata.groups()) == {"posterior", "posterior_predictive", "log_likelihood",
-                                   "sample_stats", "observed_data"}
+                                   "sample_stats", "observed_data", "lineage"}
     post = idata.posterior
     assert set(post.data_vars) == {"width_um", "depth_um", "stage", "width_rate", "depth_rate"}
     assert post["width_um"].dims == ("chain", "draw", "time_min")
@@ -63,6 +66,60 @@ def test_layout(idata, result):
     np.testing.assert_array_equal(stats["resampled"].isel(chain=0, draw=0), result.resampled)
     assert idata.attrs["log_evidence"] == pytest.approx(result.log_evidence)
     assert idata.attrs["num_particles"] == N and idata.attrs["seed"] == 2
+    assert set(idata.lineage.data_vars) == set(post.data_vars)
+    for name in post.data_vars:
+        assert idata.lineage[name].dims == post[name].dims
+
+
+def test_every_group_and_variable_says_what_a_draw_is(idata):
+    for group in idata.groups():
+        assert idata[group].attrs["semantics"] == SEMANTICS[group]
+        for name in idata[group].data_vars:
+            assert idata[group][name].attrs["semantics"] == SEMANTICS[group]
+    assert "draw i at t and t+1 are unrelated particles" in SEMANTICS["posterior"]
+    assert "draw i is one trajectory, smoothed (uses data after t)" in SEMANTICS["lineage"]
+
+
+def test_lineage_draws_are_trajectories(idata):
+    """The model's rates are fixed and differ between particles, so a lineage that stepped to
+    a wrong parent would change its rate; along a lineage the width only grows (eq. 14). The
+    filtering draws are not trajectories."""
+    lineage, post = idata.lineage, idata.posterior
+    rates = lineage["width_rate"].values[0]  # (N, T, 2)
+    np.testing.assert_array_equal(rates, np.broadcast_to(rates[:, -1:], rates.shape))
+    assert (np.diff(lineage["width_um"].values[0], axis=1) >= 0).all()
+    assert (np.diff(post["width_rate"].values[0], axis=1) != 0).any()
+    xr.testing.assert_equal(lineage.isel(time_min=-1), post.isel(time_min=-1))
+
+
+def test_log_likelihood_is_one_step_ahead(idata, result):
+    """Its log-mean-exp over draws is the evidence increment, at steps that resampled and at
+    steps that did not; the one-liners of the module docstring give the log evidence."""
+    assert result.resampled.any() and not result.resampled.all()
+    ll = idata.log_likelihood["summaries"]
+    per_step = scipy.special.logsumexp(ll, axis=(0, 1)) - math.log(N)
+    np.testing.assert_allclose(per_step, result.log_evidence_increments, rtol=1e-12, atol=1e-12)
+    per_step_xr = ll.reduce(scipy.special.logsumexp, dim=("chain", "draw")) - np.log(ll.sizes["draw"])
+    total = per_step_xr.sum()
+    assert float(total) == pytest.approx(idata.attrs["log_evidence"], rel=1e-12)
+    # not the in-sample values of the resampled particles any more
+    assert not np.allclose(ll.values[0].T, result.log_likelihood)
+
+
+def test_arviz_reads_the_lineage_group_without_warnings(idata):
+    matplotlib = pytest.importorskip("matplotlib")
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        # arviz 0.23 itself calls a matplotlib 3.11 API that is deprecated, whatever the data
+        warnings.filterwarnings("ignore", category=matplotlib.MatplotlibDeprecationWarning)
+        table = az.summary(idata, group="lineage", var_names=["width_um"], kind="stats")
+        axes = az.plot_trace(idata.lineage, var_names=["width_um"], coords={"time_min": [50.0]})
+        az.plot_trace(idata, var_names=["width_um"], coords={"time_min": [50.0]})
+    plt.close("all")
+    assert len(table) == len(TIMES) and axes.shape == (1, 2)
 
 
 def test_draws_are_equally_weighted_particles(idata, result):
@@ -97,6 +154,8 @@ def test_netcdf_round_trip(idata, tmp_path):
     for group in idata.groups():
         xr.testing.assert_identical(loaded[group], idata[group])
     assert loaded.attrs == idata.attrs
+    assert loaded.lineage["width_um"].attrs["semantics"] == SEMANTICS["lineage"]
+    assert loaded.log_likelihood.attrs["semantics"] == SEMANTICS["log_likelihood"]
 
 
 def test_failed_write_leaves_old_file_and_no_temp_file(idata, tmp_path, monkeypatch):
@@ -122,7 +181,7 @@ def test_load_missing_file_raises(tmp_path):
 
 def test_without_summaries(result):
     idata = to_inference_data(dataclasses.replace(result, predicted=None))
-    assert set(idata.groups()) == {"posterior", "log_likelihood", "sample_stats"}
+    assert set(idata.groups()) == {"posterior", "log_likelihood", "sample_stats", "lineage"}
     # unnamed trailing axes get ArviZ's names, numbered after time_min
     assert idata.posterior["width_rate"].dims == ("chain", "draw", "time_min", "width_rate_dim_1")
 

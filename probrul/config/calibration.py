@@ -1,0 +1,89 @@
+"""[calibration]: the settings of one calibration run (Section IV-B of the paper, Algorithm 1).
+
+The schema of ``probrul calibrate``, of a task file's ``[calibration]`` table and of the
+calibrations behind ``probrul fit``: one dataclass, its defaults and checks, used by all three.
+What each setting does is told in ``probrul.inference.calibrate``, which runs it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from probrul.errors import ConfigError
+
+LIKELIHOODS = ("summaries", "correlation")
+MODEL_VARIANCES = ("particle", "pooled")
+SUMMARY_SD_METHODS = ("std", "robust")
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """Settings of one calibration run (defaults: the paper's 100 particles, 60 s cadence).
+
+    ``rate_walk`` and ``noise_scale`` go to :class:`DamageStateModel`; ``ensemble_spread`` is
+    the relative spread of the T reference models of eq. 16; ``jump_rate`` allows sudden
+    damage events (see :class:`DamageStateModel`); ``shrinkage`` is the Liu-West
+    kernel applied to width, depth and rates after each resampling (1 switches it off).
+    ``likelihood_dof``: Student-t errors of that many degrees of freedom on the summaries (None:
+    Gaussian), so one impulsive snapshot cannot force a damage jump that monotone growth never
+    undoes. ``model``, ``model_variance``, ``summary_sd_method``, ``record_set``, ``noise_g``,
+    ``site_walk`` and ``warmup_temper``: ``probrul.inference.calibrate``'s module docstring.
+    """
+
+    cadence_s: float = 60.0
+    particles: int = 100
+    ensemble: int = 5
+    ensemble_spread: float = 0.1
+    seed: int = 0
+    summary_set: str = "rms_kurtosis"
+    likelihood: str = "summaries"
+    location: str = "outer"
+    ess_threshold: float = 0.5
+    baseline_snapshots: int = 10
+    summary_sd_floor: float = 0.1
+    rate_walk: float = 0.02
+    noise_scale: float = 0.1
+    shrinkage: float = 0.9
+    min_log_sd: float = 0.05
+    jump_rate: float = 0.01
+    max_snapshots: int | None = None
+    model: str = "base"
+    model_variance: str = "particle"
+    likelihood_dof: float | None = 4.0
+    summary_sd_method: str = "std"
+    record_set: str | None = None
+    noise_g: tuple[float, float] | None = None
+    site_walk: float = 0.0
+    warmup_temper: float = 1.0
+
+    def __post_init__(self):
+        if self.cadence_s <= 0:
+            raise ConfigError(f"cadence_s must be > 0, was {self.cadence_s}")
+        if self.particles < 2:
+            raise ConfigError(f"particles must be >= 2, was {self.particles}")
+        if self.likelihood not in LIKELIHOODS:
+            raise ConfigError(f"likelihood must be one of {LIKELIHOODS}, was {self.likelihood!r}")
+        if self.location not in ("outer", "inner"):
+            raise ConfigError(f"location must be 'outer' or 'inner', was {self.location!r}")
+        if self.baseline_snapshots < 2:
+            raise ConfigError(f"baseline_snapshots must be >= 2, was {self.baseline_snapshots}")
+        # the vocabularies live with the models that implement them (a layer below)
+        from probrul.models.extensions import get_variant
+        from probrul.models.likelihood import summary_names
+
+        summary_names(self.summary_set)
+        get_variant(self.model)
+        if self.model_variance not in MODEL_VARIANCES:
+            raise ConfigError(f"model_variance must be one of {MODEL_VARIANCES}, was {self.model_variance!r}")
+        if self.summary_sd_method not in SUMMARY_SD_METHODS:
+            raise ConfigError(f"summary_sd_method must be one of {SUMMARY_SD_METHODS}, was {self.summary_sd_method!r}")
+        if self.record_set is not None:
+            summary_names(self.record_set)
+        if not 0 < self.warmup_temper <= 1:
+            raise ConfigError(f"warmup_temper must lie in (0, 1], was {self.warmup_temper!r}")
+        if self.noise_g is not None and not (
+            len(self.noise_g) == 2 and all(np.isfinite(g) and g >= 0 for g in self.noise_g)
+        ):
+            raise ConfigError(f"noise_g must be two stds >= 0 (g), horizontal and vertical, was {self.noise_g!r}")

@@ -1,0 +1,67 @@
+"""The IEEE PHM 2012 challenge's protocol (``shared/phm2012-protocol.md``) as data, and its
+conversions: truncation points, the Bayes action under the challenge's accuracy, normalised RUL
+to seconds, and the RMS rise of a truncated record. The protocol run itself is
+``probrul.pipeline.phm2012``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from probrul.data.fpt import FptRule
+from probrul.data.record import BearingRecord
+from probrul.metrics import phm2012_score
+from probrul.signal import rms
+
+# test bearing -> (snapshots given, actual RUL in s) of the protocol; Bearing2_3..2_7 have no
+# snapshot count there: their native test files are already truncated (None: keep all).
+PROTOCOL: dict[str, tuple[int | None, float]] = {
+    "Bearing1_3": (1802, 5730.0),
+    "Bearing1_4": (1139, 339.0),
+    "Bearing1_5": (2302, 1610.0),
+    "Bearing1_6": (2302, 1460.0),
+    "Bearing1_7": (1502, 7570.0),
+    "Bearing2_3": (None, 7530.0),
+    "Bearing2_4": (None, 1390.0),
+    "Bearing2_5": (None, 3090.0),
+    "Bearing2_6": (None, 1290.0),
+    "Bearing2_7": (None, 580.0),
+    "Bearing3_3": (352, 820.0),
+}
+LEARNING_SET = ("Bearing1_1", "Bearing1_2", "Bearing2_1", "Bearing2_2", "Bearing3_1", "Bearing3_2")
+WINNER_SCORE = 0.3066  # the academic winner, as the protocol reports it
+R_CLIP = (0.01, 0.99)
+RECENT_SNAPSHOTS = 30  # 5 min of PRONOSTIA: long enough that one impulsive snapshot does not move the median
+
+
+def accuracy(actual_s, predicted_s) -> np.ndarray:
+    """The challenge's A for every pair (broadcast): ``phm2012_score``'s per-bearing accuracy."""
+    actual, predicted = np.broadcast_arrays(np.asarray(actual_s, float), np.asarray(predicted_s, float))
+    return phm2012_score(actual.ravel(), predicted.ravel()).accuracy.reshape(actual.shape)
+
+
+def bayes_action(rul_draws_s: np.ndarray) -> float:
+    """The candidate RUL (among the draws) of highest mean accuracy A over the draws taken as
+    possible true RULs (draws <= 0 cannot be a true RUL and are left out as such)."""
+    draws = np.asarray(rul_draws_s, dtype=float)
+    truths = draws[draws > 0]
+    if truths.size == 0:
+        return float(np.max(draws))
+    candidates = np.unique(draws)
+    expected = accuracy(truths[None, :], candidates[:, None]).mean(axis=1)
+    return float(candidates[int(np.argmax(expected))])
+
+
+def rms_rise(record: BearingRecord, given: int, rule: FptRule) -> float:
+    """Median RMS of the last ``RECENT_SNAPSHOTS`` of the ``given`` snapshots over that of the FPT
+    rule's healthy baseline (its first B), on the rule's channel."""
+    signal = record.h if rule.channel == "h" else record.v
+    recent = rms(signal[max(given - RECENT_SNAPSHOTS, 0) : given])
+    healthy = rms(signal[: max(rule.baseline(given), 1)])
+    return float(np.median(recent) / np.median(healthy))
+
+
+def rul_seconds(r: np.ndarray, *, t_window_s: float, t_fpt_s: float, t_now_s: float, dt_s: float) -> np.ndarray:
+    """RUL draws (s) at ``t_now_s`` from normalised-RUL draws r at the window ending at ``t_window_s``."""
+    r = np.clip(np.asarray(r, dtype=float), *R_CLIP)
+    to_end = (t_window_s - t_fpt_s) * r / (1.0 - r)
+    return np.maximum(to_end + t_window_s + dt_s - t_now_s, 0.0)

@@ -1,0 +1,266 @@
+"""The calibrate story: one bearing's damage posterior over its whole life, written or cached.
+
+::
+
+    record + CalibrationConfig + priors ──run_calibration──> OUT.nc (ArviZ netCDF, atomic)
+        (checkpoint OUT.nc.ckpt after every snapshot; an interrupted run resumes from it)
+    the same, keyed ──cached_calibration──> <cache>/calibration/<bearing>-<key>.nc
+        (present: read it; missing: run_calibration into it)
+
+``probrul calibrate`` and ``probrul fit`` (through ``cached_calibration``) run the same
+``run_calibration``. The cache key (:func:`calibration_key`) changes whenever the result could:
+
+- the settings (every ``CalibrationConfig`` field) and the priors;
+- the data: a file's bytes, a folder's file names, sizes and modification times;
+- the code: the bytes of every probrul module that ``probrul.inference.calibrate`` imports,
+  directly or through others (:func:`source_fingerprint`; lazy imports inside functions count).
+  A change to the likelihood, the filter or the simulator therefore recalibrates; a change to
+  training or to a report does not.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import arviz as az
+import numpy as np
+
+from probrul.config.calibration import CalibrationConfig
+from probrul.data.fpt import FptRule
+from probrul.data.readers import DEFAULT_WINDOW, find_bearing, load_bearing
+from probrul.data.record import BearingRecord
+from probrul.errors import CalibrationError
+from probrul.inference.calibrate import calibrate, calibration_inference_data, select_snapshots
+from probrul.inference.calibration_fit import CalibrationFit, calibration_fit
+from probrul.inference.posterior import load_netcdf, save_netcdf
+from probrul.reports.calibration import write_calibration_report
+
+_CHUNK = 1 << 20  # bytes per read when hashing a data file
+CALIBRATION_ENTRY = "probrul.inference.calibrate"  # the module whose import closure makes a calibration
+PACKAGE_ROOT = Path(__file__).resolve().parents[1]  # probrul/
+CACHE_ENV = "PROBRUL_CACHE"
+DEFAULT_CACHE = Path("out") / "cache"
+
+
+def default_cache_dir() -> Path:
+    """``$PROBRUL_CACHE``, else ``out/cache`` (relative to the working directory)."""
+    return Path(os.environ.get(CACHE_ENV) or DEFAULT_CACHE)
+
+
+@dataclass(frozen=True)
+class CalibrationRun:
+    """A calibration as written: its InferenceData, its path, and whether it was read from a cache."""
+
+    idata: az.InferenceData
+    path: Path
+    cached: bool
+
+    def row(self) -> dict:
+        """What ``probrul calibrate`` prints: bearing, snapshots, log evidence, ESS, seconds per update."""
+        attrs = self.idata.posterior.attrs
+        return {
+            "bearing": str(attrs["bearing"]),
+            "snapshots": int(self.idata.posterior.sizes["time_min"]),
+            "log_evidence": float(attrs["log_evidence"]),
+            "min_ess": float(self.idata.sample_stats["ess"].values[0, 0].min()),
+            "seconds_per_update": float(attrs["seconds_per_update"]),
+            "out": str(self.path),
+        }
+
+
+def run_calibration(
+    record: BearingRecord,
+    config: CalibrationConfig,
+    out: str | os.PathLike,
+    *,
+    priors=None,
+    progress: bool = True,
+) -> CalibrationRun:
+    """Calibrate ``record`` (Algorithm 1) and write the netCDF to ``out``; resumes from ``out.ckpt``.
+
+    Raises:
+        DataError: too few snapshots for the noise baseline.
+        CalibrationError: every weight collapsed (the message names the snapshot).
+    """
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    checkpoint = out.with_name(out.name + ".ckpt")
+    cal = calibrate(record, config, priors=dict(priors) if priors else None, checkpoint_path=checkpoint,
+                    progress=progress)
+    idata = calibration_inference_data(cal)
+    save_netcdf(idata, out)
+    checkpoint.unlink(missing_ok=True)
+    return CalibrationRun(idata, out, False)
+
+
+def calibrate_bearing(
+    path: str | os.PathLike,
+    config: CalibrationConfig,
+    out: str | os.PathLike,
+    *,
+    priors=None,
+    progress: bool = True,
+    rpm: float | None = None,
+    load_n: float | None = None,
+    window: int = DEFAULT_WINDOW,
+) -> CalibrationRun:
+    """``probrul calibrate``: load the bearing at ``path`` and :func:`run_calibration` it into ``out``."""
+    record = load_bearing(path, rpm=rpm, load_n=load_n, window=window)
+    return run_calibration(record, config, out, priors=priors, progress=progress)
+
+
+def cached_calibration(
+    record: BearingRecord,
+    data_path: str | os.PathLike,
+    config: CalibrationConfig,
+    *,
+    cache_dir: str | os.PathLike,
+    name: str | None = None,
+    priors=None,
+    progress: bool = True,
+) -> CalibrationRun:
+    """The calibration of ``record`` over its whole life, read from ``cache_dir`` or made into it.
+
+    Raises:
+        CalibrationError: a cached file whose snapshots are not those of ``record`` at the cadence.
+    """
+    path = calibration_path(cache_dir, name or record.bearing, calibration_key(config, priors, data_path))
+    if not path.is_file():
+        return run_calibration(record, config, path, priors=priors, progress=progress)
+    idata = load_netcdf(path)
+    got = np.asarray(idata.observed_data["snapshot_index"].values)
+    expected = select_snapshots(record, config.cadence_s)
+    if not np.array_equal(got, expected):
+        raise CalibrationError(
+            f"{path}: cached calibration has {got.size} snapshots, {record.bearing} at {config.cadence_s:g} s has "
+            f"{expected.size}; delete the file to recalibrate"
+        )
+    return CalibrationRun(idata, path, True)
+
+
+def calibration_fits(
+    nc_paths: list[str | os.PathLike], data_root: str | os.PathLike, *, rule: FptRule = FptRule()
+) -> list[CalibrationFit]:
+    """Each calibration netCDF scored against its bearing, looked up in ``data_root`` (a folder of
+    bearings, or the bearing's own file) by the netCDF's ``bearing`` attribute."""
+    fits = []
+    root = Path(data_root)
+    for path in nc_paths:
+        idata = load_netcdf(path)
+        bearing = str(idata.posterior.attrs["bearing"])
+        record = load_bearing(root if root.is_file() else find_bearing(root, bearing))
+        fits.append(calibration_fit(idata, record, rule=rule))
+    return fits
+
+
+def calibration_report(
+    nc_paths: list[str | os.PathLike], data_root: str | os.PathLike, out: str | os.PathLike, *, command: str
+) -> list[CalibrationFit]:
+    """``probrul calibration-report``: :func:`calibration_fits`, written to ``out`` with a PNG each."""
+    fits = calibration_fits(nc_paths, data_root)
+    write_calibration_report(fits, [Path(p).stem for p in nc_paths], out, command=command)
+    return fits
+
+
+def calibration_key(
+    config: CalibrationConfig, priors, data_path: str | os.PathLike, *, source_root: str | os.PathLike = PACKAGE_ROOT
+) -> str:
+    """16 hex digits identifying a calibration: its settings, priors, data and code (module docstring)."""
+    blob = json.dumps(
+        {
+            "config": asdict(config),
+            "priors": {k: dict(v) for k, v in sorted((priors or {}).items())},
+            "code": source_fingerprint(CALIBRATION_ENTRY, source_root),
+            "data": data_fingerprint(data_path),
+        },
+        sort_keys=True,
+        default=str,
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def calibration_path(cache_dir: str | os.PathLike, name: str, key: str) -> Path:
+    """``<cache_dir>/calibration/<name>-<key>.nc``."""
+    return Path(cache_dir) / "calibration" / f"{name}-{key}.nc"
+
+
+def data_fingerprint(path: str | os.PathLike) -> str:
+    """sha256 of a data file's bytes, or of a folder's (relative name, size, mtime_ns) listing."""
+    path = Path(path)
+    digest = hashlib.sha256()
+    if path.is_file():
+        with open(path, "rb") as fh:
+            while block := fh.read(_CHUNK):
+                digest.update(block)
+    else:
+        for p in sorted(q for q in path.rglob("*") if q.is_file()):
+            st = p.stat()
+            digest.update(f"{p.relative_to(path)}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+    return digest.hexdigest()
+
+
+def source_fingerprint(entry: str, root: str | os.PathLike = PACKAGE_ROOT) -> str:
+    """sha256 over the bytes of module ``entry`` and every probrul module it imports, transitively.
+
+    ``root`` is the folder of the ``probrul`` package whose sources are read (the installed one by
+    default; a test passes an edited copy). Imports are read from the source (every ``import``
+    statement, at module level or inside a function), so the answer does not depend on what the
+    running process happens to have imported; packages' ``__init__.py`` files count too.
+    """
+    root = Path(root)
+    files = sorted(_import_closure(entry, root), key=lambda p: p.relative_to(root).as_posix())
+    digest = hashlib.sha256()
+    for path in files:
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def _module_file(module: str, root: Path) -> Path | None:
+    """The source file of ``probrul.a.b`` under ``root`` (a module or a package), or None."""
+    parts = module.split(".")[1:]
+    base = root.joinpath(*parts)
+    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _import_closure(entry: str, root: Path) -> set[Path]:
+    seen: set[Path] = set()
+    todo = [entry]
+    while todo:
+        module = todo.pop()
+        # importing a.b.c runs a/__init__, a/b/__init__ first
+        chain = [".".join(module.split(".")[:k]) for k in range(1, module.count(".") + 2)]
+        for name in chain:
+            path = _module_file(name, root)
+            if path is None or path in seen:
+                continue
+            seen.add(path)
+            todo.extend(_imported_modules(path, name, root))
+    return seen
+
+
+def _imported_modules(path: Path, module: str, root: Path) -> list[str]:
+    """probrul modules that the source at ``path`` imports (``from pkg import sub`` counts ``pkg.sub``)."""
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    found = []
+    for node in ast.walk(ast.parse(path.read_bytes(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            found.extend(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - node.level + 1]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            found.append(target)
+            found.extend(f"{target}.{alias.name}" for alias in node.names
+                         if _module_file(f"{target}.{alias.name}", root) is not None)
+    return [m for m in found if m == "probrul" or m.startswith("probrul.")]
