@@ -12,19 +12,21 @@ from probrul.data.record import BearingRecord
 from probrul.metrics import phm2012_score
 from probrul.signal import rms
 
-# test bearing -> (snapshots given, actual RUL in s) of the protocol; Bearing2_3..2_7 have no
-# snapshot count there: their native test files are already truncated (None: keep all).
+# test bearing -> (snapshots given, actual RUL in s) of the protocol (shared/phm2012-protocol.md;
+# the .npz files carry the same as n_snapshots_truncated_test_set and official_rul_s_at_truncation).
+# A record longer than its count (the challenge's full test set runs on to failure) is cut there.
+# A custom protocol may give None: keep the whole record.
 PROTOCOL: dict[str, tuple[int | None, float]] = {
     "Bearing1_3": (1802, 5730.0),
     "Bearing1_4": (1139, 339.0),
     "Bearing1_5": (2302, 1610.0),
     "Bearing1_6": (2302, 1460.0),
     "Bearing1_7": (1502, 7570.0),
-    "Bearing2_3": (None, 7530.0),
-    "Bearing2_4": (None, 1390.0),
-    "Bearing2_5": (None, 3090.0),
-    "Bearing2_6": (None, 1290.0),
-    "Bearing2_7": (None, 580.0),
+    "Bearing2_3": (1202, 7530.0),
+    "Bearing2_4": (612, 1390.0),
+    "Bearing2_5": (2002, 3090.0),
+    "Bearing2_6": (572, 1290.0),
+    "Bearing2_7": (172, 580.0),
     "Bearing3_3": (352, 820.0),
 }
 LEARNING_SET = ("Bearing1_1", "Bearing1_2", "Bearing2_1", "Bearing2_2", "Bearing3_1", "Bearing3_2")

@@ -26,3 +26,27 @@ def test_rms_rise_compares_the_last_given_snapshots_with_the_healthy_baseline():
     assert rms_rise(record, 400, FptRule()) == pytest.approx(3.0, rel=1e-3)
     assert rms_rise(record, 400, FptRule(channel="v")) == pytest.approx(1.0, rel=1e-3)
     assert rms_rise(record, 400 - RECENT_SNAPSHOTS, FptRule()) == pytest.approx(1.0, rel=1e-3)
+
+
+def test_every_protocol_bearing_has_its_truncation_count():
+    """The challenge's full test set runs past truncation: each test bearing needs its count."""
+    from probrul.inference.phm2012 import PROTOCOL
+
+    assert len(PROTOCOL) == 11 and all(isinstance(given, int) and given > 0 for given, _ in PROTOCOL.values())
+
+
+@pytest.mark.needs_data
+def test_protocol_agrees_with_the_metadata_of_the_shared_files(data_root):
+    import json
+
+    from probrul.inference.phm2012 import PROTOCOL
+
+    checked = 0
+    for name, (given, actual) in PROTOCOL.items():
+        path = data_root / "femto" / f"{name}.npz"
+        if not path.is_file():
+            continue
+        meta = json.loads(str(np.load(path)["meta"]))
+        assert (meta["n_snapshots_truncated_test_set"], meta["official_rul_s_at_truncation"]) == (given, actual), name
+        checked += 1
+    assert checked >= 1
