@@ -1,6 +1,6 @@
 """The IEEE PHM 2012 challenge's protocol (``shared/phm2012-protocol.md``) as data, and its
-conversions: truncation points, the Bayes action under the challenge's accuracy, normalised RUL
-to seconds, and the RMS rise of a truncated record. The protocol run itself is
+conversions: truncation points, normalised RUL to seconds, and the RMS rise of a truncated record
+(the Bayes action under the challenge's accuracy is ``probrul.inference.decision.Loss("phm2012")``). The protocol run itself is
 ``probrul.pipeline.phm2012``."""
 
 from __future__ import annotations
@@ -9,7 +9,6 @@ import numpy as np
 
 from probrul.data.fpt import FptRule
 from probrul.data.record import BearingRecord
-from probrul.metrics import phm2012_score
 from probrul.signal import rms
 
 # test bearing -> (snapshots given, actual RUL in s) of the protocol (shared/phm2012-protocol.md;
@@ -33,24 +32,6 @@ LEARNING_SET = ("Bearing1_1", "Bearing1_2", "Bearing2_1", "Bearing2_2", "Bearing
 WINNER_SCORE = 0.3066  # the academic winner, as the protocol reports it
 R_CLIP = (0.01, 0.99)
 RECENT_SNAPSHOTS = 30  # 5 min of PRONOSTIA: long enough that one impulsive snapshot does not move the median
-
-
-def accuracy(actual_s, predicted_s) -> np.ndarray:
-    """The challenge's A for every pair (broadcast): ``phm2012_score``'s per-bearing accuracy."""
-    actual, predicted = np.broadcast_arrays(np.asarray(actual_s, float), np.asarray(predicted_s, float))
-    return phm2012_score(actual.ravel(), predicted.ravel()).accuracy.reshape(actual.shape)
-
-
-def bayes_action(rul_draws_s: np.ndarray) -> float:
-    """The candidate RUL (among the draws) of highest mean accuracy A over the draws taken as
-    possible true RULs (draws <= 0 cannot be a true RUL and are left out as such)."""
-    draws = np.asarray(rul_draws_s, dtype=float)
-    truths = draws[draws > 0]
-    if truths.size == 0:
-        return float(np.max(draws))
-    candidates = np.unique(draws)
-    expected = accuracy(truths[None, :], candidates[:, None]).mean(axis=1)
-    return float(candidates[int(np.argmax(expected))])
 
 
 def rms_rise(record: BearingRecord, given: int, rule: FptRule) -> float:

@@ -41,7 +41,8 @@ import numpy as np
 
 from probrul.config import BearingRef, Task, check_task_data, require_task_data
 from probrul.data.readers import load_bearing
-from probrul.inference.phm2012 import LEARNING_SET, PROTOCOL, bayes_action, rms_rise, rul_seconds
+from probrul.inference.decision import Loss
+from probrul.inference.phm2012 import LEARNING_SET, PROTOCOL, rms_rise, rul_seconds
 from probrul.metrics import interval_from_samples
 from probrul.pipeline.fit import predict_test_bearing, prepare_task, train_prepared
 from probrul.reports.phm2012 import write_report
@@ -117,7 +118,7 @@ def predict_protocol(
         r = predict_test_bearing(prepared, task, fitted, num_samples=NUM_SAMPLES, progress=progress)[0][:, -1]
         draws = rul_seconds(r, t_window_s=60.0 * float(test.t_min[-1]), t_fpt_s=fpt_s, t_now_s=t_now, dt_s=dt)
         lo, hi = interval_from_samples(draws[:, None], 0.9)
-        out.append(Prediction(method=f"bddn {task.variant.name}", predicted_s=bayes_action(draws),
+        out.append(Prediction(method=f"bddn {task.variant.name}", predicted_s=Loss("phm2012").action(draws),
                               median_s=float(np.median(draws)), interval_s=(float(lo[0]), float(hi[0])),
                               note="; ".join(notes) or None, **kw))
     return out
