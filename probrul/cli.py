@@ -3,8 +3,10 @@
 Flags that set a configuration field are generated from its dataclass (``probrul.config``): the
 name is the field's in kebab case, the type and the default shown are the field's, and a flag
 not given leaves the field as the dataclass (or the task file) has it. Every ``ProbrulError``
-becomes one line on stderr and exit status 2. Each command imports its pipeline module when it
-runs, so that a command loads only what it runs.
+becomes one line on stderr and exit status 2, and so does a bad option (no usage block), a file
+system error or running out of memory; Ctrl-C becomes one line saying what was kept and how to
+resume, exit status 130. Progress goes to stderr, also with ``--json`` (stdout stays the JSON).
+Each command imports its pipeline module when it runs, so that a command loads only what it runs.
 """
 
 from __future__ import annotations
@@ -28,6 +30,12 @@ EPILOG_DATA = """examples:
   probrul data info ../shared/data/femto/Bearing1_1.npz --json
   probrul data info /data/Learning_set/Bearing1_1          # native PRONOSTIA CSV folder
   probrul data info /data/XJTU-SY/35Hz12kN/Bearing1_1     # native XJTU-SY folder
+  probrul data info /data/pump --data-layout pump.toml     # a user's CSV/Parquet files ([data] table)
+  probrul data info Bearing1_1 --bearing rig.toml          # fault frequencies of another rig
+
+--bearing NAME|FILE.toml: femto, xjtu, or a TOML file holding a [bearing] table (a user's rig);
+--data-layout FILE.toml: a TOML file holding a [data] table (and the rig's [bearing], unless
+--bearing is given). Both apply to data info, fpt, calibrate and diagnose (docs/tasks.md).
 """
 
 EPILOG_FPT = """examples:
@@ -42,8 +50,10 @@ EPILOG_SIMULATE = """examples:
   probrul simulate --bearing xjtu --rpm 2100 --load-n 12000 --defect inner --stage crack \\
       --width-mm 0.15 --depth-um 5 --out out/inner_crack.npz
   probrul data info out/outer_spall.npz
+  probrul simulate --bearing rig.toml --defect outer --stage spall --width-mm 1.0 --depth-um 20 \
+      --duration-s 1.0 --out out/pump.npz              # a user's rig: a TOML [bearing] table (docs/tasks.md)
   probrul simulate --life --minutes 240 --cadence-s 60 --defect outer --initial-width-um 50 \
-      --initial-depth-um 5 --width-rate 20 60 --depth-rate 10 40 --noise-g 0.4 --seed 1 \
+      --initial-depth-um 5 --width-rate 2 6 --depth-rate 1 4 --noise-g 0.4 --seed 1 \
       --out out/life.npz
   probrul simulate --life --defect outer --minutes 34 --initial-width-um 150 --initial-depth-um 13 \
       --width-rate 20 20 --depth-rate 15 15 --effect slip=0.03 --effect extra_resonance=3000,0.02 \
@@ -77,6 +87,18 @@ A fit whose RUNS/<task>/<variant>/seed<k>/metrics.json exists with the same vari
 iterations is read, not rerun, so an interrupted grid resumes; the report names the cells not run.
 """
 
+EPILOG_PREDICT = """examples:
+  probrul predict Bearing1_3 --task tasks/predict/PRONOSTIA-1.toml --at 300.33          # RUL at 300 min
+  probrul predict Bearing1_5 --task tasks/predict/PRONOSTIA-1.toml --loss phm2012 --json
+  probrul predict Bearing1_3 --task tasks/F3.toml --loss late-costs=4 --out out/predict/B13
+
+Nothing after --at (minutes from the record's first snapshot; default: its end) is read. With an
+FPT so far, the task's source bearings train the network and the record so far adapts it; with
+none yet, the RUL comes from the source bearings' lives (ISO 281-scaled Weibull) given survival.
+--loss picks the point prediction: symmetric (the median), phm2012 (the challenge's accuracy), or
+late-costs=K (a late prediction costs K times an early one: the 1/(1+K) quantile).
+"""
+
 EPILOG_PHM2012 = """examples:
   probrul phm2012                                   # reports/phm2012.md, settings of tasks/protocols/PHM2012.toml
   probrul phm2012 --variant V1 --iterations 300 --out out/phm2012-V1.md --json
@@ -88,10 +110,13 @@ the learning bearings of its condition train the network, its own truncated reco
 EPILOG_FIT = """examples:
   probrul fit tasks/F1.toml                          # writes out/F1/{predictions.nc,metrics.json,rul.png}
   probrul fit tasks/F1.toml --variant V1 --seed 1 --out out/F1-V1-s1 --json
-  PROBRUL_CACHE=/data/cache probrul fit tasks/F5.toml   # calibrations cached there (default out/cache)
+  PROBRUL_CACHE=/data/cache probrul fit tasks/F5.toml   # calibrations cached there (default ~/.cache/probrul)
 
 A second fit of the same bearings and [calibration] settings reads the cached calibrations; a
 task whose test bearing has too few snapshots after FPT is flagged "degenerate" in metrics.json.
+The calibrations a fit must run first are listed up front with an estimate of their time; --out
+is checked before any work. Ctrl-C keeps the finished calibrations and the running one's
+checkpoint: the same command resumes. A task path not found here is looked up in the checkout.
 """
 
 
@@ -124,6 +149,13 @@ NETWORK_HELP = {
     "interval": "override [network] interval: posterior, or held_out_source (widened by held-out source error)",
     "elapsed_input": "set [network] elapsed_input: the regressor also sees the time since FPT",
 }
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line (no usage block): exit status 2."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (`{self.prog} --help` lists the options)\n")
 
 
 def finite_float(text: str) -> float:
@@ -190,6 +222,10 @@ def _add_data_args(p: argparse.ArgumentParser, *, json_flag: bool = True) -> Non
         "default: $PROBRUL_DATA, else ../shared/data beside the repository",
     )
     p.add_argument("--data", dest="data_flag", default=None, help="same as PATH")
+    p.add_argument("--bearing", default=None, metavar="NAME|FILE.toml",
+                   help="the rig: femto, xjtu or a TOML file holding a [bearing] table (default: the data's own)")
+    p.add_argument("--data-layout", default=None, metavar="FILE.toml",
+                   help="read a user's own files as a TOML file's [data] table says (docs/tasks.md)")
     p.add_argument("--rpm", type=finite_float, default=None, help="override the shaft speed (rev/min)")
     p.add_argument("--load-n", type=finite_float, default=None, help="override the radial load (N)")
     p.add_argument(
@@ -215,7 +251,7 @@ def _sub(sub, name: str, help: str, epilog: str | None, handler) -> argparse.Arg
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="probrul",
         description="Physics-informed probabilistic RUL prediction of rolling bearings.",
     )
@@ -229,13 +265,17 @@ def build_parser() -> argparse.ArgumentParser:
     fpt = _sub(sub, "fpt", "first prediction time from kurtosis", EPILOG_FPT, _cmd_fpt)
     _add_data_args(fpt)
     fpt.add_argument("--report", default=None, metavar="OUT.md",
-                     help="also write a markdown report (vs the paper's Table I) and kurtosis PNGs beside it")
+                     help="also write a markdown report (vs the paper's Table I) and kurtosis PNGs beside it "
+                     "(checked before any bearing is read)")
 
     sim = _sub(sub, "simulate", "simulate vibration of a (damaged) bearing with the 5-DOF model", EPILOG_SIMULATE,
                _cmd_simulate)
-    sim.add_argument("--bearing", choices=["femto", "xjtu"], default="femto")
-    sim.add_argument("--rpm", type=finite_float, default=None, help="default: the bearing's condition 1")
-    sim.add_argument("--load-n", type=finite_float, default=None, help="default: the bearing's condition 1")
+    sim.add_argument("--bearing", default="femto", metavar="NAME|FILE.toml",
+                     help="femto (default), xjtu, or a TOML file holding a [bearing] table: a user's rig (docs/tasks.md)")
+    sim.add_argument("--rpm", type=finite_float, default=None,
+                     help="default: the rig's (condition 1 of femto or xjtu; rpm of a [bearing] table)")
+    sim.add_argument("--load-n", type=finite_float, default=None,
+                     help="default: the rig's (condition 1 of femto or xjtu; load_n of a [bearing] table)")
     sim.add_argument("--defect", choices=["none", "outer", "inner"], default="none")
     sim.add_argument("--stage", choices=["crack", "spall"], default="spall")
     sim.add_argument("--width-mm", type=finite_float, default=0.0, help="circumferential defect width (mm)")
@@ -302,10 +342,22 @@ def build_parser() -> argparse.ArgumentParser:
     res.add_argument("--out", default="reports/results.md", help="the markdown table")
     res.add_argument("--no-fit", action="store_true", help="only tabulate the fits already in RUNS")
 
+    pred = _sub(sub, "predict", "RUL now of a bearing in service, from its record up to --at", EPILOG_PREDICT,
+                _cmd_predict)
+    pred.add_argument("bearing", help="a bearing id of the task's data root, e.g. Bearing1_3 (or pronostia:Bearing1_3)")
+    pred.add_argument("--task", required=True, help="task TOML: its source bearings and settings (docs/tasks.md)")
+    pred.add_argument("--at", type=finite_float, default=None, metavar="MINUTES",
+                      help="now, in minutes from the record's first snapshot (default: the record's end)")
+    pred.add_argument("--loss", default="symmetric", help="symmetric, phm2012 or late-costs=K (default symmetric)")
+    pred.add_argument("--out", default=None, help="output folder (default out/predict/<bearing>)")
+    _add_task_overrides(pred)
+    pred.add_argument("--json", action="store_true", help="print the prediction as JSON")
+
     phm = _sub(sub, "phm2012", "predict the RUL of every PHM 2012 test bearing at its truncation point and score it",
                EPILOG_PHM2012, _cmd_phm2012)
     phm.add_argument("--task", default="tasks/protocols/PHM2012.toml",
-                     help="settings template (default tasks/protocols/PHM2012.toml)")
+                     help="settings template (default tasks/protocols/PHM2012.toml, from the working directory "
+                     "or else the probrul checkout)")
     _add_task_overrides(phm)
     phm.add_argument("--out", default="reports/phm2012.md", help="the markdown table")
     phm.add_argument("--json", action="store_true", help="print the predictions as JSON")
@@ -328,7 +380,26 @@ def _data_path(args: argparse.Namespace):
 
 
 def _condition(args: argparse.Namespace) -> dict:
-    return dict(rpm=args.rpm, load_n=args.load_n, window=args.window)
+    return dict(rpm=args.rpm, load_n=args.load_n, window=args.window, **_read_kwargs(args))
+
+
+def _read_kwargs(args: argparse.Namespace) -> dict:
+    """--data-layout and --bearing as the readers' ``layout`` and ``geometry`` ({} if neither is
+    given); the defaults a user's rig took go to stderr."""
+    from probrul.config import load_data_spec, load_rig
+
+    if args.data_layout is None and args.bearing is None:
+        return {}
+    spec = load_data_spec(args.data_layout, args.bearing) if args.data_layout is not None else None
+    rig = spec.rig if spec is not None else load_rig(args.bearing)
+    _print_rig_note(rig)
+    return {"layout": None if spec is None else spec.layout, "geometry": None if rig is None else rig.geometry}
+
+
+def _print_rig_note(rig) -> None:
+    note = None if rig is None else rig.note()
+    if note:
+        print(f"probrul: {note}", file=sys.stderr)
 
 
 def _cmd_data_info(args: argparse.Namespace) -> int:
@@ -344,12 +415,15 @@ def _cmd_fpt(args: argparse.Namespace) -> int:
 
         _print_rows(fpt_rows(_data_path(args), **_condition(args)), args.json)
         return 0
+    from probrul.reports._common import check_output_file
+
+    check_output_file(args.report, "--report")  # before any bearing is read
     from probrul.pipeline.fpt import fpt_report
 
     command = " ".join(
         ["probrul fpt", *filter(None, [args.path or args.data_flag]), *_condition_flags(args), "--report", args.report]
     )
-    results = fpt_report(_data_path(args), args.report, command=command, **_condition(args))
+    results = fpt_report(_data_path(args), args.report, command=command, progress=True, **_condition(args))
     _print_rows([r.row() for r in results], args.json)
     print(f"wrote {args.report}", file=sys.stderr)
     return 0
@@ -360,18 +434,26 @@ def _condition_flags(args: argparse.Namespace) -> list[str]:
     flags = [("--rpm", args.rpm), ("--load-n", args.load_n)]
     if args.window != DEFAULT_WINDOW:
         flags.append(("--window", args.window))
-    return [f"{name} {value:g}" for name, value in flags if value is not None]
+    files = [f"{name} {value}" for name, value in (("--bearing", args.bearing), ("--data-layout", args.data_layout))
+             if value is not None]
+    return [f"{name} {value:g}" for name, value in flags if value is not None] + files
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from probrul.errors import SimulationError
+    from probrul.reports._common import check_output_file
+
+    check_output_file(args.out)  # before anything is simulated
     from probrul.pipeline.simulate import simulate_life_to_npz, simulate_to_npz
+
+    from probrul.config import load_rig
 
     if args.effect and not args.life:
         raise SimulationError("--effect hides an effect in a life; add --life")
+    rig = load_rig(args.bearing)
     if not args.life:
         path = simulate_to_npz(
-            bearing=args.bearing,
+            bearing=rig,
             rpm=args.rpm,
             load_n=args.load_n,
             defect=args.defect,
@@ -383,6 +465,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             seed=args.seed,
             out=args.out,
         )
+        _print_rig_note(rig)
         print(f"wrote {path}")
         return 0
     fixed = {
@@ -397,7 +480,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     }
     path = simulate_life_to_npz(
         args.out,
-        bearing=args.bearing,
+        bearing=rig,
         rpm=args.rpm,
         load_n=args.load_n,
         defect=args.defect,
@@ -408,15 +491,19 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         seed=args.seed,
         effects=args.effect,
     )
+    _print_rig_note(rig)
     print(f"wrote {path}")
     return 0
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from probrul.reports._common import check_output_file
+
+    check_output_file(args.out)  # before the bearing is looked up or the pipeline imported
     from probrul.pipeline.calibrate import calibrate_bearing
 
     config = CalibrationConfig(**given_fields(args, CALIBRATE_FIELDS))
-    run = calibrate_bearing(_data_path(args), config, args.out, progress=not args.json, **_condition(args))
+    run = calibrate_bearing(_data_path(args), config, args.out, progress=True, **_condition(args))
     _print_rows([run.row()], args.json)
     return 0
 
@@ -443,17 +530,25 @@ def _cmd_calibration_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def _load_overridden_task(path: str, args: argparse.Namespace):
+def _load_overridden_task(path: str, args: argparse.Namespace, option: str | None = None):
     from probrul.config import load_task, override_task
+    from probrul.pipeline.paths import shipped_path
 
-    return override_task(load_task(path), seed=args.seed, variant=args.variant,
+    return override_task(load_task(shipped_path(path, option=option)), seed=args.seed, variant=args.variant,
                          **given_fields(args, NETWORK_FIELDS))
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from probrul.reports._common import check_output_dir
+
+    task = _load_overridden_task(args.task, args)
+    out = Path("out") / task.name if args.out is None else Path(args.out)
+    check_output_dir(out)  # before the pipeline (torch, numba) is even imported: a bad --out fails at once
     from probrul.pipeline.fit import fit_task
 
-    result = fit_task(_load_overridden_task(args.task, args), args.out, progress=not args.json)
+    result = fit_task(task, out, progress=True)
     m = result.metrics
     row = {
         "task": m["task"],
@@ -490,17 +585,48 @@ def _cmd_results(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_predict(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from probrul.config import BearingRef
+    from probrul.inference.decision import Loss
+    from probrul.reports._common import check_output_dir
+
+    loss = Loss.parse(args.loss)
+    task = _load_overridden_task(args.task, args, option="--task")
+    dataset = task.source[0].dataset
+    bearing = (BearingRef.parse_user(args.bearing, dataset) if task.data_layout is not None
+               else BearingRef.parse(args.bearing, dataset))
+    out = Path("out") / "predict" / bearing.bearing if args.out is None else Path(args.out)
+    check_output_dir(out)  # before the pipeline is imported
+    from probrul.pipeline.predict import predict
+
+    prediction, json_path, figure = predict(task, bearing, out, at_min=args.at, loss=loss, progress=True)
+    row = {**prediction.row(), "json": str(json_path), "figure": str(figure)}
+    if args.json:
+        print(json.dumps(row, indent=2))
+    else:
+        lo, hi = prediction.interval_min
+        print(f"{prediction.bearing} at {prediction.now_min:.1f} min: RUL {prediction.point_min:.1f} min "
+              f"({prediction.loss}), median {prediction.median_min:.1f}, {prediction.level:.0%} interval "
+              f"[{lo:.1f}, {hi:.1f}] by {prediction.method}")
+        if prediction.note:
+            print(f"note: {prediction.note}")
+        print(f"wrote {json_path} and {figure}")
+    return 0
+
+
 def _cmd_phm2012(args: argparse.Namespace) -> int:
     from probrul.pipeline.phm2012 import phm2012
     from probrul.reports._common import command_line
 
-    template = _load_overridden_task(args.task, args)
+    template = _load_overridden_task(args.task, args, option="--task")
     argv = ["--task", args.task, "--out", args.out]
     for flag, value in (("--variant", args.variant), ("--seed", args.seed)):
         if value is not None:
             argv += [flag, str(value)]
     argv += _network_override_argv(args)
-    preds, path = phm2012(template, args.out, command=command_line(argv, "phm2012"), progress=not args.json)
+    preds, path = phm2012(template, args.out, command=command_line(argv, "phm2012"), progress=True)
     if args.json:
         print(json.dumps([dataclasses.asdict(p) for p in preds], indent=2))
     else:
@@ -566,6 +692,39 @@ def main(argv: list[str] | None = None) -> int:
     except ProbrulError as exc:
         print(f"probrul: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"probrul: interrupted; {_kept_after_interrupt(args)}", file=sys.stderr)
+        return 130
+    except MemoryError:
+        print("probrul: error: out of memory; use smaller settings (a shorter --duration-s, fewer --particles "
+              "or --ensemble members) or a machine with more memory", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a disk that filled up, a folder that went read-only mid-run
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"probrul: error: {where}{exc.strerror or exc}; nothing half-written was left (writes are atomic); "
+              "free space or fix the permissions and run again", file=sys.stderr)
+        return 2
+
+
+def _kept_after_interrupt(args: argparse.Namespace) -> str:
+    """What an interrupted command leaves behind, and how to resume (one clause, for one line)."""
+    command = getattr(args, "command", None)
+    if command == "calibrate":
+        from pathlib import Path
+
+        checkpoint = f"{args.out}.ckpt"
+        if Path(checkpoint).is_file():
+            return f"kept {checkpoint} (every snapshot done so far); run the same command again to resume from it"
+        return "stopped before the first snapshot was checkpointed; nothing was written"
+    if command in ("fit", "phm2012", "results"):
+        from probrul.pipeline.paths import default_cache_dir
+
+        cache = default_cache_dir() / "calibration"
+        kept = f"kept the finished calibrations in {cache} (a running one in its .nc.ckpt)"
+        if command == "results":
+            kept += f" and every finished fit in {args.runs}"
+        return f"{kept}; run the same command again to resume (those are read, not redone)"
+    return "nothing was written (outputs are written whole, at the end); run the command again"
 
 
 if __name__ == "__main__":

@@ -19,3 +19,8 @@ class SimulationError(ProbrulError):
 
 class CalibrationError(ProbrulError):
     """Sequential importance resampling failed, e.g. every particle weight collapsed."""
+
+
+class OutputError(ProbrulError):
+    """An output path that cannot be written: a read-only folder, a folder where a file is needed
+    or a file where a folder is; raised before any work starts."""

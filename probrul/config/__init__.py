@@ -3,12 +3,17 @@
 - ``task``: a task TOML file -> validated, frozen dataclasses (docs/tasks.md): ``load_task``.
 - ``calibration``: ``CalibrationConfig``, the [calibration] table and ``probrul calibrate``.
 - ``variants``: Table VIII's variants (``VARIANTS``), one table for config, fit and training.
+- ``bearing``: the [bearing] table, a user's rig in catalogue units, or a catalogued rig by
+  name (``load_rig``; ``--bearing NAME|FILE.toml``).
+- ``data``: the [data] table, a user's own file layout (``load_data_spec``; ``--data-layout``).
 
 Command-line flags of ``probrul`` are generated from these dataclasses (``probrul.cli``), so a
 default is stated once, here.
 """
 
+from probrul.config.bearing import CATALOGUE_RIGS, Rig, load_rig
 from probrul.config.calibration import CalibrationConfig
+from probrul.config.data import DataSpec, load_data_spec
 from probrul.config.task import (
     BearingRef,
     FptConfig,
@@ -23,15 +28,20 @@ from probrul.config.task import (
 from probrul.config.variants import VARIANTS, Variant
 
 __all__ = [
+    "CATALOGUE_RIGS",
     "VARIANTS",
     "BearingRef",
     "CalibrationConfig",
+    "DataSpec",
     "FptConfig",
     "NetworkConfig",
+    "Rig",
     "Task",
     "Variant",
     "VariantConfig",
     "check_task_data",
+    "load_data_spec",
+    "load_rig",
     "load_task",
     "override_task",
     "require_task_data",

@@ -22,19 +22,21 @@ datasets number their bearings alike); an unqualified id takes ``[task] dataset`
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import re
-import tomllib
 import types
-import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from probrul.config._schema import _build, _coerce, _reject_unknown, read_toml
+from probrul.config.bearing import Rig, rig_from_table
 from probrul.config.calibration import CalibrationConfig
+from probrul.config.data import data_layout
 from probrul.config.variants import VARIANTS, Variant
 from probrul.data.fpt import FptRule
-from probrul.data.readers import DATASET_FOLDERS, locate_bearing, resolve_data_path
+from probrul.data.layouts import GenericLayout
+from probrul.data.readers import DATASET_FOLDERS, bearing_paths, load_bearing, locate_bearing, resolve_data_path
+from probrul.data.record import BearingRecord
 from probrul.errors import ConfigError, DataError
 from probrul.features.timeseries import N_FEATURES
 
@@ -42,6 +44,7 @@ DATASETS = tuple(DATASET_FOLDERS)  # "pronostia", "xjtu"
 # bearings per operating condition: PRONOSTIA 7, 7, 3 (PHM 2012); XJTU-SY 5 each (Wang et al. 2020)
 _BEARINGS_PER_CONDITION = {"pronostia": {1: 7, 2: 7, 3: 3}, "xjtu": {1: 5, 2: 5, 3: 5}}
 _BEARING_REF = re.compile(r"^(?:(?P<dataset>[a-z]+):)?(?P<bearing>Bearing(?P<c>\d+)_(?P<n>\d+))$")
+_USER_REF = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")  # a bearing of a [data] layout: its folder or file name
 _XJTU_LAYOUT = "<root>/xjtu/35Hz12kN/Bearing1_1/1.csv"
 _PRONOSTIA_LAYOUT = "<root>/femto/Bearing1_1.npz or <root>/pronostia/Learning_set/Bearing1_1/acc_00001.csv"
 
@@ -85,6 +88,15 @@ class BearingRef:
             have = ", ".join(f"Bearing{k}_1..{k}_{v}" for k, v in per_condition.items())
             raise ConfigError(f"bearing {text!r}: {dataset} has {have}")
         return cls(dataset, m.group("bearing"))
+
+    @classmethod
+    def parse_user(cls, text: str, dataset: str) -> BearingRef:
+        """A bearing of a [data] layout: its id (folder or file name), optionally ``<dataset>:id``."""
+        name = text.split(":", 1)[1] if isinstance(text, str) and text.startswith(f"{dataset}:") else text
+        if not (isinstance(name, str) and _USER_REF.match(name)):
+            raise ConfigError(f"bearing id {text!r} must be the name of a bearing's folder or file under the data "
+                              "root (letters, digits, '_', '.', '-')")
+        return cls(dataset, name)
 
 
 @dataclass(frozen=True)
@@ -223,6 +235,10 @@ class Task:
         test: target bearings never seen in training.
         data: data root given by the file (relative to it), None for the default.
         seed: seed of every random stage unless a section sets its own.
+        bearing: the [bearing] table: the rig of every bearing of the task (its geometry replaces
+            the one the data tells; its failure criterion ends each life), or None.
+        data_layout: the [data] table: every bearing is read in this layout (``GenericReader``)
+            and its ids are folder or file names under the data root, or None (PRONOSTIA, XJTU-SY).
     """
 
     name: str
@@ -237,6 +253,8 @@ class Task:
     network: NetworkConfig = NetworkConfig()
     variant: VariantConfig = VariantConfig()
     seed: int = 0
+    bearing: Rig | None = None
+    data_layout: GenericLayout | None = None
 
     @property
     def bearings(self) -> tuple[BearingRef, ...]:
@@ -246,6 +264,16 @@ class Task:
     def data_root(self) -> Path:
         """``data`` if the file gave one, else ``resolve_data_path()`` ($PROBRUL_DATA, ../shared/data)."""
         return resolve_data_path(self.data)
+
+    def read_kwargs(self) -> dict:
+        """``layout`` and ``geometry`` for ``probrul.data.readers``: the task's [data] and [bearing]."""
+        return {"layout": self.data_layout, "geometry": None if self.bearing is None else self.bearing.geometry}
+
+    def load_record(self, path: str | Path) -> BearingRecord:
+        """The bearing at ``path`` as this task reads it: in its [data] layout, with its [bearing]
+        rig, cut at the rig's failure criterion (``Rig.end_of_life``)."""
+        record = load_bearing(path, **self.read_kwargs())
+        return record if self.bearing is None else self.bearing.end_of_life(record)
 
 
 @dataclass(frozen=True)
@@ -260,28 +288,32 @@ class _TaskTable:
     data: str | None = None
 
 
-_TOP_LEVEL = ("task", "fpt", "calibration", "priors", "network", "variant", "seed")
+_TOP_LEVEL = ("task", "fpt", "calibration", "priors", "network", "variant", "seed", "bearing", "data")
 
 
 def load_task(path: str | Path) -> Task:
     """Read and validate a task TOML file (schema: docs/tasks.md); raises ConfigError."""
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such task file; the shipped ones are tasks/A1..A6, B1..B8 and F1..F6.toml") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the task file ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    if not path.exists():
+        raise ConfigError(f"{path}: no such task file; the shipped ones are tasks/A1..A6, B1..B8 and F1..F6.toml")
+    raw = read_toml(path, "task file")
     _reject_unknown(raw, _TOP_LEVEL, path, None)
     seed = _coerce(raw.get("seed", 0), int, f"{path}: seed")
     if "task" not in raw:
         raise ConfigError(f"{path}: no [task] table; it needs at least name, source and test")
     table = _build(_TaskTable, raw["task"], path, "task")
+    rig = rig_from_table(raw["bearing"], path) if "bearing" in raw else None
+    layout = data_layout(raw["data"], path, rig) if "data" in raw else None
+    if layout is not None:
+        if table.dataset is not None:
+            raise ConfigError(f"{path}: [task] dataset names a shipped dataset; with a [data] table the bearings "
+                              "are read in its layout, so remove dataset")
+        if rig is None:
+            raise ConfigError(f"{path}: a [data] table needs a [bearing] table: nothing in the files tells the rig")
     if table.dataset is not None and table.dataset not in DATASETS:
         raise ConfigError(f"{path}: [task] dataset must be one of {', '.join(DATASETS)}, was {table.dataset!r}")
-    roles = {role: _refs(getattr(table, role), table.dataset, path, role) for role in ("source", "adaptation", "test")}
+    roles = {role: _refs(getattr(table, role), table.dataset, path, role, layout)
+             for role in ("source", "adaptation", "test")}
     _check_roles(roles, path)
     calibration = _calibration(raw.get("calibration", {}), seed, path)
     priors = _priors(raw.get("priors", {}), calibration.model, path)
@@ -291,12 +323,14 @@ def load_task(path: str | Path) -> Task:
         path=path,
         **roles,
         data=None if table.data is None else path.parent / Path(table.data).expanduser(),
-        fpt=_fpt(raw.get("fpt", {}), table.dataset, task_bearings, path),
+        fpt=_fpt(raw.get("fpt", {}), table.dataset, task_bearings, path, layout),
         calibration=calibration,
         priors=priors,
         network=_build(NetworkConfig, raw.get("network", {}), path, "network"),
         variant=_build(VariantConfig, raw.get("variant", {}), path, "variant"),
         seed=seed,
+        bearing=rig,
+        data_layout=layout,
     )
 
 
@@ -321,12 +355,22 @@ def override_task(
 def check_task_data(task: Task) -> list[BearingRef]:
     """The bearings of ``task`` not found under ``task.data_root()`` (empty: all present)."""
     root = task.data_root()
+    if task.data_layout is not None:
+        return [ref for ref, p in _layout_paths(task).items() if p is None]
     return [ref for ref in task.bearings if locate_bearing(root, ref.dataset, ref.bearing) is None]
 
 
 def require_task_data(task: Task) -> dict[BearingRef, Path]:
     """The path of every bearing of ``task``; DataError listing the missing ones and where they go."""
     root = task.data_root()
+    if task.data_layout is not None:
+        paths = _layout_paths(task)
+        missing = [ref for ref, p in paths.items() if p is None]
+        if missing:
+            raise DataError(f"{task.path}: {len(missing)} bearing(s) of task {task.name} not under {root} in its "
+                            f"[data] layout: {', '.join(r.bearing for r in missing)}; `probrul data info {root} "
+                            f"--data-layout {task.path}` lists the bearings it finds")
+        return paths
     paths = {ref: locate_bearing(root, ref.dataset, ref.bearing) for ref in task.bearings}
     missing = [ref for ref, p in paths.items() if p is None]
     if not missing:
@@ -351,59 +395,25 @@ def require_task_data(task: Task) -> dict[BearingRef, Path]:
 # --------------------------------------------------------------------------- helpers
 
 
-def _build(cls, table, path: Path, section: str):
-    """``cls(**table)`` after rejecting unknown keys and wrong types; errors name file and section."""
-    if not isinstance(table, dict):
-        raise ConfigError(f"{path}: [{section}] must be a table, was {type(table).__name__} {table!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    _reject_unknown(table, tuple(fields), path, section)
-    hints = typing.get_type_hints(cls)
-    missing = [n for n, f in fields.items() if n not in table and f.default is dataclasses.MISSING
-               and f.default_factory is dataclasses.MISSING]
-    if missing:
-        raise ConfigError(f"{path}: [{section}] is missing required key(s) {', '.join(missing)}")
-    values = {k: _coerce(v, hints[k], f"{path}: [{section}] {k}") for k, v in table.items()}
+def _layout_paths(task: Task) -> dict[BearingRef, Path | None]:
+    """Each bearing of a task with a [data] layout -> its path under the data root, or None."""
+    found: dict[str, list[Path]] = {}
+    for reader, p in bearing_paths(task.data_root(), **task.read_kwargs()):
+        found.setdefault(reader.bearing_id(p), []).append(p)
+    paths = {}
+    for ref in task.bearings:
+        hits = found.get(ref.bearing, [])
+        if len(hits) > 1:
+            raise DataError(f"{task.data_root()}: bearing {ref.bearing!r} is ambiguous ({', '.join(map(str, hits))})")
+        paths[ref] = hits[0] if hits else None
+    return paths
+
+
+def _refs(ids: tuple[str, ...], dataset: str | None, path: Path, role: str,
+          layout: GenericLayout | None = None) -> tuple[BearingRef, ...]:
     try:
-        return cls(**values)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: [{section}] {exc}") from None
-
-
-def _reject_unknown(table: dict, valid: tuple[str, ...], path: Path, section: str | None) -> None:
-    for key in table:
-        if key not in valid:
-            close = difflib.get_close_matches(key, valid, n=1)
-            where = f" in [{section}]" if section else ""
-            hint = f" (did you mean {close[0]!r}?)" if close else f"; valid keys: {', '.join(valid)}"
-            raise ConfigError(f"{path}: unknown key {key!r}{where}{hint}")
-
-
-_TYPE_NAMES = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
-_PLURALS = {int: "integers", float: "numbers", str: "strings"}
-
-
-def _coerce(value, hint, where: str):
-    """``value`` as ``hint`` (int, float, str, bool, X | None, tuple[X, ...]); ConfigError if it is not."""
-    args = typing.get_args(hint)
-    if isinstance(hint, types.UnionType):  # X | None: TOML has no null, so a given value is an X
-        return _coerce(value, next(a for a in args if a is not type(None)), where)
-    if typing.get_origin(hint) is tuple:
-        if not isinstance(value, list):
-            raise ConfigError(f"{where} must be a list of {_PLURALS[args[0]]}, was {value!r}")
-        return tuple(_coerce(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
-    ok = (
-        isinstance(value, bool) if hint is bool
-        else isinstance(value, int) and not isinstance(value, bool) if hint is int
-        else isinstance(value, (int, float)) and not isinstance(value, bool) if hint is float
-        else isinstance(value, hint)
-    )
-    if not ok:
-        raise ConfigError(f"{where} must be {_TYPE_NAMES[hint]}, was {type(value).__name__} {value!r}")
-    return float(value) if hint is float else value
-
-
-def _refs(ids: tuple[str, ...], dataset: str | None, path: Path, role: str) -> tuple[BearingRef, ...]:
-    try:
+        if layout is not None:
+            return tuple(BearingRef.parse_user(i, layout.dataset) for i in ids)
         return tuple(BearingRef.parse(i, dataset) for i in ids)
     except ConfigError as exc:
         raise ConfigError(f"{path}: [task] {role}: {exc}") from None
@@ -425,7 +435,8 @@ def _check_roles(roles: dict[str, tuple[BearingRef, ...]], path: Path) -> None:
             seen[ref] = role
 
 
-def _fpt(table, dataset: str | None, task_bearings: set[BearingRef], path: Path) -> FptConfig:
+def _fpt(table, dataset: str | None, task_bearings: set[BearingRef], path: Path,
+         layout: GenericLayout | None = None) -> FptConfig:
     if not isinstance(table, dict):
         raise ConfigError(f"{path}: [fpt] must be a table, was {type(table).__name__} {table!r}")
     rule_table = {k: v for k, v in table.items() if k != "fixed_min"}
@@ -438,7 +449,7 @@ def _fpt(table, dataset: str | None, task_bearings: set[BearingRef], path: Path)
     fixed = {}
     for key, minutes in fixed_raw.items():
         try:
-            ref = BearingRef.parse(key, dataset)
+            ref = BearingRef.parse_user(key, layout.dataset) if layout else BearingRef.parse(key, dataset)
         except ConfigError as exc:
             raise ConfigError(f"{path}: [fpt] fixed_min: {exc}") from None
         if ref not in task_bearings:

@@ -69,6 +69,10 @@ class FptRule:
         """B: how many of a record's first snapshots count as healthy."""
         return min(self.baseline_snapshots, int(self.baseline_max_fraction * n_snapshots))
 
+    def can_judge(self, n_snapshots: int) -> bool:
+        """Whether a record of ``n_snapshots`` has the healthy baseline the rule needs."""
+        return self.baseline(n_snapshots) >= _MIN_BASELINE
+
 
 @dataclass(frozen=True)
 class FptResult:
@@ -152,9 +156,13 @@ def fpt_results(
     load_n: float | None = None,
     window: int = DEFAULT_WINDOW,
     rule: FptRule = FptRule(),
+    layout=None,
+    geometry=None,
 ) -> list[FptResult]:
-    """``detect_fpt`` for each bearing at or under ``path``, loading one bearing at a time."""
-    return [detect_fpt(rec, rule) for rec in iter_bearings(path, rpm=rpm, load_n=load_n, window=window)]
+    """``detect_fpt`` for each bearing at or under ``path``, loading one bearing at a time
+    (``layout``, ``geometry``: a user's layout and rig, as for ``load_bearing``)."""
+    records = iter_bearings(path, rpm=rpm, load_n=load_n, window=window, layout=layout, geometry=geometry)
+    return [detect_fpt(rec, rule) for rec in records]
 
 
 def fpt_rows(
@@ -164,6 +172,9 @@ def fpt_rows(
     load_n: float | None = None,
     window: int = DEFAULT_WINDOW,
     rule: FptRule = FptRule(),
+    layout=None,
+    geometry=None,
 ) -> list[dict]:
     """``FptResult.row()`` of each bearing under ``path``, for the CLI."""
-    return [r.row() for r in fpt_results(path, rpm=rpm, load_n=load_n, window=window, rule=rule)]
+    return [r.row() for r in fpt_results(path, rpm=rpm, load_n=load_n, window=window, rule=rule, layout=layout,
+                                         geometry=geometry)]

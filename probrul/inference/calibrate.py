@@ -253,6 +253,7 @@ def calibrate(
     # The filter weighs with the model's Pyro observation site, which calls the likelihood.
     model = ObservedDamageModel(states, likelihood)
     bar = _progress_bar(len(idx), record.bearing) if progress else None
+    regularized = REGULARIZED_SITES + get_variant(config.model).regularized
 
     def on_step(step: StepSummary) -> None:
         if bar is not None:
@@ -269,7 +270,7 @@ def calibrate(
             ess_threshold=config.ess_threshold,
             checkpoint_path=checkpoint_path,
             callback=on_step,
-            regularize=REGULARIZED_SITES + get_variant(config.model).regularized,
+            regularize=regularized,
             shrinkage=config.shrinkage,
             min_log_sd=config.min_log_sd,
         )
@@ -290,6 +291,8 @@ def calibrate(
         extra={
             "model_dims": model.dims,
             "model_coords": model.coords,
+            "state_bounds": states.state_bounds,
+            "diagnosed_sites": regularized,
             "model": config.model,
             **(
                 {"recorded": np.stack(likelihood.recorded), "record_names": summary_names(config.record_set)}
@@ -301,8 +304,17 @@ def calibrate(
 
 
 def calibration_inference_data(cal: Calibration):
-    """ArviZ InferenceData of a calibration, with the run's settings in its attributes."""
-    from probrul.inference.posterior import to_inference_data
+    """ArviZ InferenceData of a calibration, with the run's settings in its attributes.
+
+    Layout of ``probrul.inference.posterior.to_inference_data``, with the particle diagnostics
+    over the filter's jittered sites and the model's caps, plus ``constant_data``:
+    ``snapshot_index`` (time_min,), the selected snapshots of the record, and ``summary_sd``
+    (summary,), the summaries' noise sd. They are not in ``observed_data``, which holds the
+    measured summaries alone, so that ``az.plot_ppc`` pairs it with the posterior predictive.
+    """
+    import xarray as xr
+
+    from probrul.inference.posterior import SEMANTICS, to_inference_data
 
     idata = to_inference_data(
         cal.result,
@@ -311,6 +323,8 @@ def calibration_inference_data(cal: Calibration):
         dims=cal.extra["model_dims"],
         coords=cal.extra["model_coords"],
         seed=cal.config.seed,
+        bounds=cal.extra.get("state_bounds"),
+        diagnosed_sites=cal.extra.get("diagnosed_sites"),
     )
     attrs = {f"config_{k}": ("none" if v is None else v) for k, v in asdict(cal.config).items()}
     attrs.update(
@@ -320,10 +334,17 @@ def calibration_inference_data(cal: Calibration):
         seconds_per_update=cal.seconds_per_update,
         log_evidence=cal.result.log_evidence,
     )
+    constant = xr.Dataset(
+        {"snapshot_index": ("time_min", np.asarray(cal.snapshot_index)),
+         "summary_sd": ("summary", np.asarray(cal.summary_sd, dtype=np.float64))},
+        coords={"time_min": cal.result.times_min, "summary": list(cal.summary_names)},
+    )
+    constant.attrs["semantics"] = SEMANTICS["constant_data"]
+    for name in constant.data_vars:
+        constant[name].attrs["semantics"] = SEMANTICS["constant_data"]
+    idata.add_groups(constant_data=constant)
     for group in idata.groups():
         getattr(idata, group).attrs.update(attrs)
-    idata.observed_data["snapshot_index"] = ("time_min", cal.snapshot_index)
-    idata.observed_data["summary_sd"] = ("summary", cal.summary_sd)
     return idata
 
 

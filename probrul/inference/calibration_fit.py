@@ -10,6 +10,7 @@ import numpy as np
 from probrul.data.fpt import FptRule, detect_fpt
 from probrul.data.record import BearingRecord
 from probrul.errors import DataError
+from probrul.inference.posterior import describe_flags, flagged_snapshots
 
 CHANNELS = {"v": "log_rms_v", "h": "log_rms_h"}
 
@@ -32,6 +33,10 @@ class CalibrationFit:
     log_evidence: float
     width_um: np.ndarray  # (3, T) quantiles
     depth_um: np.ndarray
+    # snapshot times (min) flagged by the filter's particle diagnostics (probrul.inference.posterior)
+    collapsed_min: np.ndarray | None = None  # None: a file written before the flags existed
+    at_bound_min: np.ndarray | None = None
+    flags: str = "not recorded"  # describe_flags of the file
 
 
 def calibration_fit(idata, record: BearingRecord, *, rule: FptRule = FptRule()) -> CalibrationFit:
@@ -59,6 +64,10 @@ def calibration_fit(idata, record: BearingRecord, *, rule: FptRule = FptRule()) 
         corr[ch] = float(np.corrcoef(meas[after], mean[after])[0, 1]) if enough else float("nan")
         rel[ch] = float(np.mean(np.abs(mean[after] - meas[after]) / meas[after])) if enough else float("nan")
     quant = lambda v: np.quantile(idata.posterior[v].values[0], [0.05, 0.5, 0.95], axis=0)  # noqa: E731
+    flagged = {"collapsed": None, "at_bound": None}
+    flags = "not recorded"
+    if {"collapsed", "at_bound"} <= set(idata.sample_stats.data_vars):
+        flagged, flags = flagged_snapshots(idata), describe_flags(idata)
     return CalibrationFit(
         bearing=str(attrs["bearing"]),
         likelihood=str(attrs.get("config_likelihood", "summaries")),
@@ -74,4 +83,7 @@ def calibration_fit(idata, record: BearingRecord, *, rule: FptRule = FptRule()) 
         log_evidence=float(idata.sample_stats["log_marginal_likelihood"].values[0, 0].sum()),
         width_um=quant("width_um"),
         depth_um=quant("depth_um"),
+        collapsed_min=flagged["collapsed"],
+        at_bound_min=flagged["at_bound"],
+        flags=flags,
     )

@@ -26,7 +26,6 @@ from collections.abc import Sequence
 import numpy as np
 
 from probrul.errors import ConfigError
-from probrul.metrics import rmse
 
 
 def shift_noise_sd(truths: Sequence[np.ndarray], draws: Sequence[np.ndarray]) -> float:

@@ -28,6 +28,10 @@ from scipy import stats
 
 from probrul.errors import ConfigError, DataError
 
+class LifeModelError(DataError):
+    """The training lives cannot make a life model (fewer than two, or all the same)."""
+
+
 ISO281_BALL_EXPONENT = 3.0  # p of L10 = (C/P)^p for ball bearings (10/3 for roller bearings)
 
 
@@ -101,16 +105,17 @@ def fit_life_model(
     life has no spread and is drawn again).
 
     Raises:
-        DataError: fewer than 2 lives, or a life, speed or load that is not positive.
+        LifeModelError: fewer than 2 lives, or all of them equal at the reference condition.
+        DataError: a life, speed or load that is not positive.
     """
     lives_s, rpm, load_n = np.broadcast_arrays(*(np.asarray(v, dtype=float).ravel() for v in (lives_s, rpm, load_n)))
     if lives_s.size < 2:
-        raise DataError(f"a life model needs at least 2 run-to-failure lives, got {lives_s.size}")
+        raise LifeModelError(f"a life model needs at least 2 run-to-failure lives, got {lives_s.size}")
     rpm_ref = float(rpm[0]) if rpm_ref is None else float(rpm_ref)
     load_ref_n = float(load_n[0]) if load_ref_n is None else float(load_ref_n)
     eq = equivalent_life(lives_s, rpm, load_n, rpm_ref=rpm_ref, load_ref_n=load_ref_n, exponent=exponent)
     if np.unique(eq).size < 2:
-        raise DataError("a life model needs at least 2 different lives (all equivalent lives are equal)")
+        raise LifeModelError("a life model needs at least 2 different lives (all equivalent lives are equal)")
     rng = np.random.default_rng(seed)
     shapes, scales = [], []
     while len(shapes) < n_boot:

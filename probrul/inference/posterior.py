@@ -10,7 +10,9 @@ posterior              every state and rate: filtering marginals           (time
 lineage                the same states: ancestral lineages (trajectories)  (time_min, ...)
 log_likelihood         ``<variable>``: one-step-ahead pointwise terms      (time_min,)
 sample_stats           ``ess``, ``log_marginal_likelihood`` (per-step      (time_min,)
-                       increment), ``resampled``; equal for every draw
+                       increment), ``resampled``, ``distinct_ancestors``,
+                       ``collapsed``, ``at_bound``; equal for every draw
+                       ``distinct``, ``bound_fraction`` per diagnosed site  (time_min, site)
 observed_data          ``<variable>``: per-snapshot summaries, if given     (time_min, summary)
 posterior_predictive   ``<variable>``: the same predicted per particle      (time_min, summary)
 =====================  ==================================================  ==========================
@@ -47,6 +49,39 @@ its ``semantics`` attribute, which the NetCDF file keeps:
 
 The total log evidence, particle count, seed and threshold are attributes.
 
+An honest filter state. ``ess`` is the weight ESS 1 / sum w^2 before the step's resampling; it
+sees the weights only, so a cloud whose particles all hold one state (clamped to a damage cap,
+where the likelihood no longer tells them apart) still shows an ESS near N. ``sample_stats``
+therefore also holds ``probrul.inference.smc.particle_diagnostics``: ``distinct`` (number of
+distinct values of each diagnosed site among the particles that carry weight),
+``bound_fraction`` (posterior share at or beyond a bound the model enforces, ``bounds``),
+``distinct_ancestors`` (distinct parents of the step's resampling; N where it did not resample)
+and the flags ``collapsed`` (some site has at most ``collapse_max`` distinct values) and
+``at_bound`` (some site has ``bound_fraction >= bound_threshold``). The flagged snapshot times are
+the attributes ``collapsed_min`` and ``at_bound_min`` (float arrays, empty if none), and
+:func:`describe_flags` words them. At a snapshot that resampled the filter's Liu-West jitter has
+moved the copies apart (and off a cap, either side), so a collapse shows at the snapshots
+between resamplings, which at an even ESS are most of them.
+
+ArviZ calls, each tested on a calibration netCDF to raise no warning (arviz 0.23, except the
+``MatplotlibDeprecationWarning`` that arviz 0.23's own plotting code raises under matplotlib
+3.11, whatever the data) and no KeyError:
+
+- ``az.summary(idata, kind="stats")``. The default ``kind="all"`` adds r_hat, ESS and MCSE,
+  MCMC diagnostics that need two or more chains of correlated draws; the filter has one set of
+  N particles per time, so arviz logs "Shape validation failed" and returns NaN r_hat. Those
+  columns have no meaning here; ``sample_stats`` holds the filter's own diagnostics.
+- ``az.plot_posterior(idata, var_names=["width_um"], coords={"time_min": [t]})``: a site at a
+  few times. Without the selection there is one panel per site and time, more than arviz's
+  ``plot.max_subplots`` (40) for any real calibration, and arviz warns that it drops the rest.
+- ``az.plot_ppc(idata)``: observed ``<variable>`` (time_min, summary) against the posterior
+  predictive, flattened over times and summaries; ``coords={"summary": [name]}`` picks one
+  summary. Only the summaries are in ``observed_data``: a calibration's other per-snapshot
+  constants (snapshot index, summary sd) are in ``constant_data``, which plot_ppc leaves alone.
+- ``az.plot_trace(idata)``, or with ``var_names`` / ``coords`` to select: the "trace" over
+  draws is over particles (draws are exchangeable, not a chain), so read it as a rug of the
+  filtering marginal, not as mixing.
+
     >>> import numpy as np
     >>> from scipy.special import logsumexp
     >>> from probrul.inference.smc import run_filter
@@ -76,9 +111,10 @@ import torch
 
 from probrul.atomic import atomic_path
 from probrul.errors import ConfigError, DataError
-from probrul.inference.smc import FilterResult, systematic_resample
+from probrul.inference.smc import FilterResult, particle_diagnostics, systematic_resample
 
-_SAMPLE_STATS = ("ess", "log_marginal_likelihood", "resampled")
+_SAMPLE_STATS = ("ess", "log_marginal_likelihood", "resampled", "distinct_ancestors", "collapsed",
+                 "at_bound", "distinct", "bound_fraction")
 #: What a draw means in each group (the ``semantics`` attribute of the group and its variables).
 SEMANTICS = {
     "posterior": "filtering marginal at each time_min (uses data up to t): equally weighted "
@@ -92,6 +128,7 @@ SEMANTICS = {
                       "evidence increment log p(y_t | y_<t); draw i is not posterior draw i",
     "sample_stats": "filter diagnostics per time_min, the same for every draw",
     "observed_data": "measured per-snapshot summaries",
+    "constant_data": "per-snapshot and per-summary constants of the run, not random",
 }
 
 
@@ -105,6 +142,8 @@ def to_inference_data(
     dims: Mapping[str, Sequence[str]] | None = None,
     coords: Mapping[str, Sequence] | None = None,
     seed: int = 0,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
+    diagnosed_sites: Sequence[str] | None = None,
 ) -> az.InferenceData:
     """The filter history as InferenceData; see the module docstring for the layout.
 
@@ -118,15 +157,19 @@ def to_inference_data(
         dims, coords: names of the states' trailing axes, e.g. ``DamageStateModel.dims`` and
             ``.coords``; axes without a name get ArviZ's ``<var>_dim_<i>`` (i counts time_min).
         seed: seeds the systematic resampling of the snapshots that carry unequal weights.
+        bounds, diagnosed_sites: the hard bounds of the states (e.g.
+            ``DamageStateModel.state_bounds``) and the sites to diagnose (default every
+            floating-point state), for ``probrul.inference.smc.particle_diagnostics``.
 
     Raises:
-        ConfigError: shapes that do not match the result, or a reserved name.
+        ConfigError: shapes that do not match the result, a reserved name, or a bound or
+            diagnosed site that is not a state.
     """
     n_steps, n = result.log_weights.shape
     dims = {k: list(v) for k, v in (dims or {}).items()}
     coords = {k: list(v) for k, v in (coords or {}).items()}
-    if "time_min" in coords or "summary" in coords:
-        raise ConfigError("coords 'time_min' and 'summary' are set from the result; do not pass them")
+    if {"time_min", "summary", "site"} & set(coords):
+        raise ConfigError("coords 'time_min', 'summary' and 'site' are set from the result; do not pass them")
     if variable in result.particles or variable in _SAMPLE_STATS:
         raise ConfigError(f"'variable' {variable!r} clashes with a state or sample_stats name")
     ancestors = _equal_weight_ancestors(result, seed)
@@ -139,18 +182,22 @@ def to_inference_data(
         return np.swapaxes(picked, 0, 1)[np.newaxis]
 
     def per_step(values: np.ndarray) -> np.ndarray:
-        # one value per snapshot, repeated for every draw so that draw-wise selection works
-        return np.broadcast_to(values, (1, n, n_steps)).copy()
+        # one value per snapshot (and site), repeated for every draw so that draw-wise selection works
+        return np.broadcast_to(values, (1, n, *np.shape(values))).copy()
 
-    per_step_stats = (result.ess, result.log_evidence_increments, result.resampled)
+    diag = particle_diagnostics(result, bounds, sites=diagnosed_sites)
+    distinct_ancestors = np.array([len(np.unique(row)) for row in result.ancestors], dtype=np.int64)
+    per_step_stats = (result.ess, result.log_evidence_increments, result.resampled, distinct_ancestors,
+                      diag.collapsed, diag.at_bound, diag.distinct, diag.bound_fraction)
     groups = {
         "posterior": {name: draws(values) for name, values in result.particles.items()},
         "sample_stats": {name: per_step(v) for name, v in zip(_SAMPLE_STATS, per_step_stats)},
     }
     all_dims = {name: ["time_min", *dims.get(name, [])] for name in result.particles}
     all_dims.update({name: ["time_min"] for name in _SAMPLE_STATS})
+    all_dims.update(distinct=["time_min", "site"], bound_fraction=["time_min", "site"])
     state_coords = {"time_min": result.times_min, **coords}
-    all_coords = dict(state_coords)
+    all_coords = {**state_coords, "site": list(diag.sites)}
 
     if predicted is None:
         predicted = result.predicted
@@ -174,6 +221,10 @@ def to_inference_data(
             "ess_threshold": result.ess_threshold,
             "log_evidence": result.log_evidence,
             "resampling_seed": seed,
+            "collapsed_min": result.times_min[diag.collapsed],
+            "at_bound_min": result.times_min[diag.at_bound],
+            "collapse_max": diag.collapse_max,
+            "bound_threshold": diag.bound_threshold,
         },
     )
     # draw j: the filter's proposal j, in its own order (not resampled)
@@ -191,6 +242,37 @@ def to_inference_data(
     for group in idata.groups():
         _label(idata[group], SEMANTICS[group])
     return idata
+
+
+def flagged_snapshots(idata: az.InferenceData) -> dict[str, np.ndarray]:
+    """``{"collapsed": times, "at_bound": times}`` (min) of the flagged snapshots (module docstring)."""
+    stats = idata.sample_stats
+    times = stats["time_min"].values
+    return {flag: times[stats[flag].values[0, 0].astype(bool)] for flag in ("collapsed", "at_bound")}
+
+
+def describe_flags(idata: az.InferenceData) -> str:
+    """The flagged snapshots in words, e.g. ``"collapsed 350-395 min (46 of 396 snapshots)"``;
+    ``"none"`` if no snapshot is flagged. Runs of consecutive snapshots are shown as ranges."""
+    times = idata.sample_stats["time_min"].values
+    parts = []
+    for flag, at in flagged_snapshots(idata).items():
+        if at.size:
+            name = "collapsed" if flag == "collapsed" else "at a bound"
+            parts.append(f"{name} {_ranges(times, at)} min ({at.size} of {times.size} snapshots)")
+    return "; ".join(parts) or "none"
+
+
+def _ranges(times: np.ndarray, at: np.ndarray) -> str:
+    """``at`` (a subset of ``times``) as comma-separated runs of consecutive snapshots."""
+    index = np.searchsorted(times, at)
+    runs, start = [], 0
+    for k in range(1, len(index) + 1):
+        if k == len(index) or index[k] != index[k - 1] + 1:
+            a, b = at[start], at[k - 1]
+            runs.append(f"{a:g}" if a == b else f"{a:g}-{b:g}")
+            start = k
+    return ", ".join(runs)
 
 
 def save_netcdf(idata: az.InferenceData, path: str | os.PathLike) -> Path:

@@ -10,9 +10,11 @@ likelihood is a callable, so the simulator-based likelihood of eqs. 15-16 plugs 
 Unlike pyro's ``SMCFilter`` it records, per snapshot, the effective sample size, the
 log-evidence increment ``log sum_i w_{t-1,i} p(y_t | x_t^i)`` (the log mean of the unnormalised
 weights right after a resampling), whether it resampled and each particle's ancestor, so that
-lineages (trajectories) can be traced back from the last snapshot. A likelihood may also return
-what it predicted for each particle (e.g. simulated summaries); those are resampled with the
-particles, so the posterior predictive needs no second simulation.
+lineages (trajectories) can be traced back from the last snapshot; :func:`particle_diagnostics`
+counts, per snapshot, what the weight ESS cannot see: distinct particle values and particles at a
+bound the model enforces (a cloud clamped to a damage cap keeps an ESS near N). A likelihood
+may also return what it predicted for each particle (e.g. simulated summaries); those are
+resampled with the particles, so the posterior predictive needs no second simulation.
 
 The likelihood can be the model's own Pyro observation site: a model with an ``observe`` method
 (:class:`ObservedParticleModel`) declares ``pyro.factor`` or ``pyro.sample(..., obs=y)`` sites,
@@ -100,7 +102,10 @@ class FilterResult:
         log_weights: normalised log-weights of ``particles``, shape (T, N); log(1/N) where
             the step resampled.
         log_likelihood: log p(y_t | particle), aligned with ``particles``, shape (T, N).
-        ess: effective sample size 1 / sum w^2 before resampling, shape (T,).
+        ess: effective sample size 1 / sum w^2 of the updated weights at step t, before that
+            step's resampling, shape (T,). It measures the weights alone: a likelihood that
+            cannot tell the particles apart gives ESS near N even when every particle holds the
+            same state; :func:`particle_diagnostics` counts the distinct values.
         log_evidence_increments: log p(y_t | y_{<t}) estimates, shape (T,).
         resampled: whether step t resampled, shape (T,), bool.
         ancestors: ``particles[t][i]`` descends from ``particles[t - 1][ancestors[t, i]]``,
@@ -171,6 +176,101 @@ class FilterResult:
         values = self.particles[name]
         w = self.weights.reshape(self.weights.shape + (1,) * (values.ndim - 2))
         return (w * values).sum(axis=1)
+
+
+#: A snapshot is flagged ``collapsed`` when some diagnosed site holds at most
+#: ``max(1, COLLAPSE_FRACTION * N)`` distinct values among the particles that carry weight.
+COLLAPSE_FRACTION = 0.1
+#: A snapshot is flagged ``at_bound`` when at least this posterior share of the particles sits at
+#: (or beyond) a hard bound of some site: a cap the transition clamps to, or a clamped prior range.
+BOUND_FRACTION = 0.5
+
+
+@dataclass(frozen=True)
+class ParticleDiagnostics:
+    """How diverse a filter's particle cloud is at each of T snapshots, over S diagnosed sites.
+
+    Attributes:
+        sites: the S diagnosed state sites.
+        distinct: (T, S) number of distinct values of each site (rows, for a site with trailing
+            axes) among the particles with weight > 0, after the step's resampling and jitter:
+            what the posterior draws at t are made of. 1: the cloud is one point in that site.
+        bound_fraction: (T, S) posterior share (summed weights) of the particles at or beyond
+            a bound of ``bounds`` in that site (any element, for a site with trailing axes).
+        collapsed: (T,) some site has ``distinct <= collapse_max``.
+        at_bound: (T,) some site has ``bound_fraction >= bound_threshold``.
+        collapse_max, bound_threshold: the thresholds used.
+    """
+
+    sites: tuple[str, ...]
+    distinct: np.ndarray
+    bound_fraction: np.ndarray
+    collapsed: np.ndarray
+    at_bound: np.ndarray
+    collapse_max: int
+    bound_threshold: float
+
+
+def particle_diagnostics(
+    result: FilterResult,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
+    *,
+    sites: Sequence[str] | None = None,
+    collapse_fraction: float = COLLAPSE_FRACTION,
+    bound_fraction: float = BOUND_FRACTION,
+) -> ParticleDiagnostics:
+    """Distinct values and bound hits of ``result``'s particles per snapshot (:class:`ParticleDiagnostics`).
+
+    The weight ESS (``result.ess``) cannot see a cloud that collapsed while its weights stayed
+    even, e.g. every particle clamped to a damage cap, where the likelihood no longer tells them
+    apart. This counts what the weights do not.
+
+    Args:
+        result: a finished filter run.
+        bounds: site -> (low, high) that the model enforces (caps, clamped prior ranges); a
+            value within a relative 1e-9 of a bound, or beyond it, is at the bound. Sites not
+            given have none; either end may be +-inf.
+        sites: the sites to diagnose; default every floating-point state site. Pass the sites
+            that should stay diverse (a filter's jittered sites): a deterministic state that is
+            constant by design (a change counter) would read as collapsed.
+        collapse_fraction, bound_fraction: the thresholds of the flags (see the module constants).
+
+    Raises:
+        ConfigError: a site or bound that is not a state of ``result``.
+    """
+    if sites is None:
+        sites = [name for name, v in result.particles.items() if np.issubdtype(v.dtype, np.floating)]
+    sites = tuple(sites)
+    bounds = dict(bounds or {})
+    unknown = sorted((set(sites) | set(bounds)) - set(result.particles))
+    if unknown:
+        raise ConfigError(f"cannot diagnose {unknown}: the filter's states are {sorted(result.particles)}")
+    weights = result.weights
+    n_steps, n = weights.shape
+    distinct = np.zeros((n_steps, len(sites)), dtype=np.int64)
+    at = np.zeros((n_steps, len(sites)), dtype=np.float64)
+    for j, site in enumerate(sites):
+        values = result.particles[site].reshape(n_steps, n, -1)
+        low, high = bounds.get(site, (-math.inf, math.inf))
+        hit = np.zeros((n_steps, n), dtype=bool)
+        if math.isfinite(high):
+            hit |= (values >= high - 1e-9 * max(1.0, abs(high))).any(axis=-1)
+        if math.isfinite(low):
+            hit |= (values <= low + 1e-9 * max(1.0, abs(low))).any(axis=-1)
+        at[:, j] = np.where(hit, weights, 0.0).sum(axis=1)
+        for t in range(n_steps):
+            alive = values[t][weights[t] > 0]
+            distinct[t, j] = len(np.unique(alive, axis=0))
+    collapse_max = max(1, int(collapse_fraction * n))
+    return ParticleDiagnostics(
+        sites=sites,
+        distinct=distinct,
+        bound_fraction=at,
+        collapsed=(distinct <= collapse_max).any(axis=1),
+        at_bound=(at >= bound_fraction).any(axis=1),
+        collapse_max=collapse_max,
+        bound_threshold=float(bound_fraction),
+    )
 
 
 def systematic_resample(weights: torch.Tensor, u: float) -> torch.Tensor:

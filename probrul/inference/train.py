@@ -109,14 +109,15 @@ class FittedBDDN:
     param_state: dict = field(repr=False)
 
     def predict(
-        self, features, images, num_samples: int = 200, *, seed: int = 0, chunk_size: int = 1024, clip: bool = True
+        self, features, images, num_samples: int = 200, *, seed: int = 0, chunk_size: int = 1024, clip: bool = True,
+        progress: bool = False,
     ) -> np.ndarray:
         """Posterior predictive draws of normalised RUL, shape (num_samples, n).
 
         Each draw takes one network from the guide and adds Gaussian observation noise of that
         draw's ``noise_scale``; dropout is off. ``clip`` limits draws to [0, 1], which moves no
         interval's coverage of a truth inside [0, 1]. Reproducible for a given ``seed``; the
-        caller's torch stream is untouched.
+        caller's torch stream is untouched. ``progress``: a bar over the draws (stderr).
         """
         if not (isinstance(num_samples, int) and num_samples >= 1):
             raise ConfigError(f"num_samples must be a positive integer, was {num_samples!r}")
@@ -126,7 +127,7 @@ class FittedBDDN:
         scope = pyro.get_param_store().scope(self.param_state)
         with torch.no_grad(), torch.random.fork_rng(), scope, pyro.validation_enabled(False):
             torch.manual_seed(seed)
-            for s in range(num_samples):
+            for s in tqdm(range(num_samples), desc="predict: draws", unit="draw", disable=not progress, leave=False):
                 draw = {name: value.detach() for name, value in self.guide().items()}
                 mean, noise = _forward_chunks(poutine.condition(self.net, data=draw), f, v, chunk_size)
                 out[s] = mean + noise * torch.randn_like(mean)

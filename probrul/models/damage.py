@@ -59,6 +59,8 @@ the transitions and the observations, and the filter weighs with that site.
     >>> model = DamageStateModel(priors={"width_rate": dist.LogNormal(3.0, 0.5)})
     >>> model.ball_diameter_um
     3500.0
+    >>> model.priors["width_rate"].loc.dtype  # every prior is float64, however it was given
+    torch.float64
     >>> traj = model.sample_trajectory([0.0, 10.0, 20.0], seed=0)
     >>> traj["width_um"].shape, traj["width_rate"].shape
     ((3,), (2,))
@@ -194,8 +196,14 @@ class DamageStateModel:
 
     @property
     def priors(self) -> dict[str, Prior]:
-        """Site name -> prior in use (a copy)."""
+        """Site name -> prior in use (a copy), in float64 (``probrul.models.priors``)."""
         return dict(self._priors)
+
+    @property
+    def state_bounds(self) -> dict[str, tuple[float, float]]:
+        """State -> (low, high) that :meth:`transition` clamps to: the finite ``max_width_um``,
+        ``max_depth_um`` caps, for ``probrul.inference.smc.particle_diagnostics``."""
+        return {f"{name}_um": (-float("inf"), cap) for name, cap in self.max_um.items() if np.isfinite(cap)}
 
     def global_model(self) -> dict[str, torch.Tensor]:
         """Sample the growth rates ``width_rate``, ``depth_rate`` (um/min), shape (..., 2)."""

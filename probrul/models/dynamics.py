@@ -440,6 +440,17 @@ def _default_defect_angle(geometry: BearingGeometry, span: float) -> float:
     return 0.5 * math.pi - 0.5 * span
 
 
+def default_defect_angle(geometry: BearingGeometry, location: str, stage, width_m, depth_m) -> float:
+    """The ``defect_angle_rad`` that ``simulate_batch`` picks by default for this batch: the
+    largest defect centred on the load zone. Pass it to each part of a batch simulated in parts
+    to get the numbers of the whole batch."""
+    width = np.atleast_1d(np.asarray(width_m, dtype=float))
+    depth = np.broadcast_to(np.atleast_1d(np.asarray(depth_m, dtype=float)), width.shape)
+    stage_arr = np.broadcast_to(np.asarray(stage), width.shape)
+    span = float(np.max(defect_profile(geometry, location, stage_arr, width, depth)[:, 0])) if width.size else 0.0
+    return _default_defect_angle(geometry, span)
+
+
 def _check_positive(name: str, value: float) -> float:
     if not (isinstance(value, (int, float, np.floating)) and math.isfinite(value) and value > 0):
         raise SimulationError(f"{name} must be a positive finite number, was {value!r}")

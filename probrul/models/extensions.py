@@ -447,6 +447,12 @@ class ExtendedDamageModel:
     def priors(self) -> dict[str, Prior]:
         return {**self.base.priors, **self._extra_priors}
 
+    @property
+    def state_bounds(self) -> dict[str, tuple[float, float]]:
+        """State -> (low, high) that :meth:`transition` clamps to: the damage caps and the
+        default prior ranges of the extra sites."""
+        return {**self.base.state_bounds, **self._bounds}
+
     def global_model(self) -> dict[str, torch.Tensor]:
         params = self.base.global_model()
         for site in self.variant.sites:

@@ -13,17 +13,35 @@ either with a Pyro distribution object or with a spec dict naming a distribution
     probrul.errors.ConfigError: unknown prior site 'b'; valid sites are: a
 
 List-valued parameters give one independent prior per element, e.g. ``"low": [5, 25]``.
+
+Dtype policy: every prior is float64, so that a prior means the same numbers however it was
+written. A spec dict is built in float64; a distribution object is cast by :func:`as_float64`,
+which :func:`resolve_priors` applies to every prior it returns. Its samples are then float64 and
+take the same random numbers as the spec's: ``dist.LogNormal(3.0, 0.5)`` (float32 by torch's
+default) and ``{"dist": "LogNormal", "loc": 3.0, "scale": 0.5}`` give identical draws under one
+seed. A float32 (or float16) parameter is read as the shortest decimal that the float32 value
+prints as, so ``dist.Normal(0.0, 0.1)`` gets scale 0.1, as TOML's ``scale = 0.1`` does, not
+float32's 0.10000000149; values with more significant digits than float32 holds (about 7)
+cannot be recovered: pass them as float64 tensors.
+
+    >>> prior = resolve_priors({"a": dist.Uniform(0.0, 1.0)}, {"a": dist.Normal(0.0, 0.1)})["a"]
+    >>> prior.scale.dtype, float(prior.scale)
+    (torch.float64, 0.1)
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable, Mapping
 
+import numpy as np
 import pyro.distributions as dist
 import torch
 from pyro.distributions.torch_distribution import TorchDistributionMixin
 from torch.distributions import constraints
+from torch.distributions.distribution import Distribution
+from torch.distributions.transforms import Transform
 
 from probrul.errors import ConfigError
 
@@ -37,6 +55,59 @@ def log_uniform(low, high) -> Prior:
     return dist.TransformedDistribution(
         dist.Uniform(low_t.log(), high_t.log()), [dist.transforms.ExpTransform()]
     )
+
+
+def as_float64(prior: Prior) -> Prior:
+    """``prior`` with every floating-point tensor inside it in float64 (module docstring).
+
+    Walks the distribution's attributes, its base distributions, transforms and constraints, and
+    replaces each float16/bfloat16/float32 tensor by its float64 value: a float32 or float16 one
+    through the shortest decimal it prints as (``float32(0.1)`` becomes 0.1). Integer and bool
+    tensors (masks, counts) are kept. Returns ``prior`` itself when nothing was cast, else a
+    shallow copy with the cast tensors; the original is left untouched.
+    """
+    return _cast_float64(prior, {})
+
+
+# A transform's cached inverse (a strong reference once ``.inv`` was used, and the inverse refers
+# back) and its cache of the last (x, y) pair are rebuilt by torch on demand: a cast copy drops
+# them rather than keep the inverse of the uncast transform.
+_TRANSFORM_CACHES = {"_inv": None, "_cached_x_y": (None, None)}
+
+
+def _cast_float64(obj, memo: dict):
+    key = id(obj)
+    if key in memo:  # done, or in progress (a reference cycle): as found
+        return memo[key]
+    memo[key] = obj
+    if isinstance(obj, torch.Tensor):
+        out = _tensor_float64(obj)
+    elif isinstance(obj, (Distribution, Transform, constraints.Constraint)):
+        skip = _TRANSFORM_CACHES if isinstance(obj, Transform) else {}
+        fields = {name: _cast_float64(value, memo) for name, value in vars(obj).items() if name not in skip}
+        if all(fields[name] is value for name, value in vars(obj).items() if name not in skip):
+            out = obj
+        else:
+            out = copy.copy(obj)
+            out.__dict__.update(fields)
+            out.__dict__.update({name: value for name, value in skip.items() if name in vars(obj)})
+    elif isinstance(obj, (list, tuple)):
+        items = [_cast_float64(x, memo) for x in obj]
+        out = obj if all(a is b for a, b in zip(items, obj)) else type(obj)(items)
+    else:
+        out = obj
+    memo[key] = out
+    return out
+
+
+def _tensor_float64(tensor: torch.Tensor) -> torch.Tensor:
+    if not tensor.is_floating_point() or tensor.dtype == torch.float64:
+        return tensor
+    if tensor.dtype not in (torch.float32, torch.float16):  # bfloat16: exact widening only
+        return tensor.detach().to(torch.float64)
+    values = tensor.detach().cpu().numpy()
+    decimal = [float(np.format_float_scientific(v, unique=True)) for v in values.ravel()]
+    return torch.tensor(decimal, dtype=torch.float64).reshape(tensor.shape).to(tensor.device)
 
 
 def prior_bounds(prior: Prior) -> tuple[float, float] | None:
@@ -115,7 +186,9 @@ def resolve_priors(
     *,
     nonnegative: bool = False,
 ) -> dict[str, Prior]:
-    """Defaults updated by ``overrides`` (distribution objects or spec dicts), checked.
+    """Defaults updated by ``overrides`` (distribution objects or spec dicts), checked, in float64.
+
+    Every prior returned, default or override, has passed through :func:`as_float64`.
 
     Args:
         defaults: site name -> default prior; its keys are the only valid sites.
@@ -126,7 +199,7 @@ def resolve_priors(
         ConfigError: unknown site (the valid ones are listed), a torch-only distribution,
             a bad spec, or a support below 0 where ``nonnegative``.
     """
-    priors = dict(defaults)
+    priors = {site: as_float64(prior) for site, prior in defaults.items()}
     for site, value in (overrides or {}).items():
         if site not in defaults:
             raise ConfigError(
@@ -145,7 +218,7 @@ def resolve_priors(
                 f"{type(value).__name__} has support {value.support}; use e.g. LogNormal, "
                 "LogUniform, Gamma or a Uniform with low >= 0"
             )
-        priors[site] = value
+        priors[site] = as_float64(value)
     return priors
 
 

@@ -37,19 +37,14 @@ from probrul.data.record import BearingRecord
 from probrul.errors import CalibrationError
 from probrul.inference.calibrate import calibrate, calibration_inference_data, select_snapshots
 from probrul.inference.calibration_fit import CalibrationFit, calibration_fit
-from probrul.inference.posterior import load_netcdf, save_netcdf
+from probrul.inference.posterior import describe_flags, load_netcdf, save_netcdf
+from probrul.pipeline.simulate import check_memory
+from probrul.reports._common import check_output_file
 from probrul.reports.calibration import write_calibration_report
 
 _CHUNK = 1 << 20  # bytes per read when hashing a data file
 CALIBRATION_ENTRY = "probrul.inference.calibrate"  # the module whose import closure makes a calibration
 PACKAGE_ROOT = Path(__file__).resolve().parents[1]  # probrul/
-CACHE_ENV = "PROBRUL_CACHE"
-DEFAULT_CACHE = Path("out") / "cache"
-
-
-def default_cache_dir() -> Path:
-    """``$PROBRUL_CACHE``, else ``out/cache`` (relative to the working directory)."""
-    return Path(os.environ.get(CACHE_ENV) or DEFAULT_CACHE)
 
 
 @dataclass(frozen=True)
@@ -61,7 +56,8 @@ class CalibrationRun:
     cached: bool
 
     def row(self) -> dict:
-        """What ``probrul calibrate`` prints: bearing, snapshots, log evidence, ESS, seconds per update."""
+        """What ``probrul calibrate`` prints: bearing, snapshots, log evidence, ESS, seconds per
+        update, and the snapshots flagged collapsed or at a bound (``describe_flags``)."""
         attrs = self.idata.posterior.attrs
         return {
             "bearing": str(attrs["bearing"]),
@@ -69,6 +65,7 @@ class CalibrationRun:
             "log_evidence": float(attrs["log_evidence"]),
             "min_ess": float(self.idata.sample_stats["ess"].values[0, 0].min()),
             "seconds_per_update": float(attrs["seconds_per_update"]),
+            "flags": describe_flags(self.idata),
             "out": str(self.path),
         }
 
@@ -86,7 +83,11 @@ def run_calibration(
     Raises:
         DataError: too few snapshots for the noise baseline.
         CalibrationError: every weight collapsed (the message names the snapshot).
+        SimulationError: one update's simulations (particles x ensemble) would not fit in memory.
     """
+    check_memory(config.particles * config.ensemble, record.h.shape[1],
+                 f"one update of --particles {config.particles} x --ensemble {config.ensemble}",
+                 "use fewer --particles or --ensemble members")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     checkpoint = out.with_name(out.name + ".ckpt")
@@ -108,9 +109,16 @@ def calibrate_bearing(
     rpm: float | None = None,
     load_n: float | None = None,
     window: int = DEFAULT_WINDOW,
+    layout=None,
+    geometry=None,
 ) -> CalibrationRun:
-    """``probrul calibrate``: load the bearing at ``path`` and :func:`run_calibration` it into ``out``."""
-    record = load_bearing(path, rpm=rpm, load_n=load_n, window=window)
+    """``probrul calibrate``: load the bearing at ``path`` and :func:`run_calibration` it into ``out``.
+    ``layout``, ``geometry``: a user's file layout and rig (``probrul.data.readers.load_bearing``).
+
+    ``out`` (and its checkpoint beside it) is checked before the bearing is read (OutputError).
+    """
+    check_output_file(out)
+    record = load_bearing(path, rpm=rpm, load_n=load_n, window=window, layout=layout, geometry=geometry)
     return run_calibration(record, config, out, priors=priors, progress=progress)
 
 
@@ -129,11 +137,11 @@ def cached_calibration(
     Raises:
         CalibrationError: a cached file whose snapshots are not those of ``record`` at the cadence.
     """
-    path = calibration_path(cache_dir, name or record.bearing, calibration_key(config, priors, data_path))
+    path = calibration_path(cache_dir, name or record.bearing, calibration_key(config, priors, data_path, record=record))
     if not path.is_file():
         return run_calibration(record, config, path, priors=priors, progress=progress)
     idata = load_netcdf(path)
-    got = np.asarray(idata.observed_data["snapshot_index"].values)
+    got = np.asarray(idata.constant_data["snapshot_index"].values)
     expected = select_snapshots(record, config.cadence_s)
     if not np.array_equal(got, expected):
         raise CalibrationError(
@@ -162,21 +170,28 @@ def calibration_report(
     nc_paths: list[str | os.PathLike], data_root: str | os.PathLike, out: str | os.PathLike, *, command: str
 ) -> list[CalibrationFit]:
     """``probrul calibration-report``: :func:`calibration_fits`, written to ``out`` with a PNG each."""
+    check_output_file(out)
     fits = calibration_fits(nc_paths, data_root)
     write_calibration_report(fits, [Path(p).stem for p in nc_paths], out, command=command)
     return fits
 
 
 def calibration_key(
-    config: CalibrationConfig, priors, data_path: str | os.PathLike, *, source_root: str | os.PathLike = PACKAGE_ROOT
+    config: CalibrationConfig, priors, data_path: str | os.PathLike, *, source_root: str | os.PathLike = PACKAGE_ROOT,
+    record: BearingRecord | None = None,
 ) -> str:
-    """16 hex digits identifying a calibration: its settings, priors, data and code (module docstring)."""
+    """16 hex digits identifying a calibration: its settings, priors, data and code (module docstring);
+    with ``record``, also what the data path alone does not tell: the rig's geometry (a task's
+    [bearing]), the snapshots kept (its failure criterion) and the [data] layout that read it."""
+    read = None if record is None else {"geometry": asdict(record.geometry), "snapshots": record.n_snapshots,
+                                        "layout": record.meta.get("layout")}
     blob = json.dumps(
         {
             "config": asdict(config),
             "priors": {k: dict(v) for k, v in sorted((priors or {}).items())},
             "code": source_fingerprint(CALIBRATION_ENTRY, source_root),
             "data": data_fingerprint(data_path),
+            **({} if read is None else {"record": read}),
         },
         sort_keys=True,
         default=str,

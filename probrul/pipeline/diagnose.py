@@ -16,6 +16,7 @@ from pathlib import Path
 from probrul.data.readers import DEFAULT_WINDOW, load_bearing
 from probrul.data.record import BearingRecord
 from probrul.inference.criticism import CriticismConfig, Diagnosis, ModelFit, decide, fit_model, gain
+from probrul.reports._common import check_output_dir, check_output_file
 from probrul.reports.criticism import write_diagnosis, write_json
 
 
@@ -46,10 +47,16 @@ def diagnose_bearing(
     load_n: float | None = None,
     window: int = DEFAULT_WINDOW,
     progress: bool = True,
+    layout=None,
+    geometry=None,
 ) -> tuple[Diagnosis, Path, Path]:
-    """Load the bearing at ``path``, :func:`diagnose` it, and write the report and the JSON
-    (default ``out_dir/<bearing>.json``). Returns (diagnosis, report path, JSON path)."""
-    record = load_bearing(path, rpm=rpm, load_n=load_n, window=window)
+    """Load the bearing at ``path`` (``layout``, ``geometry``: a user's file layout and rig), :func:`diagnose`
+    it, and write the report and the JSON (default ``out_dir/<bearing>.json``). Returns (diagnosis,
+    report path, JSON path). ``out_dir`` and ``json_path`` are checked before any work (OutputError)."""
+    check_output_dir(out_dir)
+    if json_path is not None:
+        check_output_file(json_path, "--json")
+    record = load_bearing(path, rpm=rpm, load_n=load_n, window=window, layout=layout, geometry=geometry)
     result = diagnose(record, config, progress=progress)
     out_dir = Path(out_dir)
     report = write_diagnosis(result, record, out_dir, command=command)

@@ -49,16 +49,17 @@ from __future__ import annotations
 import dataclasses
 import functools
 import os
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from probrul.config import BearingRef, NetworkConfig, Task, require_task_data
 from probrul.data.fpt import detect_fpt
-from probrul.data.readers import load_bearing
 from probrul.errors import ConfigError
 from probrul.features.inputs import InputScaler, snapshot_inputs, windows
 from probrul.inference.augment import (
@@ -77,7 +78,10 @@ from probrul.inference.mmd import physics_weights
 from probrul.inference.train import SourceRegion, fit_bddn
 from probrul.metrics import crps_from_samples, interval_from_samples, mae, mean_interval_width, picp, rmse
 from probrul.models.bddn import BDDNConfig
-from probrul.pipeline.calibrate import cached_calibration, default_cache_dir
+from probrul.models.dynamics import simulate_batch
+from probrul.pipeline.calibrate import cached_calibration, calibration_key, calibration_path
+from probrul.pipeline.paths import default_cache_dir
+from probrul.reports._common import check_output_dir
 from probrul.reports.fit import write_fit_figure, write_metrics, write_predictions
 
 NUM_SAMPLES = 200  # posterior predictive draws of the test bearing
@@ -87,6 +91,7 @@ MIN_ADAPTATION = 2  # snapshots after FPT an adaptation bearing needs (labels ar
 # a test FPT after this fraction of the life leaves too little to predict (issue 4, reports/fpt.md)
 LATE_FPT_FRACTION = 0.9
 CHANNEL = "h"  # the signal channel behind the inputs
+INPUT_CHUNK = 64  # snapshots turned into features and images per tick of the progress bar
 
 
 @dataclass(frozen=True)
@@ -103,6 +108,8 @@ class BearingLife:
         t_min: (n,) their times (min); rul: (n,) normalised RUL, 1 -> 0.
         used: enters training (source, adaptation) or is scored (test).
         note: why not used, or why flagged.
+        calibration_updates: snapshots a calibration of the bearing filters (``select_snapshots``
+            at the cadence, up to ``max_snapshots``), for the estimate of its time.
     """
 
     ref: BearingRef
@@ -117,6 +124,7 @@ class BearingLife:
     rul: np.ndarray
     used: bool
     note: str | None = None
+    calibration_updates: int = 0
 
     def row(self) -> dict:
         """JSON-able summary for metrics.json."""
@@ -251,7 +259,8 @@ def prepare_task(
     roles = [("source", r) for r in task.source] + [("adaptation", r) for r in task.adaptation]
     roles.append(("test", task.test[0]))
     truncate = truncate or {}
-    lives = [_life(ref, role, paths[ref], task, min_snapshots, truncate.get(ref)) for role, ref in roles]
+    lives = [_life(ref, role, paths[ref], task, min_snapshots, truncate.get(ref))
+             for role, ref in tqdm(roles, desc="fit: FPT", unit="bearing", disable=not progress, leave=False)]
     clock.lap("fpt")
 
     sources = [life for life in lives if life.role == "source" and life.used]
@@ -286,15 +295,17 @@ def prepare_task(
 
     kept = [*sources, *adaptation, test]
     calibrated = {life.ref for life in kept if variant.augment or (variant.physics_weights and life.role != "test")}
+    announce_calibrations([life for life in kept if life.ref in calibrated], task, cache_dir, progress=progress)
     raw, sim_raw, phys, calibrations = {}, {}, {}, {}
     for life in kept:
-        record = load_bearing(life.path)
-        raw[life.ref] = snapshot_inputs(_channel(record, life.snapshot_index), record.fs_hz, image_size=net.image_size)
+        record = task.load_record(life.path)  # its [data] layout, [bearing] rig and failure criterion
+        raw[life.ref] = _snapshot_inputs(_channel(record, life.snapshot_index), record.fs_hz, net.image_size,
+                                         f"fit: features {life.ref}", progress)
         clock.lap("features")
         if life.ref not in calibrated:
             continue
         run = cached_calibration(
-            record, life.path, task.calibration, cache_dir=cache_dir, name=f"{life.ref.dataset}-{life.ref.bearing}",
+            record, life.path, task.calibration, cache_dir=cache_dir, name=_calibration_name(life.ref),
             priors=task.priors, progress=progress,
         )
         idata = run.idata
@@ -305,8 +316,12 @@ def prepare_task(
         if variant.physics_weights and life.role != "test":
             phys[life.ref] = physics_samples(idata, life.positions, np.random.default_rng([*stream, 0]))
         if variant.augment:
+            if progress:
+                print(f"fit: simulating {len(life.positions)} snapshot(s) of {life.ref} from its posterior",
+                      file=sys.stderr, flush=True)
             x = _simulated(record, idata, life, task, np.random.default_rng([*stream, 1]))
-            sim_raw[life.ref] = snapshot_inputs(x, record.fs_hz, image_size=net.image_size)
+            sim_raw[life.ref] = _snapshot_inputs(x, record.fs_hz, net.image_size, f"fit: simulated features {life.ref}",
+                                                 progress)
             clock.lap("simulation")
         del record
 
@@ -337,14 +352,16 @@ def fit_task(
         out_dir: output folder; default ``out/<task name>``.
         cache_dir: calibration cache; default :func:`default_cache_dir`.
         num_samples: posterior predictive draws of the test bearing.
-        progress: progress bars for calibration and training.
+        progress: progress bars (stderr) for every stage, and the calibrations to run first.
 
     Raises:
+        OutputError: ``out_dir`` is a file or cannot be written (checked before any work).
         DataError: a bearing's data is missing (nothing is written) or unreadable.
         ConfigError: the task has no adaptation bearing, or several test bearings.
     """
     clock = _Clock()
     out_dir = Path("out") / task.name if out_dir is None else Path(out_dir)
+    check_output_dir(out_dir)
     prepared = prepare_task(task, cache_dir=cache_dir, progress=progress, clock=clock)
     report = dict(prepared.report)
     if not prepared.trainable:
@@ -403,7 +420,7 @@ def predict_test_bearing(
     predictive draws before any widening (the same array under "posterior"). ``score_test``:
     the record also scores each held-out training on the test bearing (its RUL must be known)."""
     clock = clock or _Clock()
-    samples = fitted.predict(*prepared.test_inputs, num_samples=num_samples, seed=task.seed)
+    samples = fitted.predict(*prepared.test_inputs, num_samples=num_samples, seed=task.seed, progress=progress)
     clock.lap("prediction")
     if task.network.interval == "posterior":
         return samples, {"method": "posterior"}, samples
@@ -427,6 +444,88 @@ def score(test: BearingLife, samples: np.ndarray, sources: list[BearingLife]) ->
 
 
 # --------------------------------------------------------------------------- helpers
+
+
+def _calibration_name(ref: BearingRef) -> str:
+    return f"{ref.dataset}-{ref.bearing}"
+
+
+def announce_calibrations(lives: list[BearingLife], task: Task, cache_dir: Path, *, progress: bool = True) -> list[str]:
+    """Say up front (stderr) which calibrations of ``lives`` are not in ``cache_dir`` and about
+    how long they take; check the cache is writable if any must run. Returns their names.
+
+    The estimate: updates x particles x ensemble x seconds per simulation, the last from a
+    cached calibration's ``seconds_per_update`` where one exists, else measured now on a small
+    batch of the simulator (:func:`seconds_per_simulation`).
+
+    Raises:
+        OutputError: a calibration must run and the cache folder cannot be written.
+    """
+    missing = [life for life in lives if not calibration_path(
+        cache_dir, _calibration_name(life.ref), calibration_key(task.calibration, task.priors, life.path)).is_file()]
+    if not missing:
+        return []
+    check_output_dir(cache_dir / "calibration", option="$PROBRUL_CACHE")
+    if progress:
+        config = task.calibration
+        updates = sum(life.calibration_updates for life in missing)
+        per_sim, source = seconds_per_simulation(cache_dir, lambda: task.load_record(missing[0].path))
+        total = updates * config.particles * config.ensemble * per_sim
+        names = ", ".join(f"{life.ref} ({life.calibration_updates} updates)" for life in missing)
+        print(f"fit {task.name}: {len(missing)} calibration(s) not cached in {cache_dir / 'calibration'} run first: "
+              f"{names}; about {_hours(total)} in all (an estimate: {updates} updates x {config.particles} particles x "
+              f"{config.ensemble} ensemble x {per_sim * 1e3:.2g} ms per simulation, {source}); finished ones are "
+              "kept, so an interrupted fit resumes", file=sys.stderr, flush=True)
+    return [str(life.ref) for life in missing]
+
+
+def seconds_per_simulation(cache_dir: Path, record) -> tuple[float, str]:
+    """(seconds one simulated snapshot of the filter costs, where that number comes from).
+
+    A cached calibration's ``seconds_per_update / (particles x ensemble)`` if there is one,
+    else the time of a batch of 32 simulations of the bearing of ``record`` (a record, or a
+    function that loads it), measured now.
+    """
+    for path in sorted((cache_dir / "calibration").glob("*.nc")):
+        try:
+            import h5py
+
+            with h5py.File(path, "r") as f:
+                attrs = f["posterior"].attrs
+                spu = float(attrs["seconds_per_update"])
+                sims = float(attrs["config_particles"]) * float(attrs["config_ensemble"])
+            if np.isfinite(spu) and spu > 0 and sims > 0:
+                return spu / sims, f"from the seconds_per_update of {path.name}"
+        except Exception:  # noqa: BLE001 - any unreadable cache file just does not inform the estimate
+            continue
+    record = record() if callable(record) else record
+    kwargs = dict(rpm=record.rpm, load_n=record.load_n, location="outer", width_m=np.full(32, 2e-4),
+                  depth_m=np.full(32, 5e-6), n_samples=record.h.shape[1], fs_hz=record.fs_hz)
+    simulate_batch(record.geometry, **{**kwargs, "width_m": np.full(2, 2e-4), "depth_m": np.full(2, 5e-6)})  # compile
+    start = time.perf_counter()
+    simulate_batch(record.geometry, **kwargs)
+    return (time.perf_counter() - start) / 32, "measured now on 32 simulations; the likelihood adds a little"
+
+
+def _hours(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.0f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
+
+
+def _snapshot_inputs(x: np.ndarray, fs_hz: float, image_size: int, label: str, progress: bool):
+    """``snapshot_inputs`` of ``x`` (n, m), ``INPUT_CHUNK`` snapshots at a time behind a progress
+    bar: every row is its own snapshot, so the result is that of one call."""
+    if len(x) <= INPUT_CHUNK or not progress:
+        return snapshot_inputs(x, fs_hz, image_size=image_size)
+    features, images = [], []
+    with tqdm(total=len(x), desc=label, unit="snapshot", leave=False) as bar:
+        for lo in range(0, len(x), INPUT_CHUNK):
+            f, v = snapshot_inputs(x[lo:lo + INPUT_CHUNK], fs_hz, image_size=image_size)
+            features.append(f)
+            images.append(v)
+            bar.update(len(f))
+    return np.concatenate(features), np.concatenate(images)
 
 
 def _input_map(sources: list[BearingLife], raw: dict, sim_raw: dict, net: NetworkConfig):
@@ -493,7 +592,10 @@ class _Clock:
 def _life(ref: BearingRef, role: str, path: Path, task: Task, min_snapshots: int, keep: int | None = None) -> BearingLife:
     """FPT and the post-FPT snapshots of one bearing, or of its first ``keep`` snapshots (loads
     it, keeps nothing of the signals)."""
-    record = load_bearing(path)
+    record = task.load_record(path)
+    cal = task.calibration
+    # a truncated record's calibration is the whole record's, read at the kept snapshots
+    updates = len(select_snapshots(record, cal.cadence_s, cal.max_snapshots))
     if keep is not None:
         record = record.head(keep)
     fixed = task.fpt.fixed(ref)
@@ -525,7 +627,7 @@ def _life(ref: BearingRef, role: str, path: Path, task: Task, min_snapshots: int
     return BearingLife(
         ref=ref, role=role, path=path, fpt_min=fpt_min, fpt_from="fixed" if fixed is not None else "rule",
         life_min=record.life_min, positions=positions, snapshot_index=selected[positions], t_min=t, rul=rul,
-        used=used, note=note,
+        used=used, note=note, calibration_updates=updates,
     )
 
 
@@ -583,7 +685,7 @@ def held_out_source_interval(
     for k, life in enumerate(sources):
         rest, held = prepared.without_source(k, task.network)
         if progress:
-            print(f"interval calibration: training without {life.ref}", flush=True)
+            print(f"interval calibration: training without {life.ref}", file=sys.stderr, flush=True)
         fitted = train_prepared(rest, task, progress=progress)
         d = fitted.predict(held.features, held.images, num_samples=num_samples, seed=task.seed)
         truths.append(np.asarray(held.rul, dtype=float))

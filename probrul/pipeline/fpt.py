@@ -4,11 +4,15 @@ under its neighbours (how much the FPT depends on each choice), then ``reports/f
 from __future__ import annotations
 
 import os
+import sys
 from dataclasses import replace
 from pathlib import Path
 
+from tqdm.auto import tqdm
+
 from probrul.data.fpt import FptResult, FptRule, detect_fpt
-from probrul.data.readers import DEFAULT_WINDOW, iter_bearings
+from probrul.data.readers import DEFAULT_WINDOW, bearing_paths, load_bearing
+from probrul.reports._common import check_output_file
 from probrul.reports.fpt import write_fpt_report
 
 
@@ -32,14 +36,26 @@ def fpt_report(
     rpm: float | None = None,
     load_n: float | None = None,
     window: int = DEFAULT_WINDOW,
+    progress: bool = True,
+    layout=None,
+    geometry=None,
 ) -> list[FptResult]:
     """FPTs of the bearings under ``data_path`` and the report at ``out``; each bearing is loaded
-    once for all rules. Returns the FPT of each bearing under ``rule``."""
+    once for all rules. Returns the FPT of each bearing under ``rule``.
+
+    ``out`` is checked before any bearing is read (OutputError); ``progress``: a bar on stderr.
+    """
+    check_output_file(out, "--report")
     variants = sensitivity_rules(rule)
     results: list[FptResult] = []
     variant_fpts: list[dict[str, float | None]] = []
-    for record in iter_bearings(data_path, rpm=rpm, load_n=load_n, window=window):
+    paths = bearing_paths(data_path, layout=layout, geometry=geometry)
+    for _, path in tqdm(paths, desc="fpt: bearings", unit="bearing", disable=not progress, leave=False):
+        record = load_bearing(path, rpm=rpm, load_n=load_n, window=window, layout=layout, geometry=geometry)
         results.append(detect_fpt(record, rule))
         variant_fpts.append({label: detect_fpt(record, r).fpt_min for label, r in variants.items()})
+        del record
+    if progress and plots:
+        print(f"fpt: writing {out} and {len(results)} kurtosis plot(s)", file=sys.stderr, flush=True)
     write_fpt_report(results, variant_fpts, Path(out), command=command, rule=rule, plots=plots)
     return results

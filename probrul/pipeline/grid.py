@@ -13,12 +13,15 @@ read as a complete one.
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from probrul.config import load_task, override_task
 from probrul.pipeline.fit import fit_task
+from probrul.pipeline.paths import shipped_path
+from probrul.reports._common import check_output_dir, check_output_file
 from probrul.reports.results import write_results
 
 
@@ -73,7 +76,7 @@ def run_grid(
     Raises:
         ConfigError, DataError: from ``load_task`` / ``fit_task``, naming the task file.
     """
-    tasks = [load_task(f) for f in task_files]  # every file validated before the first fit
+    tasks = [load_task(shipped_path(f)) for f in task_files]  # every file validated before the first fit
     cells = []
     for task in tasks:
         for variant in variants:
@@ -86,7 +89,7 @@ def run_grid(
                     t = override_task(task, seed=seed, variant=variant, iterations=iterations, interval=interval,
                                       elapsed_input=elapsed_input)
                     if progress:
-                        print(f"fit {task.name} {variant} seed {seed} -> {out}", flush=True)
+                        print(f"fit {task.name} {variant} seed {seed} -> {out}", file=sys.stderr, flush=True)
                     metrics = fit_task(t, out, progress=progress).metrics
                 cells.append(Cell(task.name, variant, seed, out, metrics))
     return cells
@@ -108,7 +111,11 @@ def results(
     fit: bool = True,
     progress: bool = True,
 ) -> tuple[list[Cell], Path]:
-    """:func:`run_grid`, then the markdown table at ``out`` (``probrul.reports.results``)."""
+    """:func:`run_grid`, then the markdown table at ``out`` (``probrul.reports.results``); ``out``
+    and ``runs`` are checked before any fit (OutputError)."""
+    check_output_file(out)
+    if fit:
+        check_output_dir(runs, "--runs")
     cells = run_grid(task_files, variants, seeds, runs, iterations=iterations, interval=interval,
                      elapsed_input=elapsed_input, fit=fit, progress=progress)
     return cells, write_results(cells, out, variants=variants, seeds=seeds, command=command)

@@ -4,11 +4,13 @@
 
     each test bearing of the protocol found in the data ──first `given` snapshots only──>
         FPT by the task's rule on those snapshots
-    learning bearings of the same operating condition (labelled) + the truncated test bearing
+    ``probrul predict`` at the truncation point (probrul.pipeline.predict.predict_bearing):
+        learning bearings of the same operating condition (labelled) + the truncated test bearing
         (unlabelled: adaptation) ──prepare_task / fit_bddn (the template task's settings)──>
         posterior predictive r of the normalised RUL at the last window before truncation
-    r ──RUL_s = (t_w - t_FPT) r / (1 - r) + (t_w + dt - t_now)──> RUL draws in seconds
-        ──Bayes action under the challenge's accuracy A──> one prediction per bearing
+        ──RUL_s = (t_w - t_FPT) r / (1 - r) + (t_w + dt - t_now)──> RUL draws in seconds;
+        no FPT yet: every learning bearing's life, ISO 281-scaled, given survival to now
+    draws ──Bayes action under the challenge's accuracy A──> one prediction per bearing
     beside the mean-life rule (absolute): mean post-FPT life of the same learning bearings minus
         the time since the test FPT (no FPT yet: mean life minus the time so far)
     ──phm2012_score──> reports/phm2012.md
@@ -24,8 +26,10 @@ Choices the protocol leaves open (probrul's):
   accuracy A of the challenge (late predictions cost four times as much per percent), found
   among the draws' own values. The median is reported beside it.
 - Learning bearings come from the test bearing's own condition (the challenge's sets per
-  condition). A bearing without an FPT before truncation, or a condition without a usable
-  learning bearing, gets the mean-life rule, and the report says so.
+  condition) for the network. A bearing without an FPT before truncation gets the life model of
+  all learning bearings given its survival (``probrul.inference.life``: ISO 281 carries lives
+  across conditions); a condition without a learning bearing gets the mean-life rule, and the
+  report says so.
 - Times follow the data README: a snapshot covers 10 s, so "now" is the end of the last given
   snapshot, ``given x 10 s`` from the first, and the actual RUL counts from there.
 """
@@ -40,11 +44,12 @@ from pathlib import Path
 import numpy as np
 
 from probrul.config import BearingRef, Task, check_task_data, require_task_data
-from probrul.data.readers import load_bearing
+from probrul.data.fpt import detect_fpt
 from probrul.inference.decision import Loss
-from probrul.inference.phm2012 import LEARNING_SET, PROTOCOL, rms_rise, rul_seconds
-from probrul.metrics import interval_from_samples
-from probrul.pipeline.fit import predict_test_bearing, prepare_task, train_prepared
+from probrul.inference.life import LifeModelError
+from probrul.inference.phm2012 import LEARNING_SET, PROTOCOL, rms_rise
+from probrul.pipeline.predict import predict_bearing
+from probrul.reports._common import check_output_file
 from probrul.reports.phm2012 import write_report
 
 NUM_SAMPLES = 200
@@ -74,7 +79,8 @@ def predict_protocol(
     cache_dir=None,
     progress: bool = True,
 ) -> list[Prediction]:
-    """One prediction per protocol test bearing present under the template's data root.
+    """One prediction per protocol test bearing present under the template's data root:
+    ``probrul.pipeline.predict.predict_bearing`` at its truncation point, under the phm2012 loss.
 
     ``template`` gives the dataset, data root and every setting (FPT rule, calibration,
     network, variant, seed); its bearings are replaced by the protocol's.
@@ -85,41 +91,45 @@ def predict_protocol(
     def present(names):
         return [n for n in names if not check_task_data(_with(template, [ref(n)], [], [ref(n)]))]
 
+    all_learning = present(learning_set)
     out = []
     for name in present(protocol):
         given, actual = protocol[name]
         condition = name.split("_")[0]
-        learning = present([b for b in learning_set if b.split("_")[0] == condition])
-        record = load_bearing(_path(template, ref(name)))
+        learning = [b for b in all_learning if b.split("_")[0] == condition]
+        record = template.load_record(_path(template, ref(name)))
         given = record.n_snapshots if given is None else int(given)
         dt = record.snapshot_interval_s
         t_now = float(record.t_s[given - 1]) + dt
-        task = _with(template, [ref(b) for b in learning], [ref(name)], [ref(name)], name=f"PHM2012-{name}")
-        prepared = prepare_task(task, cache_dir=cache_dir, progress=progress, truncate={ref(name): given}) if learning else None
-        lives = prepared.lives if prepared else []
-        test = lives[-1] if lives else None
-        fpt_s = None if test is None or test.fpt_min is None else 60.0 * test.fpt_min
-        sources = [life for life in lives if life.role == "source" and life.used]
-        mean_life = _mean_life_rule(sources, learning, template, fpt_s, t_now)
         notes = []
         implied = given + round(actual / dt) if dt > 0 else None
         if record.n_snapshots > given and implied is not None and record.n_snapshots != implied:
             notes.append(f"the record has {record.n_snapshots} snapshots, the protocol's {given} given plus its actual "
                          f"RUL make {implied}: scored against the protocol's actual RUL")
-        kw = dict(bearing=name, given=given, t_now_s=t_now, actual_s=actual, fpt_s=fpt_s, learning=tuple(learning),
-                  mean_life_s=mean_life, rms_rise=rms_rise(record, given, template.fpt.rule))
-        if prepared is None or not prepared.trainable:
-            notes.append("no learning bearing of this condition in the data" if not learning else "; ".join(
-                prepared.report["degenerate_reasons"]) or "nothing to train")
-            out.append(Prediction(method="mean-life rule", predicted_s=mean_life, median_s=None, interval_s=None,
-                                  note="; ".join(notes), **kw))
+        rise = rms_rise(record, given, template.fpt.rule)
+        del record
+        kw = dict(bearing=name, given=given, t_now_s=t_now, actual_s=actual, learning=tuple(learning), rms_rise=rise)
+        if not learning:
+            notes.append("no learning bearing of this condition in the data")
+            mean_life = _mean_life_rule(template, all_learning, None, t_now)
+            out.append(Prediction(method="mean-life rule", fpt_s=None, predicted_s=mean_life, median_s=None,
+                                  interval_s=None, mean_life_s=mean_life, note="; ".join(notes), **kw))
             continue
-        fitted = train_prepared(prepared, task, progress=progress)
-        r = predict_test_bearing(prepared, task, fitted, num_samples=NUM_SAMPLES, progress=progress)[0][:, -1]
-        draws = rul_seconds(r, t_window_s=60.0 * float(test.t_min[-1]), t_fpt_s=fpt_s, t_now_s=t_now, dt_s=dt)
-        lo, hi = interval_from_samples(draws[:, None], 0.9)
-        out.append(Prediction(method=f"bddn {task.variant.name}", predicted_s=Loss("phm2012").action(draws),
-                              median_s=float(np.median(draws)), interval_s=(float(lo[0]), float(hi[0])),
+        task = _with(template, [ref(b) for b in learning], [ref(name)], [ref(name)], name=f"PHM2012-{name}")
+        try:
+            p = predict_bearing(task, ref(name), at_min=t_now / 60.0, loss=Loss("phm2012"), num_samples=NUM_SAMPLES,
+                                cache_dir=cache_dir, progress=progress, life_sources=tuple(map(ref, all_learning)))
+        except LifeModelError as exc:
+            notes.append(f"nothing to train and no life model ({exc})")
+            mean_life = _mean_life_rule(template, learning, None, t_now)
+            out.append(Prediction(method="mean-life rule", fpt_s=None, predicted_s=mean_life, median_s=None,
+                                  interval_s=None, mean_life_s=mean_life, note="; ".join(notes), **kw))
+            continue
+        fpt_s = None if p.fpt_min is None else 60.0 * p.fpt_min
+        notes += [p.note] if p.note else []
+        out.append(Prediction(method=p.method, fpt_s=fpt_s, predicted_s=60.0 * p.point_min, median_s=60.0 * p.median_min,
+                              interval_s=(60.0 * p.interval_min[0], 60.0 * p.interval_min[1]),
+                              mean_life_s=_mean_life_rule(template, learning, fpt_s, t_now),
                               note="; ".join(notes) or None, **kw))
     return out
 
@@ -135,18 +145,27 @@ def _with(template: Task, source, adaptation, test, name: str | None = None) -> 
                                name=name or template.name)
 
 
-def _mean_life_rule(sources, learning: Sequence[str], template: Task, fpt_s, t_now: float) -> float:
-    """Mean-life rule in seconds; without an FPT (or sources with one), mean whole life minus now."""
-    if sources and fpt_s is not None:
-        post_fpt = np.mean([60.0 * (s.life_min - s.fpt_min) for s in sources])
-        return float(max(post_fpt - (t_now - fpt_s), 0.0))
-    lives = [60.0 * load_bearing(_path(template, BearingRef(template.source[0].dataset, b))).life_min
-             for b in learning]
+def _mean_life_rule(template: Task, learning: Sequence[str], fpt_s: float | None, t_now: float) -> float:
+    """Mean-life rule in seconds: the learning bearings' mean life after their FPT minus the time
+    since the test FPT; without a test FPT (or learning FPTs), their mean whole life minus now."""
+    lives, post_fpt = [], []
+    for name in learning:
+        ref = BearingRef(template.source[0].dataset, name)
+        record = template.load_record(_path(template, ref))
+        fixed = template.fpt.fixed(ref)
+        fpt_min = fixed if fixed is not None else detect_fpt(record, template.fpt.rule).fpt_min
+        lives.append(60.0 * record.life_min)
+        if fpt_min is not None:
+            post_fpt.append(60.0 * (record.life_min - fpt_min))
+    if post_fpt and fpt_s is not None:
+        return float(max(np.mean(post_fpt) - (t_now - fpt_s), 0.0))
     return float(max(np.mean(lives) - t_now, 0.0)) if lives else 0.0
 
 
 def phm2012(template: Task, out: str | Path, *, command: str, cache_dir=None, progress: bool = True
             ) -> tuple[list[Prediction], Path]:
-    """:func:`predict_protocol`, then reports/phm2012.md at ``out`` (``probrul.reports.phm2012``)."""
+    """:func:`predict_protocol`, then reports/phm2012.md at ``out`` (``probrul.reports.phm2012``);
+    ``out`` is checked before any work (OutputError)."""
+    check_output_file(out)
     preds = predict_protocol(template, cache_dir=cache_dir, progress=progress)
     return preds, write_report(preds, out, command=command, template=template)

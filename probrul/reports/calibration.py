@@ -3,17 +3,17 @@
 For every calibration netCDF (``probrul calibrate ... --out X.nc``) the report gives the
 correlation and mean relative error of the calibrated simulation's RMS against the measured RMS
 after the bearing's FPT, per channel, the wall time per update, the smallest ESS and the log
-evidence, and one figure of RMS and damage state over life. Numbers come from the files; the
-prose that reads them is computed too, so it cannot drift from the table.
+evidence, the snapshots at which the filter's particles collapsed or sat at a cap or prior bound
+(``probrul.inference.posterior``'s flags), and one figure of RMS and damage state over life.
+Numbers come from the files; the prose that reads them is computed too, so it cannot drift from
+the table.
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 
 from probrul.inference.calibration_fit import CalibrationFit
 from probrul.reports._common import save_figure, write_text
@@ -45,16 +45,21 @@ def _markdown(fits, labels, figures, command, base) -> str:
         "simulation, measurement noise included; scores are over the snapshots after the bearing's",
         "kurtosis FPT (`reports/fpt.md`). Relative error = mean |simulated - measured| / measured.",
         "",
+        "*Collapsed*: snapshots where some jittered site (width, depth, rates) held at most one distinct",
+        "value per ten particles (at least 1); *at bound*: where half the posterior or more sat at",
+        "(or beyond) a damage cap or clamped prior range. The ESS is of the weights alone and stays high",
+        "when the particles are one point that the likelihood cannot tell apart.",
+        "",
         "| run | likelihood | FPT (min) | scored snapshots | corr. v | corr. h | rel. error v | rel. error h "
-        "| s / update | min ESS | log evidence |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| s / update | min ESS | log evidence | collapsed | at bound |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for label, f in zip(labels, fits):
         fpt = ("never" if f.n_after_fpt == 0 else "n/a") if f.fpt_min is None else f"{f.fpt_min:.1f}"
         lines.append(
             f"| {label} | {f.likelihood} | {fpt} | {f.n_after_fpt} | {f.correlation['v']:.3f} | {f.correlation['h']:.3f} "
             f"| {f.relative_error['v']:.3f} | {f.relative_error['h']:.3f} | {f.seconds_per_update:.2f} "
-            f"| {f.min_ess:.1f} | {f.log_evidence:.1f} |"
+            f"| {f.min_ess:.1f} | {f.log_evidence:.1f} | {_count(f.collapsed_min)} | {_count(f.at_bound_min)} |"
         )
     lines += ["", "## Reading the numbers", "", *_findings(fits, labels)]
     lines += ["", "## Figures", ""]
@@ -80,7 +85,19 @@ def _findings(fits, labels) -> list[str]:
             out.append(text + ".")
         if f.min_ess < 2:
             out.append(f"- {label}: the ESS fell to {f.min_ess:.1f}: the weights degenerated at least once.")
+        if f.flags == "not recorded":
+            out.append(f"- {label}: the file predates the collapse and bound flags; recalibrate to get them.")
+        elif f.flags != "none":
+            out.append(
+                f"- {label}: flagged snapshots: {f.flags}. There the posterior is not what the ESS "
+                f"(min {f.min_ess:.1f}) suggests: its particles are a few points, or pinned by a bound."
+            )
     return out
+
+
+def _count(times) -> str:
+    """Number of flagged snapshots, or "n/a" for a file without the flags."""
+    return "n/a" if times is None else str(len(times))
 
 
 def _plot(fit: CalibrationFit, path: Path) -> Path:

@@ -18,7 +18,7 @@ from probrul.data.readers import (
     resolve_data_path,
 )
 from probrul.data.record import BearingRecord, write_npz
-from probrul.bearings import get_bearing
+from probrul.bearings import fault_frequencies, get_bearing
 from probrul.errors import ConfigError, DataError
 
 RNG = np.random.default_rng(0)
@@ -108,9 +108,9 @@ def test_xjtu_folder_window_and_numeric_order(tmp_path):
 def test_xjtu_condition_from_parent_folder(tmp_path, condition, rpm, load_n):
     folder = tmp_path / condition / "Bearing1_1"
     folder.mkdir(parents=True)
-    for m in (1, 2):  # data info reads names only, so the files may be empty
+    for m in (1, 2):  # without the content check data info reads names only, so the files may be empty
         (folder / f"{m}.csv").touch()
-    (row,) = data_info(folder)
+    (row,) = data_info(folder, check=False)
     assert (row["dataset"], row["rpm"], row["load_n"], row["life_min"]) == ("XJTU-SY", rpm, load_n, 2.0)
 
 
@@ -146,7 +146,8 @@ def test_folder_of_npz_sorted_naturally(tmp_path):
         rec = load_bearing(tmp_path / f"{name}.npz")
         assert rec.bearing == "sim1"  # meta names the bearing, not the file
     rows = data_info(tmp_path)
-    assert len(rows) == 2 and list(rows[0]) == ["bearing", "dataset", "rpm", "load_n", "snapshots", "life_min", "fs_hz"]
+    assert len(rows) == 2 and list(rows[0]) == ["bearing", "dataset", "rpm", "load_n", "snapshots", "life_min", "fs_hz",
+                                                "ftf_hz", "bpfo_hz", "bpfi_hz", "bsf_hz"]
     json.dumps(rows)  # flat and JSON-able
 
 
@@ -301,8 +302,10 @@ def test_cli_data_info_default_root(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("PROBRUL_DATA", str(tmp_path))
     assert main(["data", "info", "--json"]) == 0
     row = json.loads(capsys.readouterr().out)
+    ff = fault_frequencies(get_bearing("xjtu"), 2100.0)
     assert row == {"bearing": "sim1", "dataset": "simulated", "rpm": 2100.0, "load_n": 12000.0,
-                   "snapshots": 4, "life_min": 4.0, "fs_hz": 25600.0}
+                   "snapshots": 4, "life_min": 4.0, "fs_hz": 25600.0,
+                   "ftf_hz": ff.ftf, "bpfo_hz": ff.bpfo, "bpfi_hz": ff.bpfi, "bsf_hz": ff.bsf}
 
 
 # --------------------------------------------------------------------------- real data

@@ -8,7 +8,6 @@ from probrul.bearings import get_bearing
 from probrul.data.record import BearingRecord
 from probrul.inference.augment import bias_states, physics_samples, posterior_states, simulate_states
 from probrul.models.extensions import get_variant
-from probrul.inference.calibrate import CalibrationConfig
 
 
 class _Group(dict):

@@ -175,3 +175,48 @@ def test_cli_missing_data_exits_2(tmp_path, capsys):
     assert main(["calibrate", str(tmp_path / "nope.npz"), "--out", str(tmp_path / "x.nc")]) == 2
     assert "nope.npz" in capsys.readouterr().err
     assert not (tmp_path / "x.nc").exists()
+
+
+def test_python_and_toml_priors_calibrate_to_the_same_numbers(life):
+    """Issue 17: dist.LogNormal(3.0, 0.5) (float32) and its TOML table (float64) gave width-rate
+    means of [32.8, 23.3] against [18.1, 24.1]. Every prior is now float64 (probrul.models.priors)."""
+    import pyro.distributions as dist
+
+    cfg = CalibrationConfig(particles=8, ensemble=1, max_snapshots=12)
+    python = calibrate(life, cfg, priors={"width_rate": dist.LogNormal(3.0, 0.5),
+                                          "initial_depth_um": dist.Uniform(1.3, 13.0)}, progress=False)
+    toml = calibrate(life, cfg, priors={"width_rate": {"dist": "LogNormal", "loc": 3.0, "scale": 0.5},
+                                        "initial_depth_um": {"dist": "Uniform", "low": 1.3, "high": 13.0}},
+                     progress=False)
+    np.testing.assert_allclose(python.result.log_evidence, toml.result.log_evidence, rtol=1e-12)
+    for site in ("width_um", "depth_um", "width_rate", "depth_rate"):
+        assert python.result.particles[site].dtype == np.float64
+        np.testing.assert_allclose(python.result.weighted_mean(site), toml.result.weighted_mean(site), rtol=1e-12)
+
+
+def test_flags_reach_the_netcdf_the_row_and_the_report(life, tmp_path, monkeypatch):
+    """Issue 17's Bearing1_3: every particle at the width cap, and a likelihood that no longer
+    tells them apart (here: flat, and a 1 um cap). The ESS says N; the flags say what happened."""
+    from probrul.pipeline.calibrate import calibration_report, run_calibration
+
+    monkeypatch.setattr(calibrate_module, "damage_caps_um", lambda geometry: (1.0, 1750.0))
+    monkeypatch.setattr(calibrate_module, "student_t_log_likelihood", lambda sims, *a, **k: np.zeros(len(sims)))
+    cfg = CalibrationConfig(particles=8, ensemble=1, max_snapshots=12)
+    run = run_calibration(life, cfg, tmp_path / "capped.nc", progress=False)
+    stats = run.idata.sample_stats
+    np.testing.assert_allclose(stats["ess"].values[0, 0], 8.0)
+    np.testing.assert_array_equal(stats["distinct"].sel(site="width_um").values[0, 0], [8] + [1] * 11)
+    np.testing.assert_array_equal(stats["distinct"].sel(site="depth_um").values[0, 0], 8)
+    np.testing.assert_array_equal(run.idata.attrs["collapsed_min"], np.arange(1.0, 12.0))
+    np.testing.assert_array_equal(run.idata.attrs["at_bound_min"], np.arange(0.0, 12.0))  # the prior starts above 1 um
+    flags = "collapsed 1-11 min (11 of 12 snapshots); at a bound 0-11 min (12 of 12 snapshots)"
+    assert run.row()["flags"] == flags
+    data = tmp_path / "life.npz"
+    from probrul.data.record import write_npz
+
+    write_npz(life, data)
+    fits = calibration_report([run.path], data, tmp_path / "report.md", command="probrul calibration-report")
+    np.testing.assert_array_equal(fits[0].collapsed_min, np.arange(1.0, 12.0))
+    text = (tmp_path / "report.md").read_text()
+    assert f"flagged snapshots: {flags}" in text
+    assert "| 11 | 12 |" in text  # the table's collapsed and at-bound counts

@@ -1,6 +1,8 @@
 """ArviZ export of a filter run and atomic NetCDF storage."""
 
+import contextlib
 import dataclasses
+import logging
 import math
 import warnings
 
@@ -14,7 +16,14 @@ import xarray as xr
 from probrul.errors import ConfigError, DataError
 from probrul.inference.smc import run_filter
 from probrul.models.damage import DamageStateModel
-from probrul.inference.posterior import SEMANTICS, load_netcdf, save_netcdf, to_inference_data
+from probrul.inference.posterior import (
+    SEMANTICS,
+    describe_flags,
+    flagged_snapshots,
+    load_netcdf,
+    save_netcdf,
+    to_inference_data,
+)
 
 N, TIMES = 40, np.arange(0.0, 60.0, 10.0)
 SUMMARIES = ["width_um", "depth_um"]
@@ -64,6 +73,16 @@ def test_layout(idata, result):
     np.testing.assert_array_equal(stats["log_marginal_likelihood"].isel(chain=0, draw=3),
                                   result.log_evidence_increments)
     np.testing.assert_array_equal(stats["resampled"].isel(chain=0, draw=0), result.resampled)
+    # the particle diagnostics: every floating-point state by default, no bounds given
+    assert list(stats["site"].values) == ["width_um", "depth_um", "width_rate", "depth_rate"]
+    assert stats["distinct"].dims == stats["bound_fraction"].dims == ("chain", "draw", "time_min", "site")
+    for name in ("distinct_ancestors", "collapsed", "at_bound"):
+        assert stats[name].dims == ("chain", "draw", "time_min")
+    distinct_ancestors = stats["distinct_ancestors"].values[0, 0]
+    np.testing.assert_array_equal(distinct_ancestors[~result.resampled], N)
+    assert (distinct_ancestors[result.resampled] < N).all()
+    np.testing.assert_array_equal(stats["bound_fraction"], 0.0)
+    assert idata.attrs["collapse_max"] == 4 and idata.attrs["bound_threshold"] == 0.5
     assert idata.attrs["log_evidence"] == pytest.approx(result.log_evidence)
     assert idata.attrs["num_particles"] == N and idata.attrs["seed"] == 2
     assert set(idata.lineage.data_vars) == set(post.data_vars)
@@ -153,7 +172,10 @@ def test_netcdf_round_trip(idata, tmp_path):
     assert set(loaded.groups()) == set(idata.groups())
     for group in idata.groups():
         xr.testing.assert_identical(loaded[group], idata[group])
-    assert loaded.attrs == idata.attrs
+    assert loaded.attrs.keys() == idata.attrs.keys()
+    for key, value in idata.attrs.items():  # the flagged times are arrays, empty here
+        np.testing.assert_array_equal(loaded.attrs[key], value)
+    assert loaded.attrs["collapsed_min"].dtype == np.float64
     assert loaded.lineage["width_um"].attrs["semantics"] == SEMANTICS["lineage"]
     assert loaded.log_likelihood.attrs["semantics"] == SEMANTICS["log_likelihood"]
 
@@ -199,3 +221,120 @@ def test_without_summaries(result):
 def test_bad_arguments_raise(result, kwargs, match):
     with pytest.raises(ConfigError, match=match):
         to_inference_data(result, **kwargs)
+
+
+def test_flags_name_the_collapsed_and_bounded_snapshots(model, result):
+    """A bound that the last snapshots' widths reach, a collapse at one snapshot: the flags, the
+    attributes and their wording agree."""
+    cap = float(np.quantile(result.particles["width_um"][-2], 0.2))
+    collapsed = dataclasses.replace(result, particles={**result.particles})
+    collapsed.particles["depth_um"] = result.particles["depth_um"].copy()
+    collapsed.particles["depth_um"][2] = 7.0
+    idata = to_inference_data(collapsed, bounds={"width_um": (0.0, cap)}, diagnosed_sites=["width_um", "depth_um"])
+    stats = idata.sample_stats
+    fraction = stats["bound_fraction"].sel(site="width_um").values[0, 0]
+    expected = (np.where(result.particles["width_um"] >= cap, result.weights, 0.0)).sum(axis=1)
+    np.testing.assert_allclose(fraction, expected, rtol=1e-12)
+    at_bound = TIMES[fraction >= 0.5]
+    assert at_bound.size and 50.0 in at_bound  # the last snapshots are mostly beyond the bound
+    np.testing.assert_array_equal(idata.attrs["at_bound_min"], at_bound)
+    np.testing.assert_array_equal(idata.attrs["collapsed_min"], [20.0])
+    flags = flagged_snapshots(idata)
+    np.testing.assert_array_equal(flags["collapsed"], [20.0])
+    np.testing.assert_array_equal(flags["at_bound"], at_bound)
+    assert describe_flags(idata).startswith("collapsed 20 min (1 of 6 snapshots); at a bound ")
+    assert describe_flags(to_inference_data(result)) == "none"
+
+
+# ----------------------------------------------------------------- ArviZ on a calibration netCDF
+# One test per call that probrul.inference.posterior's docstring documents, on a file written by
+# the real calibration code: no warning (but arviz 0.23's own MatplotlibDeprecationWarning under
+# matplotlib 3.11) and no arviz log record at WARNING.
+
+
+@pytest.fixture(scope="module")
+def calibration_nc(tmp_path_factory):
+    from probrul.inference.calibrate import CalibrationConfig, calibrate, calibration_inference_data
+    from probrul.pipeline.simulate import simulate_life
+
+    life = simulate_life(minutes=12, cadence_s=60, seed=3,
+                         fixed={"initial_width_um": 120.0, "initial_depth_um": 5.0,
+                                "width_rate": [40.0, 60.0], "depth_rate": [10.0, 30.0]})
+    cal = calibrate(life, CalibrationConfig(particles=8, ensemble=1, max_snapshots=12), progress=False)
+    path = save_netcdf(calibration_inference_data(cal), tmp_path_factory.mktemp("cal") / "cal.nc")
+    return load_netcdf(path)
+
+
+@contextlib.contextmanager
+def arviz_log():
+    """The messages arviz logs at WARNING or above inside the block. arviz logs through its own
+    logger object, outside logging's tree (caplog does not see it), that drops repeats of a
+    message for the life of the process: its memory of them is cleared here, then restored."""
+    log = az._log
+    records = []
+    handler = logging.Handler(logging.WARNING)
+    handler.emit = lambda record: records.append(record.getMessage())
+    seen = list(log.cache)
+    log.cache.clear()
+    log.addHandler(handler)
+    try:
+        yield records
+    finally:
+        log.removeHandler(handler)
+        log.cache[:] = seen
+
+
+@pytest.fixture
+def strict():
+    """Every warning an error, arviz's log watched, matplotlib off screen."""
+    matplotlib = pytest.importorskip("matplotlib")
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with warnings.catch_warnings(), arviz_log() as logged:
+        warnings.simplefilter("error")
+        warnings.filterwarnings("ignore", category=matplotlib.MatplotlibDeprecationWarning)
+        yield
+    plt.close("all")
+    assert logged == []
+
+
+def test_calibration_netcdf_layout(calibration_nc):
+    idata = calibration_nc
+    assert list(idata.observed_data.data_vars) == ["summaries"]
+    assert set(idata.constant_data.data_vars) == {"snapshot_index", "summary_sd"}
+    assert idata.constant_data.attrs["semantics"] == SEMANTICS["constant_data"]
+    # the filter's jittered sites are diagnosed, against the damage caps
+    assert list(idata.sample_stats["site"].values) == ["width_um", "depth_um", "width_rate", "depth_rate"]
+    assert idata.attrs["collapsed_min"].dtype == np.float64
+
+
+def test_az_summary_kind_stats(calibration_nc, strict):
+    table = az.summary(calibration_nc, kind="stats")
+    assert "width_um[11.0]" in table.index and "width_rate[0.0, spall]" in table.index
+    assert list(table.columns) == ["mean", "sd", "hdi_3%", "hdi_97%"]
+
+
+def test_az_summary_default_kind_needs_chains(calibration_nc):
+    """Why the documented call is kind="stats": r_hat needs two chains, which a filter has not
+    (and the check of the others would miss an arviz log record)."""
+    with arviz_log() as logged, warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        table = az.summary(calibration_nc, var_names=["width_um"])
+    assert any("Shape validation failed" in m for m in logged) and table["r_hat"].isna().all()
+
+
+def test_az_plot_posterior(calibration_nc, strict):
+    axes = az.plot_posterior(calibration_nc, var_names=["width_um", "width_rate"], coords={"time_min": [11.0]})
+    assert axes.size == 3  # width, and the rate of each stage
+
+
+def test_az_plot_ppc(calibration_nc, strict):
+    ax = az.plot_ppc(calibration_nc)
+    assert ax is not None
+    az.plot_ppc(calibration_nc, coords={"summary": ["log_rms_v"]})
+
+
+def test_az_plot_trace(calibration_nc, strict):
+    axes = az.plot_trace(calibration_nc)
+    assert axes.shape == (len(calibration_nc.posterior.data_vars), 2)

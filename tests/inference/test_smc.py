@@ -1,6 +1,7 @@
 """SIR filter: exactness against a Kalman filter and pyro's SMCFilter, weight collapse,
 reproducibility, ancestry, resuming."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -476,3 +477,47 @@ def test_checkpoint_of_another_run_is_refused(tmp_path):
     checkpoint.write_bytes(b"not a checkpoint")
     with pytest.raises(DataError, match="cannot read filter checkpoint"):
         run_filter(model, ys[:3], times[:3], log_lik, num_particles=20, seed=0, checkpoint_path=checkpoint)
+
+
+def test_diagnostics_see_a_collapse_that_the_ess_does_not():
+    """Issue 17: every particle clamped to the width cap, a likelihood that cannot tell them
+    apart. The weight ESS (before resampling) stays N; the distinct values and the bound share
+    show the collapse, and the flags name the snapshots."""
+    cap = 150.0
+    start = {"initial_width_um": {"dist": "Uniform", "low": 10.0, "high": 20.0}}
+    model = DamageStateModel(max_width_um=cap, priors=start)
+    times = np.arange(0.0, 1000.0, 25.0)
+    flat = lambda state, y, t: torch.zeros(len(state["width_um"]), dtype=torch.float64)  # noqa: E731
+    result = run_filter(model, [None] * len(times), times, flat, num_particles=50, seed=0)
+    np.testing.assert_allclose(result.ess, 50.0)
+    assert not result.resampled.any()
+    diag = smc.particle_diagnostics(result, model.state_bounds, sites=["width_um", "width_rate"])
+    assert diag.sites == ("width_um", "width_rate") and diag.collapse_max == 5
+    width = result.particles["width_um"]
+    all_capped = (width == cap).all(axis=1)
+    assert all_capped[-1] and not all_capped[0]  # the cloud reaches the cap within the run
+    np.testing.assert_array_equal(diag.distinct[:, 0] == 1, all_capped)
+    np.testing.assert_array_equal(diag.distinct[:, 1], 50)  # the rates stay apart
+    np.testing.assert_allclose(diag.bound_fraction[:, 0], (width == cap).mean(axis=1))
+    np.testing.assert_array_equal(diag.bound_fraction[:, 1], 0.0)  # no bounds given for rates
+    np.testing.assert_array_equal(diag.collapsed, diag.distinct[:, 0] <= 5)
+    np.testing.assert_array_equal(diag.at_bound, (width == cap).mean(axis=1) >= 0.5)
+    assert diag.collapsed[-1] and diag.at_bound[-1] and not diag.collapsed[0] and not diag.at_bound[0]
+
+
+def test_diagnostics_count_only_particles_with_weight_and_rows_of_vector_sites():
+    model, ys, times, _ = damage_problem()
+    flat = lambda state, y, t: torch.zeros(len(state["width_um"]), dtype=torch.float64)  # noqa: E731
+    result = run_filter(model, ys, times, flat, num_particles=50, seed=1)
+    # one particle keeps all the weight at the last snapshot: a single value, whatever the rest
+    log_w = result.log_weights.copy()
+    log_w[-1] = -np.inf
+    log_w[-1, 7] = 0.0
+    lone = dataclasses.replace(result, log_weights=log_w)
+    diag = smc.particle_diagnostics(lone, {"width_rate": (0.0, float(result.particles["width_rate"][-1, 7, 1]))})
+    assert set(diag.sites) == {"width_um", "depth_um", "width_rate", "depth_rate"}  # stage is an integer
+    assert (diag.distinct[-1] == 1).all() and diag.collapsed[-1] and not diag.collapsed[:-1].any()
+    j = diag.sites.index("width_rate")
+    assert diag.bound_fraction[-1, j] == 1.0 and diag.at_bound[-1]  # any element at a bound counts
+    with pytest.raises(ConfigError, match=r"cannot diagnose \['speed'\]"):
+        smc.particle_diagnostics(result, {"speed": (0.0, 1.0)})

@@ -42,7 +42,10 @@ def test_default_priors_follow_section_iv_b():
 def test_prior_override_in_one_line():
     prior = dist.LogNormal(3.0, 0.5)
     model = DamageStateModel(priors={"width_rate": prior})
-    assert model.priors["width_rate"] is prior
+    used = model.priors["width_rate"]  # the same prior, in float64 (dtype policy, issue 17)
+    assert isinstance(used, dist.LogNormal) and used.loc.dtype == torch.float64
+    assert (float(used.loc), float(used.scale)) == (3.0, 0.5)
+    assert prior.loc.dtype == torch.float32  # the caller's object is left as it was
     traj = model.sample_trajectory(TIMES, seed=0)
     assert traj["width_rate"].shape == (2,)
 
