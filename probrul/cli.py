@@ -339,7 +339,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_config_flags(res, NetworkConfig, NETWORK_FIELDS, {**NETWORK_HELP, "iterations": "override [network] "
                      "iterations of every fit"}, show_default=False)
     res.add_argument("--runs", default="out/results", help="one folder per fit: RUNS/<task>/<variant>/seed<k>")
-    res.add_argument("--out", default="reports/results.md", help="the markdown table")
+    res.add_argument("--protocol", default="tasks", choices=["tasks", "lobo"],
+                     help="tasks: the task files' own splits (default); lobo: every bearing of the first task's data "
+                     "root predicted from all the others at 25/50/75 %% of its post-FPT life (reports/lobo.md)")
+    res.add_argument("--out", default=None, help="the markdown table (default reports/results.md, or reports/lobo.md)")
     res.add_argument("--no-fit", action="store_true", help="only tabulate the fits already in RUNS")
 
     pred = _sub(sub, "predict", "RUL now of a bearing in service, from its record up to --at", EPILOG_PREDICT,
@@ -572,6 +575,9 @@ def _cmd_results(args: argparse.Namespace) -> int:
     from probrul.pipeline.grid import results
     from probrul.reports._common import command_line
 
+    if args.protocol == "lobo":
+        return _results_lobo(args)
+    args.out = args.out or "reports/results.md"
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown or not variants:
@@ -582,6 +588,26 @@ def _cmd_results(args: argparse.Namespace) -> int:
     cells, path = results(args.tasks, variants, args.seeds, args.runs, args.out, command=command_line(argv, "results"),
                           fit=not args.no_fit, **network)
     print(f"{len(cells)} fit(s) tabulated in {path}")
+    return 0
+
+
+def _results_lobo(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from probrul.errors import ConfigError
+    from probrul.reports._common import check_output_file, command_line
+
+    if len(args.tasks) != 1:
+        raise ConfigError(f"--protocol lobo takes one task file (its settings and data root), got {len(args.tasks)}")
+    out = Path(args.out or "reports/lobo.md")
+    check_output_file(out)
+    template = _load_overridden_task(args.tasks[0], argparse.Namespace(seed=None, variant=None, **{
+        name: getattr(args, name) for name in NETWORK_FIELDS}))
+    from probrul.pipeline.lobo import results_lobo
+
+    argv = ["--protocol", "lobo", args.tasks[0], "--out", str(out), *_network_override_argv(args)]
+    rows, path = results_lobo(template, out, command=command_line(argv, "results"), progress=True)
+    print(f"{sum(bool(r.checkpoints) for r in rows)} of {len(rows)} bearing(s) scored in {path}")
     return 0
 
 

@@ -146,3 +146,31 @@ def test_cli_prints_the_prediction_as_json(data_dir, tmp_path, capsys):
     row = json.loads(capsys.readouterr().out)
     assert row["method"] == "life given survival" and row["rul_min"] > 0 and row["given_snapshots"] == 20
     assert (tmp_path / "o" / "rul.png").is_file()
+
+
+@pytest.mark.slow
+def test_leave_one_bearing_out_scores_every_bearing_with_an_fpt(data_dir, tmp_path, capsys):
+    """`probrul results --protocol lobo`: each bearing with an FPT predicted from the others at 25, 50
+    and 75 % of its post-FPT life; the white-noise bearing is listed as not scored."""
+    from probrul.cli import main
+    from probrul.pipeline.lobo import lobo
+
+    task = _task(tmp_path, data_dir)
+    rows = lobo(dataclasses.replace(task, network=dataclasses.replace(task.network, iterations=5)), num_samples=30,
+                progress=False)
+    by_name = {r.bearing: r for r in rows}
+    assert set(by_name) == {f"pronostia:{b}" for b in ("Bearing1_1", "Bearing1_2", "Bearing1_3", "Bearing2_2")}
+    assert by_name["pronostia:Bearing2_2"].checkpoints == () and "never fires" in by_name["pronostia:Bearing2_2"].note
+    for name, (minutes, _) in LIVES.items():
+        r = by_name[f"pronostia:{name}"]
+        assert [c.fraction for c in r.checkpoints] == [0.25, 0.5, 0.75]
+        nows = [c.now_min for c in r.checkpoints]
+        assert nows == sorted(nows) and all(r.fpt_min < t <= r.end_min for t in nows)
+        for c in r.checkpoints:
+            assert c.true_min == pytest.approx(r.end_min - c.now_min) and c.crps >= 0
+            assert set(c.covered) == {0.5, 0.8, 0.9, 0.95} and c.width[0.5] <= c.width[0.95]
+    out = tmp_path / "lobo.md"
+    assert main(["results", "--protocol", "lobo", str(task.path), "--iterations", "5", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "| pronostia:Bearing1_3 |" in text and "of 3 scored bearings (4 in the root)" in text
+    assert (tmp_path / "lobo-reliability.png").is_file()
