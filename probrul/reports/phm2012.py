@@ -36,8 +36,11 @@ def markdown(preds: Sequence, *, command: str, template: Task) -> str:
         "Each test bearing is cut at the protocol's "
         "truncation point; the learning bearings of its condition are the labelled sources, its own truncated "
         "record the unlabelled adaptation data. Nothing after truncation is read (the calibration of the whole "
-        "record is read only at snapshots before it: the filter is causal). The point prediction is the Bayes "
-        "action under the challenge's accuracy A (probrul/inference/phm2012.py). *RMS rise*: the median RMS of the last "
+        "record is read only at snapshots before it: the filter is causal). This is `probrul predict` at each "
+        "truncation point; where no FPT has fired by then, the RUL comes from every learning bearing's life, "
+        "ISO 281-scaled to the test bearing's condition, given survival (method *life given survival*). The "
+        "point prediction is the Bayes action under the challenge's accuracy A (probrul/inference/decision.py). "
+        "*RMS rise*: the median RMS of the last "
         f"{RECENT_SNAPSHOTS} given snapshots over that of the FPT rule's healthy baseline (channel "
         f"{template.fpt.rule.channel}); near 1, the given record shows no degradation, and its RUL can come only "
         "from the learning bearings' lives.",
