@@ -234,6 +234,7 @@ def prepare_task(
     progress: bool = True,
     clock: _Clock | None = None,
     truncate: dict[BearingRef, int] | None = None,
+    inputs_cache: dict | None = None,
 ) -> PreparedTask:
     """Everything before training (docs/tasks.md stages 1-6): FPTs, inputs, calibrations, simulations, weights.
 
@@ -242,6 +243,10 @@ def prepare_task(
     one of the whole record read at those snapshots only, which is what a calibration of the
     truncated record gives: the filter is causal and its noise baseline is the first snapshots
     (tests/inference/test_calibrate.py checks the prefix property).
+
+    ``inputs_cache``: a dict the caller keeps across calls with the same task settings (as the
+    leave-one-bearing-out protocol does); each bearing's measured features and images are kept in
+    it by (file, snapshots, image size, channel), so a later call does not compute them again.
 
     Raises:
         DataError: a bearing's data is missing or unreadable.
@@ -298,9 +303,18 @@ def prepare_task(
     announce_calibrations([life for life in kept if life.ref in calibrated], task, cache_dir, progress=progress)
     raw, sim_raw, phys, calibrations = {}, {}, {}, {}
     for life in kept:
+        key = (str(life.path), life.snapshot_index.tobytes(), net.image_size, CHANNEL)
+        if inputs_cache is not None and key in inputs_cache and life.ref not in calibrated:
+            raw[life.ref] = inputs_cache[key]  # no need to read the record at all
+            continue
         record = task.load_record(life.path)  # its [data] layout, [bearing] rig and failure criterion
-        raw[life.ref] = _snapshot_inputs(_channel(record, life.snapshot_index), record.fs_hz, net.image_size,
-                                         f"fit: features {life.ref}", progress)
+        if inputs_cache is not None and key in inputs_cache:
+            raw[life.ref] = inputs_cache[key]
+        else:
+            raw[life.ref] = _snapshot_inputs(_channel(record, life.snapshot_index), record.fs_hz, net.image_size,
+                                             f"fit: features {life.ref}", progress)
+            if inputs_cache is not None:
+                inputs_cache[key] = raw[life.ref]
         clock.lap("features")
         if life.ref not in calibrated:
             continue

@@ -86,6 +86,7 @@ def lobo(template: Task, *, num_samples: int = 200, cache_dir: str | os.PathLike
     paths = require_task_data(dataclasses.replace(template, source=tuple(refs), adaptation=(), test=(refs[0],)))
     lives = {ref: _post_fpt(template, ref, paths[ref]) for ref in refs}
     out = []
+    features: dict = {}  # every source's features, computed once for all 3 x (bearings - 1) trainings
     for ref in refs:
         fpt, end = lives[ref]
         if fpt is None:
@@ -100,7 +101,7 @@ def lobo(template: Task, *, num_samples: int = 200, cache_dir: str | os.PathLike
             if progress:
                 print(f"lobo: {ref} at {c:.0%} of its life after FPT", flush=True)
             p = predict_bearing(task, ref, at_min=fpt + c * span, num_samples=num_samples, cache_dir=cache_dir,
-                                progress=progress)
+                                progress=progress, inputs_cache=features)
             true = max(end - p.now_min, 0.0)
             points.append(_checkpoint(c, p, true, span, mean_life - (p.now_min - fpt)))
         out.append(LoboBearing(str(ref), fpt, end, tuple(points)))

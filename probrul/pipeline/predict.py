@@ -114,11 +114,13 @@ def predict_bearing(
     cache_dir: str | os.PathLike | None = None,
     progress: bool = True,
     life_sources: tuple[BearingRef, ...] | None = None,
+    inputs_cache: dict | None = None,
 ) -> RulPrediction:
     """The RUL of ``bearing`` at ``at_min`` (default: the end of its record); module docstring.
 
     ``life_sources``: the bearings whose whole lives make the life model (default the task's
     sources); ISO 281 scales them to the bearing's condition, so they may come from any condition.
+    ``inputs_cache``: passed to ``prepare_task`` (features kept across calls with one task's settings).
 
     Raises:
         DataError: the bearing or a training bearing is missing, or fewer snapshots than a window.
@@ -152,7 +154,8 @@ def predict_bearing(
         notes.append(f"{given} snapshots are too few for the FPT rule's healthy baseline, so no degradation can "
                      "show yet: the RUL comes from the training bearings' lives given survival to now")
     else:
-        prepared = prepare_task(service, cache_dir=cache_dir, progress=progress, truncate={bearing: given})
+        prepared = prepare_task(service, cache_dir=cache_dir, progress=progress, truncate={bearing: given},
+                                inputs_cache=inputs_cache)
         test, fpt_min = prepared.test, prepared.test.fpt_min
         if fpt_min is not None and prepared.trainable:
             fitted = train_prepared(prepared, service, progress=progress)

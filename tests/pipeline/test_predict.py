@@ -169,6 +169,13 @@ def test_leave_one_bearing_out_scores_every_bearing_with_an_fpt(data_dir, tmp_pa
         for c in r.checkpoints:
             assert c.true_min == pytest.approx(r.end_min - c.now_min) and c.crps >= 0
             assert set(c.covered) == {0.5, 0.8, 0.9, 0.95} and c.width[0.5] <= c.width[0.95]
+    # the features kept across its trainings change no number: the last checkpoint, predicted afresh
+    small = dataclasses.replace(task, network=dataclasses.replace(task.network, iterations=5))
+    last = by_name["pronostia:Bearing1_3"].checkpoints[-1]
+    others = tuple(ref(b) for b in ("Bearing1_1", "Bearing1_2", "Bearing2_2"))
+    alone = predict_bearing(dataclasses.replace(small, source=others), ref("Bearing1_3"), at_min=last.now_min,
+                            num_samples=30, progress=False)
+    np.testing.assert_array_equal(alone.draws_min, last.draws_min)
     out = tmp_path / "lobo.md"
     assert main(["results", "--protocol", "lobo", str(task.path), "--iterations", "5", "--out", str(out)]) == 0
     text = out.read_text()
