@@ -22,7 +22,7 @@ import typing
 from probrul.config import CalibrationConfig, NetworkConfig
 from probrul.config.variants import VARIANTS
 from probrul.data.readers import DEFAULT_WINDOW
-from probrul.errors import ProbrulError
+from probrul.errors import ConfigError, ProbrulError
 from probrul.inference.criticism import CriticismConfig, criticism_calibration
 
 EPILOG_DATA = """examples:
@@ -141,7 +141,8 @@ CALIBRATION_HELP = {
     "location": "defect race: outer or inner",
     "ess_threshold": "resample when ESS < this x particles",
     "max_snapshots": "stop after this many updates",
-    "model": "base, or an extension: slip, inner_race, extra_resonance, growth_change",
+    "model": "base, or an extension: slip, inner_race, extra_resonance, growth_change, or extensions joined by +",
+    "rig": "paper (the paper's resonator and white noise) or learned (the rig learned from the healthy start)",
     "noise_g": "known measurement noise std (g), horizontal and vertical; default: RMS of the baseline snapshots",
 }
 NETWORK_HELP = {
@@ -208,8 +209,8 @@ def _shown(value) -> str:
 
 
 CALIBRATE_FIELDS = ("cadence_s", "particles", "ensemble", "seed", "summary_set", "likelihood", "location",
-                    "ess_threshold", "max_snapshots", "model")
-DIAGNOSE_FIELDS = ("particles", "ensemble", "cadence_s", "max_snapshots", "seed", "noise_g")
+                    "ess_threshold", "max_snapshots", "model", "rig")
+DIAGNOSE_FIELDS = ("particles", "ensemble", "cadence_s", "max_snapshots", "seed", "noise_g", "rig")
 NETWORK_FIELDS = ("iterations", "interval", "elapsed_input")
 
 
@@ -268,6 +269,13 @@ def build_parser() -> argparse.ArgumentParser:
                      help="also write a markdown report (vs the paper's Table I) and kurtosis PNGs beside it "
                      "(checked before any bearing is read)")
 
+    learn = _sub(sub, "learn-rig", "identify each bearing's rig (modes, noise floor, shaft lines) from its healthy start",
+                 "example:\n  probrul learn-rig --out reports/rig.md", _cmd_learn_rig)
+    _add_data_args(learn, json_flag=False)
+    learn.add_argument("--out", required=True, metavar="OUT.md", help="markdown report; OUT.json and PNGs beside it")
+    learn.add_argument("--healthy-min", type=finite_float, default=None,
+                       help="minutes of healthy start to learn from (default 9: a calibration's noise baseline)")
+
     sim = _sub(sub, "simulate", "simulate vibration of a (damaged) bearing with the 5-DOF model", EPILOG_SIMULATE,
                _cmd_simulate)
     sim.add_argument("--bearing", default="femto", metavar="NAME|FILE.toml",
@@ -311,8 +319,9 @@ def build_parser() -> argparse.ArgumentParser:
     diag.add_argument("--json", default=None, metavar="FILE", help="JSON result (default DIR/<bearing>.json)")
     criticism = CriticismConfig()
     add_config_flags(diag, CalibrationConfig, DIAGNOSE_FIELDS, CALIBRATION_HELP, defaults=criticism.calibration)
-    add_config_flags(diag, CriticismConfig, ("replicates", "alpha"), {
-        "replicates": "replicated data sets per model", "alpha": "Benjamini-Hochberg false discovery rate"})
+    add_config_flags(diag, CriticismConfig, ("replicates", "alpha", "max_steps"), {
+        "replicates": "replicated data sets per model", "alpha": "Benjamini-Hochberg false discovery rate",
+        "max_steps": "forward selection keeps at most this many extensions"})
     diag.add_argument("--extensions", default=None, help="comma-separated candidates (default all: "
                       f"{','.join(criticism.extensions)})")
 
@@ -429,6 +438,20 @@ def _cmd_fpt(args: argparse.Namespace) -> int:
     results = fpt_report(_data_path(args), args.report, command=command, progress=True, **_condition(args))
     _print_rows([r.row() for r in results], args.json)
     print(f"wrote {args.report}", file=sys.stderr)
+    return 0
+
+
+def _cmd_learn_rig(args: argparse.Namespace) -> int:
+    from probrul.pipeline.learn_rig import HEALTHY_MIN, learn_rigs
+
+    healthy = HEALTHY_MIN if args.healthy_min is None else args.healthy_min
+    if not healthy > 0:
+        raise ConfigError(f"--healthy-min must be > 0, was {healthy!r}")
+    command = " ".join(["probrul learn-rig", *filter(None, [args.path or args.data_flag]), *_condition_flags(args),
+                        *([] if args.healthy_min is None else ["--healthy-min", f"{healthy:g}"]), "--out", args.out])
+    fits = learn_rigs(_data_path(args), args.out, command=command, healthy_min=healthy, progress=True, **_condition(args))
+    _print_rows([f.row() for f in fits], False)
+    print(f"wrote {args.out}", file=sys.stderr)
     return 0
 
 
@@ -664,7 +687,7 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     from probrul.pipeline.diagnose import diagnose_bearing
 
     criticism = CriticismConfig(calibration=criticism_calibration(**given_fields(args, DIAGNOSE_FIELDS)),
-                                **given_fields(args, ("replicates", "alpha")))
+                                **given_fields(args, ("replicates", "alpha", "max_steps")))
     if args.extensions is not None:
         extensions = tuple(e.strip() for e in args.extensions.split(",") if e.strip())
         criticism = dataclasses.replace(criticism, extensions=extensions)

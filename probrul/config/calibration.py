@@ -16,6 +16,7 @@ from probrul.errors import ConfigError
 LIKELIHOODS = ("summaries", "correlation")
 MODEL_VARIANCES = ("particle", "pooled")
 SUMMARY_SD_METHODS = ("std", "robust")
+RIGS = ("paper", "learned")
 
 
 @dataclass(frozen=True)
@@ -30,6 +31,9 @@ class CalibrationConfig:
     Gaussian), so one impulsive snapshot cannot force a damage jump that monotone growth never
     undoes. ``model``, ``model_variance``, ``summary_sd_method``, ``record_set``, ``noise_g``,
     ``site_walk`` and ``warmup_temper``: ``probrul.inference.calibrate``'s module docstring.
+    ``rig``: "paper" simulates the paper's rig (its resonator, white noise of eq. 15); "learned"
+    carries the defect response through the rig learned from the record's healthy start and
+    adds measured healthy snapshots as the background (``probrul.models.rig``).
     """
 
     cadence_s: float = 60.0
@@ -57,6 +61,7 @@ class CalibrationConfig:
     noise_g: tuple[float, float] | None = None
     site_walk: float = 0.0
     warmup_temper: float = 1.0
+    rig: str = "paper"
 
     def __post_init__(self):
         if self.cadence_s <= 0:
@@ -81,6 +86,8 @@ class CalibrationConfig:
             raise ConfigError(f"summary_sd_method must be one of {SUMMARY_SD_METHODS}, was {self.summary_sd_method!r}")
         if self.record_set is not None:
             summary_names(self.record_set)
+        if self.rig not in RIGS:
+            raise ConfigError(f"rig must be one of {RIGS}, was {self.rig!r}")
         if not 0 < self.warmup_temper <= 1:
             raise ConfigError(f"warmup_temper must lie in (0, 1], was {self.warmup_temper!r}")
         if self.noise_g is not None and not (

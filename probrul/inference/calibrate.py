@@ -46,8 +46,10 @@ from probrul.bearings import damage_caps_um
 from probrul.config.calibration import CalibrationConfig
 from probrul.data.record import BearingRecord
 from probrul.errors import ConfigError, DataError
+from probrul.inference.rig import learn_rig
 from probrul.inference.smc import FilterResult, StepSummary, run_filter
 from probrul.models.damage import SPALL, DamageStateModel, ObservedDamageModel
+from probrul.models.dynamics import simulate_batch
 from probrul.models.extensions import ExtendedDamageModel, get_variant
 from probrul.models.likelihood import (
     SummaryNoise,
@@ -60,6 +62,7 @@ from probrul.models.likelihood import (
     summary_floors,
     summary_names,
 )
+from probrul.models.rig import healthy_background
 
 REGULARIZED_SITES = ("width_um", "depth_um", "width_rate", "depth_rate")
 
@@ -104,10 +107,10 @@ class SimulatorLikelihood:
     ``recorded`` collects, per call, the (N, T, C) summaries of ``config.record_set``.
     """
 
-    def __init__(self, record: BearingRecord, config: CalibrationConfig, noise_g, summary_sd, raw_v=None):
+    def __init__(self, record: BearingRecord, config: CalibrationConfig, noise_g, summary_sd, raw_v=None, rig=None):
         self.record = record
         self.config = config
-        self.variant = get_variant(config.model)
+        self.variant = get_variant(config.model) if rig is None else get_variant(config.model).on_rig(rig.path)
         self.recorded: list[np.ndarray] = []
         self.noise_g = noise_g
         self.noise = SummaryNoise(sd=np.asarray(summary_sd))
@@ -117,6 +120,15 @@ class SimulatorLikelihood:
         self.raw_v = raw_v
         self.n_samples = record.h.shape[1]
         self.seconds = []
+        self.rig = rig
+        if rig is not None:
+            # The defect-free twin of each ensemble member: the 5-DOF's own healthy vibration,
+            # which the measured background already holds, is subtracted from every run.
+            self.reference = simulate_batch(
+                record.geometry, rpm=record.rpm, load_n=record.load_n, location="none",
+                n_samples=self.n_samples, fs_hz=record.fs_hz, sensor="pedestal",
+                mech_overrides=self.members,
+            )
 
     def simulate(self, state, t: int) -> np.ndarray:
         """(N, T, 2, n_samples) noisy simulated snapshots of every particle and ensemble member."""
@@ -127,6 +139,7 @@ class SimulatorLikelihood:
         n, T = width.shape[0], cfg.ensemble
         # Extension sites, one row per simulated (particle, member).
         rows = {site: np.repeat(state[site].detach().numpy().astype(float), T) for site in self.variant.sites}
+        learned = {} if self.rig is None else {"sensor": "pedestal", "reference": np.tile(self.reference, (n, 1, 1))}
         x = self.variant.simulate(
             self.record.geometry,
             rows,
@@ -140,13 +153,16 @@ class SimulatorLikelihood:
             depth_m=np.repeat(depth, T),
             n_samples=self.n_samples,
             mech_overrides={k: np.tile(v, n) for k, v in self.members.items()},
+            **learned,
         )
-        x = x.reshape(n, T, 2, self.n_samples)
-        # Measurement noise of eq. 15, from a stream fixed by (seed, snapshot) so a resumed run
-        # draws the same numbers.
+        # Measurement noise, from a stream fixed by (seed, snapshot) so a resumed run draws the
+        # same numbers: white (eq. 15) on the paper's rig, measured healthy snapshots on a learned one.
         rng = np.random.default_rng([cfg.seed, t])
-        x += rng.standard_normal(x.shape) * np.asarray(self.noise_g)[None, None, :, None]
-        return x
+        if self.rig is None:
+            x = x.reshape(n, T, 2, self.n_samples)
+            x += rng.standard_normal(x.shape) * np.asarray(self.noise_g)[None, None, :, None]
+            return x
+        return x.reshape(n, T, 2, self.n_samples) + healthy_background(self.rig.pool_h, self.rig.pool_v, (n, T), rng)
 
     def __call__(self, state, observed, t):
         start = time.perf_counter()
@@ -239,21 +255,25 @@ def calibrate(
         max_depth_um=max_depth_um,
         ball_diameter_um=record.geometry.ball_diameter * 1e6,
     )
-    if config.model == "base":
+    # The rig is learned from the raw snapshots of the noise baseline, every one of them, not
+    # only those at the cadence: the PSD of a mode wants many averages.
+    rig = learn_rig(record, float(record.t_s[idx[config.baseline_snapshots - 1]])) if config.rig == "learned" else None
+    variant = get_variant(config.model) if rig is None else get_variant(config.model).on_rig(rig.path)
+    if not variant.effects:
         states = DamageStateModel(priors, **damage_kwargs)
     else:
         # A change of the growth rate during the noise baseline could not be told from the
         # initial rate: the change-time prior spans the snapshots after it.
         horizon = (float(times_min[config.baseline_snapshots]), float(times_min[-1]))
         states = ExtendedDamageModel(
-            config.model, times_min, priors, site_walk=config.site_walk, filtering=True,
+            variant, times_min, priors, site_walk=config.site_walk, filtering=True,
             horizon_min=horizon, **damage_kwargs,
         )
-    likelihood = SimulatorLikelihood(record, config, noise_g, summary_sd, raw_v=v)
+    likelihood = SimulatorLikelihood(record, config, noise_g, summary_sd, raw_v=v, rig=rig)
     # The filter weighs with the model's Pyro observation site, which calls the likelihood.
     model = ObservedDamageModel(states, likelihood)
     bar = _progress_bar(len(idx), record.bearing) if progress else None
-    regularized = REGULARIZED_SITES + get_variant(config.model).regularized
+    regularized = REGULARIZED_SITES + variant.regularized
 
     def on_step(step: StepSummary) -> None:
         if bar is not None:
@@ -294,6 +314,7 @@ def calibrate(
             "state_bounds": states.state_bounds,
             "diagnosed_sites": regularized,
             "model": config.model,
+            "rig": rig,
             **(
                 {"recorded": np.stack(likelihood.recorded), "record_names": summary_names(config.record_set)}
                 if config.record_set is not None
@@ -343,6 +364,8 @@ def calibration_inference_data(cal: Calibration):
     for name in constant.data_vars:
         constant[name].attrs["semantics"] = SEMANTICS["constant_data"]
     idata.add_groups(constant_data=constant)
+    if cal.extra.get("rig") is not None:
+        idata.add_groups(rig=cal.extra["rig"].path.to_dataset(), warn_on_custom_groups=False)
     for group in idata.groups():
         getattr(idata, group).attrs.update(attrs)
     return idata

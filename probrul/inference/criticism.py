@@ -94,6 +94,7 @@ def criticism_calibration(**overrides) -> CalibrationConfig:
     """The calibration settings criticism uses: ``CalibrationConfig`` defaults plus the shared
     summary set, the pooled eq. 16 variance, the robust noise sd and recorded predictions."""
     settings = dict(
+        rig="learned",
         ensemble=2,  # members here are noise draws of one model (ensemble_spread 0), not eq. 16's T
         summary_set=LIKELIHOOD_SET,
         record_set=CHECK_SET,
@@ -127,6 +128,7 @@ class CriticismConfig:
         gain_se: an extension must gain more than ``gain_se`` standard errors of ELPD.
         always_fit_extensions: fit the extensions even when the base model has no misfit
             (their gains go into the report); False skips them, the cause is then ``none``.
+        max_steps: at most this many steps of forward selection are kept.
         search_walk, search_spread, min_search_sd: the two-pass search of ``fit_model``.
     """
 
@@ -138,6 +140,7 @@ class CriticismConfig:
     bias_sd: float = 0.05
     gain_se: float = 2.0
     always_fit_extensions: bool = True
+    max_steps: int = 2
     search_walk: float = 0.1
     search_spread: float = 2.0
     min_search_sd: float = 0.05
@@ -157,6 +160,8 @@ class CriticismConfig:
             raise ConfigError(f"alpha must lie in (0, 1), was {self.alpha!r}")
         if self.replicates < 100:
             raise ConfigError(f"replicates must be >= 100, was {self.replicates!r}")
+        if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
+            raise ConfigError(f"max_steps must be an integer >= 1, was {self.max_steps!r}")
         if not self.gain_se >= 0:
             raise ConfigError(f"gain_se must be >= 0, was {self.gain_se!r}")
 
@@ -221,7 +226,12 @@ class ModelFit:
 
 @dataclass(frozen=True)
 class Diagnosis:
-    """What ``diagnose`` found; :meth:`to_json` is the issue's JSON layout."""
+    """What ``diagnose`` found; :meth:`to_json` is the issue's JSON layout.
+
+    ``candidates``/``gains``: the first forward-selection round, every extension against the
+    base. ``steps``: every round's trials (``round``, ``extension``, ``model``, the gain record,
+    ``estimate``, ``kept``). ``kept``: the extensions kept, in order; ``final``: the selected model.
+    """
 
     bearing: str
     cause: str
@@ -229,21 +239,35 @@ class Diagnosis:
     candidates: dict[str, ModelFit]
     gains: dict[str, dict]
     config: CriticismConfig
+    steps: tuple[dict, ...] = ()
+    kept: tuple[str, ...] = ()
+    final: ModelFit | None = None
 
     @property
     def misfits(self) -> tuple[Check, ...]:
         return tuple(c for c in self.base.checks if c.failed)
 
+    @property
+    def selected(self) -> ModelFit:
+        return self.final if self.final is not None else self.base
+
     def to_json(self) -> dict:
-        chosen = self.cause if self.cause in self.candidates else None
+        first = self.kept[0] if self.kept else None
+        kept_step = next((s for s in self.steps if s["kept"] and s["extension"] == first and s["round"] == 1), None)
         return {
             "bearing": self.bearing,
+            "rig": self.config.calibration.rig,
             "misfits": [c.row() for c in self.misfits],
             "cause": self.cause,
-            "estimate": dict(self.candidates[chosen].estimate) if chosen else {},
-            "gain": _issue_gain(self.gains[chosen]) if chosen else None,
+            "estimate": dict(self.selected.estimate) if self.kept else {},
+            "gain": _issue_gain(kept_step["gain"]) if kept_step else None,
             "base_model": "base",
-            "extended_model": chosen,
+            "extended_model": "+".join(self.kept) if self.kept else None,
+            "selection": f"forward, a step kept above {self.config.gain_se:g} SE of ELPD that removes a misfit and breaks no check",
+            "steps": [
+                {k: v for k, v in step.items() if k != "gain"} | {"gain": _issue_gain(step["gain"])} for step in self.steps
+            ],
+            "misfits_remaining": list(self.selected.failing),
             "multiple_testing": f"Benjamini-Hochberg, FDR {self.config.alpha:g}",
             "candidates": {
                 name: {**self.gains[name], "failing": list(fit.failing), "estimate": fit.estimate}
@@ -251,6 +275,7 @@ class Diagnosis:
             },
             "base_estimate": self.base.estimate,
             "checks": [c.row() | {"failed": c.failed} for c in self.base.checks],
+            "checks_selected": [c.row() | {"failed": c.failed} for c in self.selected.checks],
         }
 
 
@@ -390,18 +415,26 @@ def benjamini_hochberg(p: np.ndarray) -> np.ndarray:
     return out
 
 
-def decide(base: ModelFit, candidates: dict[str, ModelFit], gains: dict[str, dict], *, gain_se: float) -> str:
-    """The decision rule of the module docstring."""
-    if not base.failing:
+def qualifies(g: dict, *, gain_se: float) -> bool:
+    """A step is kept when its ELPD gain exceeds ``gain_se`` standard errors, it removes at
+    least one misfit of the model it extends (passing or reduced) and breaks no passing check."""
+    removed = g["checks_fixed"] or g["checks_reduced"]
+    return bool(removed) and not g["checks_broken"] and g["delta_elpd"] > max(gain_se * g["se"], 0.0)
+
+
+def best_step(gains: dict[str, dict], *, gain_se: float) -> str | None:
+    """The extension of one forward-selection round to keep: the largest gain among those that
+    :func:`qualifies`, or None."""
+    kept = [name for name, g in gains.items() if qualifies(g, gain_se=gain_se)]
+    return max(kept, key=lambda name: gains[name]["delta_elpd"]) if kept else None
+
+
+def decide(base_failing, kept: list[str]) -> str:
+    """``none`` if the base (on its learned rig) has no misfit, else the first kept step, else
+    ``unexplained``."""
+    if not base_failing:
         return "none"
-    qualifying = [
-        name for name in candidates
-        if not gains[name]["checks_unresolved"] and not gains[name]["checks_broken"]
-        and gains[name]["delta_elpd"] > max(gain_se * gains[name]["se"], 0.0)
-    ]
-    if not qualifying:
-        return "unexplained"
-    return max(qualifying, key=lambda name: gains[name]["delta_elpd"])
+    return kept[0] if kept else "unexplained"
 
 
 def estimate_of(cal: Calibration) -> dict:
@@ -445,7 +478,8 @@ def hinge_fit(times_min: np.ndarray, width_um: np.ndarray, *, first: int = 0) ->
 
 
 def gain(base: ModelFit, fit: ModelFit) -> dict:
-    """ELPD gain of ``fit`` over ``base``, less one nat per site fitted by the two-pass search."""
+    """ELPD gain of ``fit`` over ``base`` (the model it extends), less one nat per site that the
+    two-pass search fitted and ``base`` does not have."""
     diff = fit.elpd_pointwise - base.elpd_pointwise
     se = float(np.sqrt(diff.size) * diff.std(ddof=1)) if diff.size > 1 else float("nan")
     base_failing = set(base.failing)
@@ -454,7 +488,7 @@ def gain(base: ModelFit, fit: ModelFit) -> dict:
     still = sorted(base_failing & set(fit.failing))
     reduced = [n for n in still if after[n].discrepancy <= before[n] / REDUCTION]
     return {
-        "delta_elpd": float(diff.sum()) - len(get_variant(fit.model).searched),
+        "delta_elpd": float(diff.sum()) - len(set(get_variant(fit.model).searched) - set(get_variant(base.model).searched)),
         "se": se,
         "checks_fixed": sorted(base_failing - set(fit.failing)),
         "checks_reduced": reduced,

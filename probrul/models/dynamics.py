@@ -82,6 +82,8 @@ MECH_FIELDS = (
     "eccentricity",
 )
 N_STATES = 10  # x_s, y_s, x_p, y_p, y_r and their velocities
+# The state whose derivative (an acceleration) the vertical channel reads, by sensor.
+SENSORS = {"paper": 9, "pedestal": 8}
 DEFAULT_SUBSTEPS = 4  # 1/102400 s at 25.6 kHz: see tests/models/test_dynamics_convergence.py
 
 
@@ -350,10 +352,11 @@ def _static_equilibrium(mech_p, load_p, dprof_p, omega_s, omega_c, omega_d, phas
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
-def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase0, cb, sb, h, substeps, n_settle, out):
+def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase0, cb, sb, h, substeps, n_settle, v_state, out):
     """RK4 over one chunk of particles; writes accelerations in g to out (n, 2, n_samples).
 
     ``omega_c`` (G,) holds one cage speed (G = 1) or one per particle of the chunk (G = n).
+    ``v_state`` is the state whose derivative the vertical channel reads (9: resonator, 8: pedestal).
     """
     n = y.shape[1]
     k1 = np.empty_like(y)
@@ -389,7 +392,7 @@ def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase
         if sample >= 0 and step % substeps == 0:
             for p in range(n):
                 out[p, 0, sample] = k1[7, p] / GRAVITY
-                out[p, 1, sample] = k1[9, p] / GRAVITY
+                out[p, 1, sample] = k1[v_state, p] / GRAVITY
         for i in range(m):
             tmpf[i] = yf[i] + 0.5 * h * k1f[i]
         _rhs(trig_half, tmp, k2, mech, load, ref, dprof, omega_s, cb, sb, balls, u, w, fx, fy)
@@ -405,7 +408,7 @@ def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase
 
 
 @njit(cache=True, parallel=True)
-def _simulate_kernel(y0, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase0, cb, sb, h, substeps, n_settle, n_samples, n_chunks):
+def _simulate_kernel(y0, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase0, cb, sb, h, substeps, n_settle, n_samples, n_chunks, v_state):
     """Split the particles into n_chunks contiguous blocks, one thread each (field-major inputs).
 
     ``omega_c`` is (1,) (shared cage speed) or (n,) (one per particle, split with the chunks).
@@ -421,7 +424,7 @@ def _simulate_kernel(y0, mech, load, ref, dprof, omega_s, omega_c, omega_d, phas
         oc = omega_c[lo:hi].copy() if per_particle else omega_c.copy()
         _integrate_chunk(
             y0[:, lo:hi].copy(), mech[:, lo:hi].copy(), load[lo:hi].copy(), ref[:, lo:hi].copy(),
-            dprof[:, lo:hi].copy(), omega_s, oc, omega_d, phase0, cb, sb, h, substeps, n_settle, part,
+            dprof[:, lo:hi].copy(), omega_s, oc, omega_d, phase0, cb, sb, h, substeps, n_settle, v_state, part,
         )
         out[lo:hi] = part
     return out
@@ -565,6 +568,7 @@ def simulate_batch(
     defect_angle_rad: float | None = None,
     n_threads: int | None = None,
     cage_speed_factor=None,
+    sensor: str = "paper",
 ) -> np.ndarray:
     """Simulate a batch of bearings that share speed, load and defect location.
 
@@ -583,10 +587,16 @@ def simulate_batch(
         cage_speed_factor: None (the cage turns at the speed of eq. 9), or a scalar or (n,) array
             in (0, 2) multiplying it: ``1 - s`` for a rolling-element slip ratio s, which lowers
             BPFO, BSF and FTF by the factor and moves BPFI towards the shaft rate.
+        sensor: "paper" reads the vertical channel on the unit resonator (y_r), the paper's
+            stand-in for the housing; "pedestal" reads it on the pedestal (y_p), the input that
+            a learned rig path (``probrul.models.rig``) carries to the sensor in its stead.
 
     Returns:
-        (n, 2, n_samples) float64 acceleration in g; channel 0 horizontal (x_p), 1 vertical (y_r).
+        (n, 2, n_samples) float64 acceleration in g; channel 0 horizontal (x_p), 1 vertical
+        (y_r, or y_p for ``sensor="pedestal"``).
     """
+    if sensor not in SENSORS:
+        raise SimulationError(f"sensor must be one of {tuple(SENSORS)}, was {sensor!r}")
     _check_positive("fs_hz", fs_hz)
     if int(substeps) != substeps or substeps < 1:
         raise SimulationError(f"substeps must be a positive integer, was {substeps!r}")
@@ -614,7 +624,7 @@ def simulate_batch(
     omega_s, _, omega_d = prep.omega
     out = _simulate_kernel(
         prep.y0, prep.mech, prep.load, prep.ref, prep.dprof, omega_s, prep.omega_cage, omega_d, prep.phase0,
-        prep.cb, prep.sb, h, int(substeps), int(round(settle_s * fs_hz)), int(n_samples), n_chunks,
+        prep.cb, prep.sb, h, int(substeps), int(round(settle_s * fs_hz)), int(n_samples), n_chunks, SENSORS[sensor],
     )
     if not np.all(np.isfinite(out)):
         bad = np.unique(np.nonzero(~np.isfinite(out))[0])

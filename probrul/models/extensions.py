@@ -329,12 +329,17 @@ class ModelVariant:
         return x
 
     def race(self, default: str) -> str:
-        """The defect race simulated: the variant's if it has effects, else ``default`` (the
-        base model's ``location`` setting)."""
-        return self.location if self.effects else default
+        """The defect race simulated: the one an effect imposes, else ``default`` (the base
+        model's ``location`` setting)."""
+        return next((e.location() for e in self.effects if e.location() is not None), default)
+
+    def on_rig(self, rig) -> ModelVariant:
+        """This variant seen through a learned rig (``probrul.models.rig.LearnedRig``): its
+        effects, then :class:`LearnedPath` to the sensors."""
+        return ModelVariant(self.name, (*self.effects, LearnedPath(rig=rig)), self.description)
 
     def simulate(self, geometry, state: Mapping, *, location: str, rng: np.random.Generator, fs_hz: float,
-                 **simulate_kwargs) -> np.ndarray:
+                 reference: np.ndarray | None = None, **simulate_kwargs) -> np.ndarray:
         """(N, 2, n_samples) noise-free snapshots in g through this variant: ``simulate_batch`` on
         the variant's race and cage speed, then its sensor path.
 
@@ -342,12 +347,45 @@ class ModelVariant:
             state: the variant's extra sites (``sites``), (N,) arrays, one row per snapshot.
             location: the base model's race (see :meth:`race`).
             rng: the stream of the snapshot-to-snapshot speed jitter of ``slip``.
-            simulate_kwargs: ``simulate_batch``'s damage state, operating point and sampling.
+            reference: (N, 2, n_samples) defect-free runs to subtract before the sensor path,
+                which then carries the defect response alone (``probrul.models.rig``).
+            simulate_kwargs: ``simulate_batch``'s damage state, operating point, sampling, sensor.
         """
         factor = self.cage_speed_factor(state, rng) if self.sites else None
         x = simulate_batch(geometry, location=self.race(location), fs_hz=fs_hz, cage_speed_factor=factor,
                            **simulate_kwargs)
+        if reference is not None:
+            x = x - reference
         return self.postprocess(x, state, fs_hz) if self.effects else x
+
+
+@dataclass(frozen=True, eq=False)
+class LearnedPath(Effect):
+    """The learned rig's path from the pedestal to the sensors (``probrul.models.rig.transmit``).
+
+    Healthy data show the path's shape but not how strongly a defect couples into each channel
+    (the sensors are off the model's axes), so the horizontal channel's gain relative to the
+    vertical is a site, ``channel_gain_h``, LogUniform(0.1, 10) by default: a decade either way
+    of the healthy RMS ratio the path already carries. The simulation must be run with
+    ``sensor="pedestal"``; the vertical pedestal acceleration (channel 1) drives both channels.
+    """
+
+    name = "learned_path"
+    rig: object = None
+    sites: tuple[str, ...] = ("channel_gain_h",)
+    walked: tuple[str, ...] = ("channel_gain_h",)
+    regularized: tuple[str, ...] = ("channel_gain_h",)
+
+    def priors(self, horizon_min):
+        return {"channel_gain_h": log_uniform(0.1, 10.0)}
+
+    def postprocess(self, x, state, fs_hz):
+        from probrul.models.rig import transmit
+
+        y = transmit(x[..., 1, :], self.rig)
+        gain = _numpy(state["channel_gain_h"]).reshape((-1,) + (1,) * (y.ndim - 2))
+        y[..., 0, :] *= gain
+        return y
 
 
 VARIANTS: dict[str, ModelVariant] = {
@@ -365,11 +403,25 @@ EXTENSIONS = tuple(name for name in VARIANTS if name != "base")
 
 
 def get_variant(name: str) -> ModelVariant:
-    """The registered model variant ``name`` (``"base"`` or one of :data:`EXTENSIONS`)."""
-    try:
+    """The registered model variant ``name`` (``"base"`` or one of :data:`EXTENSIONS`), or a
+    combination of extensions joined by ``+`` (``"slip+growth_change"``: their effects in turn).
+
+    >>> get_variant("slip+extra_resonance").sites
+    ('slip_ratio', 'resonance_hz', 'resonance_damping')
+    """
+    parts = name.split("+") if isinstance(name, str) else [name]
+    for part in parts:
+        if part not in VARIANTS:
+            raise ConfigError(f"unknown model {part!r}; choose one of {', '.join(VARIANTS)}, or extensions joined by '+'")
+    if len(parts) == 1:
         return VARIANTS[name]
-    except KeyError:
-        raise ConfigError(f"unknown model {name!r}; choose one of {', '.join(VARIANTS)}") from None
+    if "base" in parts or len(set(parts)) < len(parts):
+        raise ConfigError(f"a combined model joins distinct extensions, not 'base': {name!r}")
+    effects = tuple(e for part in parts for e in VARIANTS[part].effects)
+    races = {e.location() for e in effects if e.location() is not None}
+    if len(races) > 1:
+        raise ConfigError(f"{name!r} puts the defect on two races ({', '.join(sorted(races))})")
+    return ModelVariant(name, effects, " + ".join(VARIANTS[p].description for p in parts))
 
 
 def variant_priors(name: str, horizon_min: tuple[float, float] = (0.0, 1000.0)) -> dict[str, Prior]:

@@ -2,7 +2,8 @@
 
 ::
 
-    record ──fit_model(base)──> checks ──any misfit──> fit_model(each extension) ──gain──> decide
+    record ──learn the rig (healthy start)──> fit_model(base) ──checks──any misfit──>
+        forward selection: fit_model(kept + each extension) ──gain──> keep the best that qualifies
         ──probrul.reports.criticism──> DIR/<bearing>.md, DIR/<bearing>/*.png, the JSON
 
 The checks, the gains and the decision rule are ``probrul.inference.criticism``'s.
@@ -15,25 +16,57 @@ from pathlib import Path
 
 from probrul.data.readers import DEFAULT_WINDOW, load_bearing
 from probrul.data.record import BearingRecord
-from probrul.inference.criticism import CriticismConfig, Diagnosis, ModelFit, decide, fit_model, gain
+from probrul.errors import ConfigError
+from probrul.inference.criticism import CriticismConfig, Diagnosis, ModelFit, best_step, decide, fit_model, gain
+from probrul.models.extensions import get_variant
 from probrul.reports._common import check_output_dir, check_output_file
 from probrul.reports.criticism import write_diagnosis, write_json
 
 
 def diagnose(record: BearingRecord, config: CriticismConfig = CriticismConfig(), *, progress: bool = True) -> Diagnosis:
-    """Calibrate the base model and the extensions on ``record``, check them, pick the cause.
+    """Learn the rig, calibrate the base model on it, check it, and select extensions forward.
+
+    Round k fits every remaining extension on top of the steps kept so far and keeps the best
+    that qualifies (``probrul.inference.criticism.qualifies``); selection stops when no misfit
+    is left, no trial qualifies, or ``max_steps`` steps are kept.
 
     Raises:
-        DataError, CalibrationError: from ``calibrate``.
+        DataError, CalibrationError: from ``calibrate`` (a record with no healthy start among them).
     """
     base = fit_model(record, "base", config, progress=progress)
+    current, kept, steps = base, [], []
     candidates: dict[str, ModelFit] = {}
-    if base.failing or config.always_fit_extensions:
-        for name in config.extensions:
-            candidates[name] = fit_model(record, name, config, progress=progress)
-    gains = {name: gain(base, fit) for name, fit in candidates.items()}
-    cause = decide(base, candidates, gains, gain_se=config.gain_se)
-    return Diagnosis(record.bearing, cause, base, candidates, gains, config)
+    gains: dict[str, dict] = {}
+    search = base.failing or config.always_fit_extensions
+    for round_ in range(1, config.max_steps + 1):
+        if not search or not (current.failing or round_ == 1):
+            break
+        remaining = [e for e in config.extensions if e not in kept and _combinable(kept, e)]
+        trials = {e: fit_model(record, "+".join([*kept, e]), config, progress=progress) for e in remaining}
+        round_gains = {e: gain(current, fit) for e, fit in trials.items()}
+        if round_ == 1:
+            candidates, gains = trials, round_gains
+        chosen = best_step(round_gains, gain_se=config.gain_se) if base.failing else None
+        steps += [
+            {"round": round_, "extension": e, "model": trials[e].model, "gain": round_gains[e],
+             "estimate": trials[e].estimate, "kept": e == chosen}
+            for e in remaining
+        ]
+        if chosen is None:
+            break
+        kept.append(chosen)
+        current = trials[chosen]
+    cause = decide(base.failing, kept)
+    return Diagnosis(record.bearing, cause, base, candidates, gains, config, tuple(steps), tuple(kept),
+                     current if kept else None)
+
+
+def _combinable(kept: list[str], extension: str) -> bool:
+    try:
+        get_variant("+".join([*kept, extension]))
+    except ConfigError:
+        return False
+    return True
 
 
 def diagnose_bearing(

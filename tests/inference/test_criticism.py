@@ -8,7 +8,6 @@ where the base filter tracks the truth on null data; the effect is what varies.
 """
 
 import json
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -22,6 +21,7 @@ from probrul.inference.criticism import (
     Predictive,
     benjamini_hochberg,
     criticism_calibration,
+    best_step,
     decide,
     run_checks,
 )
@@ -36,7 +36,8 @@ SCENARIO = dict(
     n_samples=1280,  # 50 ms snapshots: half the simulation time of PRONOSTIA's 100 ms
     fixed={"initial_width_um": 150.0, "initial_depth_um": 13.0, "width_rate": [20.0, 20.0], "depth_rate": [15.0, 15.0]},
 )
-FAST = dict(particles=80, ensemble=2, noise_g=(0.4, 0.4))
+# The data come from the paper's rig, white noise and all, and the test says so.
+FAST = dict(particles=80, ensemble=2, noise_g=(0.4, 0.4), rig="paper")
 
 
 # --------------------------------------------------------------------------- statistics
@@ -73,28 +74,30 @@ def test_checks_are_calibrated_and_find_a_shift():
     assert not lo <= shifted["mean:log_rms_v"].observed <= hi
 
 
-def _fit(failing=()):
-    return SimpleNamespace(failing=tuple(failing))
-
-
-def _g(delta, se=5.0, unresolved=(), broken=()):
-    return {"delta_elpd": delta, "se": se, "checks_unresolved": list(unresolved), "checks_broken": list(broken)}
+def _g(delta, se=5.0, fixed=("mean:x",), reduced=(), broken=()):
+    return {"delta_elpd": delta, "se": se, "checks_fixed": list(fixed), "checks_reduced": list(reduced),
+            "checks_broken": list(broken)}
 
 
 @pytest.mark.parametrize(
-    "base_failing,gains,cause",
+    "gains,step",
     [
-        ((), {"slip": _g(50.0)}, "none"),
-        (("mean:x",), {"slip": _g(50.0, unresolved=["mean:x"])}, "unexplained"),
-        (("mean:x",), {"slip": _g(8.0)}, "unexplained"),
-        (("mean:x",), {"slip": _g(30.0), "inner_race": _g(60.0)}, "inner_race"),
-        (("mean:x",), {"slip": _g(30.0), "inner_race": _g(60.0, broken=["mean:y"])}, "slip"),
+        ({"slip": _g(50.0, fixed=())}, None),
+        ({"slip": _g(50.0, fixed=(), reduced=("mean:x",))}, "slip"),
+        ({"slip": _g(8.0)}, None),
+        ({"slip": _g(30.0), "inner_race": _g(60.0)}, "inner_race"),
+        ({"slip": _g(30.0), "inner_race": _g(60.0, broken=["mean:y"])}, "slip"),
     ],
-    ids=["no-misfit", "not-removed", "gain-within-2se", "largest-gain", "new-misfit-disqualifies"],
+    ids=["removes-nothing", "reduced-counts", "gain-within-2se", "largest-gain", "new-misfit-disqualifies"],
 )
-def test_decision_rule(base_failing, gains, cause):
-    candidates = {name: _fit() for name in gains}
-    assert decide(_fit(base_failing), candidates, gains, gain_se=2.0) == cause
+def test_forward_step_rule(gains, step):
+    assert best_step(gains, gain_se=2.0) == step
+
+
+def test_decision_names_the_first_kept_step():
+    assert decide((), ["slip"]) == "none"
+    assert decide(("mean:x",), []) == "unexplained"
+    assert decide(("mean:x",), ["growth_change", "slip"]) == "growth_change"
 
 
 @pytest.mark.parametrize(

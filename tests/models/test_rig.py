@@ -1,0 +1,113 @@
+"""The learned rig: modes, floor and shaft lines recovered from synthetic healthy data whose
+structure is known, the path it implies, the netCDF round trip, and bad healthy starts."""
+
+import numpy as np
+import pytest
+
+from probrul.bearings import get_bearing
+from probrul.data.record import BearingRecord
+from probrul.errors import DataError
+from probrul.inference.rig import healthy_start, learn_rig
+from probrul.models.rig import (
+    LearnedRig,
+    healthy_background,
+    identify_rig,
+    mode_response,
+    model_psd,
+    path_response,
+    transmit,
+)
+
+FS, N = 25600.0, 2560
+MODES = ((2300.0, 0.02, 5.0), (7100.0, 0.04, 3.0))  # (f_n, zeta, gain): the truth
+
+
+def _healthy(n_snap, rng, modes=MODES, shaft_g=(0.05, 0.02), rpm=1800.0):
+    """White excitation through known modes, plus 1x and 2x lines of known amplitude."""
+    t = np.arange(N) / FS
+    out = np.empty((n_snap, N))
+    for k in range(n_snap):
+        e = 0.1 * rng.standard_normal(N)
+        x = e.copy()
+        for f, z, g in modes:
+            x += g * mode_response(e, f, z, FS)
+        for harmonic, amp in enumerate(shaft_g, start=1):
+            x += amp * np.sin(2 * np.pi * harmonic * rpm / 60 * t + rng.uniform(0, 2 * np.pi))
+        out[k] = x
+    return out
+
+
+def test_identify_rig_recovers_known_modes_and_shaft_lines():
+    rng = np.random.default_rng(1)
+    h, v = _healthy(20, rng), _healthy(20, rng, modes=MODES[:1])
+    rig = identify_rig(h, v, fs_hz=FS, rpm=1800.0)
+    for (f, z, g), f_hat, z_hat, g_hat in zip(MODES, rig.modes_hz[0], rig.damping[0], rig.gains[0]):
+        assert f_hat == pytest.approx(f, rel=0.02)
+        assert z_hat == pytest.approx(z, rel=0.5)  # half-power bandwidth on 50 Hz bins
+        assert g_hat == pytest.approx(g, rel=0.35)
+    assert rig.n_modes(0) == 2 and rig.n_modes(1) == 1
+    assert rig.shaft_g[0] == pytest.approx([0.05, 0.02], rel=0.15)
+    # the path it implies reproduces the measured healthy PSD within 2 dB over the modes' band
+    band = rig.freqs_hz > 500
+    err_db = np.abs(10 * np.log10(model_psd(rig)[0, band] / rig.psd[0, band]))
+    assert np.median(err_db) < 2.0
+
+
+def test_white_noise_has_no_mode():
+    rng = np.random.default_rng(2)
+    x = rng.standard_normal((10, N))
+    rig = identify_rig(x, x.copy(), fs_hz=FS, rpm=1800.0)
+    assert rig.n_modes(0) == 0
+    assert np.allclose(path_response(rig, 0), 1.0)
+
+
+def test_transmit_rings_each_mode_at_its_gain():
+    rig = identify_rig(_healthy(10, np.random.default_rng(3)), _healthy(10, np.random.default_rng(4)), fs_hz=FS, rpm=1800.0)
+    impulse = np.zeros((1, N))
+    impulse[0, 100] = 1.0
+    y = transmit(impulse, rig)
+    assert y.shape == (1, 2, N)
+    spec = np.abs(np.fft.rfft(y[0, 0])) ** 2
+    freqs = np.fft.rfftfreq(N, 1 / FS)
+    expect = path_response(rig, 0, freqs) * rig.broadband[0] ** 2
+    assert np.allclose(spec[freqs > 500], expect[freqs > 500], rtol=0.1)
+
+
+def test_background_is_the_pool_shifted():
+    rng = np.random.default_rng(5)
+    pool_h, pool_v = rng.standard_normal((4, 64)), rng.standard_normal((4, 64))
+    x = healthy_background(pool_h, pool_v, (3, 2), np.random.default_rng(0))
+    assert x.shape == (3, 2, 2, 64)
+    for snap in x.reshape(-1, 2, 64):
+        # every draw is one pool snapshot, circularly shifted, both channels with the same lag
+        matches = [(i, s) for i in range(4) for s in range(64)
+                   if np.allclose(np.roll(pool_h[i], -s), snap[0]) and np.allclose(np.roll(pool_v[i], -s), snap[1])]
+        assert matches
+
+
+def test_dataset_round_trip():
+    rig = identify_rig(_healthy(6, np.random.default_rng(6)), _healthy(6, np.random.default_rng(7)), fs_hz=FS, rpm=1800.0)
+    back = LearnedRig.from_dataset(rig.to_dataset())
+    assert back.summary() == rig.summary()
+    assert np.array_equal(back.psd, rig.psd)
+
+
+def _record(h, v, dt_s=10.0):
+    n = h.shape[0]
+    return BearingRecord(dataset="simulated", bearing="Test_1", rpm=1800.0, load_n=4000.0, fs_hz=FS,
+                         t_s=np.arange(n) * dt_s, h=h, v=v, geometry=get_bearing("femto"))
+
+
+def test_too_short_and_degrading_healthy_starts_are_refused():
+    rng = np.random.default_rng(8)
+    h = _healthy(12, rng)
+    with pytest.raises(DataError, match="too few to learn the rig"):
+        learn_rig(_record(h, h), until_s=10.0)
+    rising = h * np.linspace(1, 4, 12)[:, None]
+    with pytest.raises(DataError, match="no healthy part"):
+        learn_rig(_record(rising, rising), until_s=110.0)
+    assert healthy_start(_record(h, h), until_s=110.0).size == 12
+    with pytest.raises(DataError, match="NaN"):
+        bad = h.copy()
+        bad[2, 5] = np.nan
+        identify_rig(bad, bad, fs_hz=FS, rpm=1800.0)
