@@ -4,7 +4,9 @@
 
 One update = simulate N x T snapshots of 0.1 s, add measurement noise, summarise, weigh: the
 work between two PRONOSTIA snapshots (10 s apart). The baseline, in the same process, runs the
-same N x T simulations one call each on one thread, as a straightforward loop would.
+same N x T simulations one call each on one thread, as a straightforward loop would. The same
+update on the rig learned from the record's first 9 min (``rig = "learned"``: the defect response
+through the learned path, over measured healthy snapshots) is timed beside it.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import torch
 
 from probrul.data.readers import find_bearing, load_bearing, resolve_data_path
 from probrul.inference.calibrate import CalibrationConfig, SimulatorLikelihood, select_snapshots
+from probrul.inference.rig import learn_rig
 from probrul.models.dynamics import simulate_batch
 from probrul.models.likelihood import snapshot_summaries
 
@@ -53,6 +56,18 @@ def main(argv=None) -> int:
         times.append(time.perf_counter() - t0)
     update = min(times)
 
+    learned_cfg = CalibrationConfig(particles=args.particles, ensemble=args.ensemble, rig="learned")
+    learned = SimulatorLikelihood(record, learned_cfg, noise_g=(0.4, 0.4), summary_sd=np.full(obs.shape, 0.1),
+                                  rig=learn_rig(record, 9 * 60.0))
+    learned_state = {**state, "channel_gain_h": torch.as_tensor(rng.uniform(0.5, 2.0, n))}
+    learned(learned_state, obs, 0)
+    times = []
+    for t in range(3):
+        t0 = time.perf_counter()
+        learned(learned_state, obs, t)
+        times.append(time.perf_counter() - t0)
+    update_learned = min(times)
+
     # Baseline: the same simulations, one call per particle and member, one thread.
     members = like.members
     t0 = time.perf_counter()
@@ -71,8 +86,11 @@ def main(argv=None) -> int:
         "|---|---|---|",
         f"| one simulate call per particle and member, 1 thread | {serial:.2f} s | 1x |",
         f"| batched update, {numba.get_num_threads()} threads (SimulatorLikelihood) | {update:.2f} s | {serial / update:.1f}x |",
+        f"| batched update on the learned rig (path + measured background) | {update_learned:.2f} s | {serial / update_learned:.1f}x |",
         "",
-        f"Load average {os.getloadavg()[0]:.1f} when measured. Goal: one update <= 2 s on 2 cores (PRONOSTIA snapshots are 10 s apart): {'met' if update <= 2 else 'missed'}.",
+        f"Load average {os.getloadavg()[0]:.1f} when measured. Goal: one update <= 2 s on 2 cores (PRONOSTIA snapshots are 10 s apart): "
+        f"{'met' if update <= 2 else 'missed'} on the paper's rig, {'met' if update_learned <= 2 else 'missed'} on the learned one "
+        f"(the learned path costs {update_learned / update:.2f}x the paper's update).",
     ]
     text = "\n".join(lines)
     print(text)

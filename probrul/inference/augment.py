@@ -98,7 +98,7 @@ def simulate_states(
     variant = variant or get_variant("base")
     x = variant.simulate(
         record.geometry,
-        {site: np.asarray(states[site], dtype=float) for site in variant.sites},
+        {site: np.asarray(states[site], dtype=float) for site in (*variant.sites, *variant.state_sites)},
         location=location,
         rng=rng,
         fs_hz=record.fs_hz,

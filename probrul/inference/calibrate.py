@@ -138,7 +138,8 @@ class SimulatorLikelihood:
         spall = state["stage"].detach().numpy() == SPALL
         n, T = width.shape[0], cfg.ensemble
         # Extension sites, one row per simulated (particle, member).
-        rows = {site: np.repeat(state[site].detach().numpy().astype(float), T) for site in self.variant.sites}
+        rows = {site: np.repeat(state[site].detach().numpy().astype(float), T)
+                for site in (*self.variant.sites, *self.variant.state_sites)}
         learned = {} if self.rig is None else {"sensor": "pedestal", "reference": np.tile(self.reference, (n, 1, 1))}
         x = self.variant.simulate(
             self.record.geometry,

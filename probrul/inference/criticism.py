@@ -2,9 +2,9 @@
 
     record --calibrate(base)--> one-step-ahead predictive of every summary at every snapshot
         --checks (discrepancy statistics, p-values, Benjamini-Hochberg)--> misfits
-    record --calibrate(each extension of probrul.models.extensions)--> checks again
-        + log predictive density per snapshot --> cause = the extension that gains most
-          out of sample and removes every misfit, "none" or "unexplained"
+    record --calibrate(kept steps + each extension of probrul.models.extensions)--> checks again
+        + log predictive density per snapshot --> forward selection: keep the extension that
+          gains most out of sample and removes misfits; cause = the first kept, "none" or "unexplained"
 
 Predictive. The filter scores snapshot t with particles propagated from t-1 and weighted by
 w_{t-1}: the one-step-ahead (prequential, Dawid 1984) predictive p(y_t | y_<t). For every
@@ -55,13 +55,26 @@ gain of an extension is ``delta = sum_t (inc_ext,t - inc_base,t)`` with standard
 extension whose sites a first pass located (``fit_model``) is charged one nat per such site
 for the data-informed prior of its scored pass (the AIC charge; true gains are hundreds).
 
-Decision: ``none`` if the base model has no misfit. Otherwise the cause is the extension with
-the largest delta among those with ``delta > gain_se * se`` that remove every misfit of the
-base and fail no check the base passed; ``unexplained`` if there is none. A misfit is removed
-when its check passes, or when its discrepancy |T_obs - median T_rep| / sd T_rep shrank at
-least ``REDUCTION``-fold: an extension that moves a band energy from 40 replicated sds off to 3
-has explained it up to the precision of its own filter, and the strict form would let the
-filter's Monte Carlo error (a resonance a few Hz off, say) veto the right cause.
+The rig. The base model is judged on its learned rig (``rig = "learned"``, the default of
+:func:`criticism_calibration`): the structural modes, noise floor and shaft lines of the
+record's own healthy start (``probrul.models.rig``), the defect response carried through that
+path over measured healthy snapshots. On the paper's rig every check a real rig's spectrum
+touches fails before any defect is weighed; ``rig = "paper"`` keeps it, for data the paper's rig
+made (probrul's own simulations).
+
+Decision: forward selection (``probrul.pipeline.diagnose.diagnose``). Round k fits every
+remaining extension on top of the steps kept so far (combined variants, ``"slip+growth_change"``)
+and keeps the best that :func:`qualifies`: an ELPD gain over the model it extends of more than
+``gain_se`` (2) standard errors, at least one misfit of that model removed, and no passing check
+broken. A misfit is removed when its check passes, or when its discrepancy
+|T_obs - median T_rep| / sd T_rep shrank at least ``REDUCTION`` (4)-fold: an extension that moves
+a band energy from 40 replicated sds off to 3 has explained it up to the precision of its own
+filter, and the strict form would let the filter's Monte Carlo error (a resonance a few Hz off,
+say) veto the right cause. Selection stops when no misfit remains, no trial qualifies, or
+``max_steps`` (2) are kept. ``cause`` is ``none`` if the base model (on its learned rig) has no
+misfit, the first kept step if there is one, and ``unexplained`` otherwise: misfits remain that
+no step removes. The JSON lists every step (extension, delta ELPD and SE, misfits removed,
+estimates, kept or not) and the misfits the selected model leaves.
 """
 
 from __future__ import annotations

@@ -127,8 +127,8 @@ class Effect:
         """Posterior summary of the effect from the last snapshot's particles (N,) and weights."""
         return {site: float(np.sum(weights * particles[site])) for site in self.sites}
 
-    def postprocess(self, x: np.ndarray, state: Mapping, fs_hz: float) -> np.ndarray:
-        """x (n, ..., 2, n_samples) accelerations (g) -> what the sensor reads."""
+    def postprocess(self, x: np.ndarray, state: Mapping, fs_hz: float, rpm: float | None = None) -> np.ndarray:
+        """x (n, ..., 2, n_samples) accelerations (g) -> what the sensor reads; ``rpm``: shaft speed."""
         return x
 
 
@@ -181,7 +181,7 @@ class ExtraResonance(Effect):
     def priors(self, horizon_min):
         return {"resonance_hz": log_uniform(1000.0, 12000.0), "resonance_damping": log_uniform(0.01, 0.1)}
 
-    def postprocess(self, x, state, fs_hz):
+    def postprocess(self, x, state, fs_hz, rpm=None):
         f = _numpy(state["resonance_hz"])
         zeta = _numpy(state["resonance_damping"])
         return base_excited_response(x, f, zeta, fs_hz)
@@ -240,13 +240,9 @@ class GrowthChange(Effect):
 
     def conditioning(self, fixed: Mapping[str, float], times_min: np.ndarray) -> dict:
         """Sites that pin one change at TAU by K (``fixed`` holds change_time_min, growth_factor)."""
-        tau, kappa = fixed["change_time_min"], fixed["growth_factor"]
-        starts = times_min[:-1]
-        first = int(np.searchsorted(starts, tau - 1e-9))
-        out = {}
+        out = _one_event(times_min, fixed["change_time_min"], "growth_change")
         for t in range(1, len(times_min)):
-            out[f"growth_change_{t}"] = torch.tensor(float(t - 1 == first), dtype=F64)
-            out[f"growth_factor_{t}"] = torch.tensor(float(kappa), dtype=F64)
+            out[f"growth_factor_{t}"] = torch.tensor(float(fixed["growth_factor"]), dtype=F64)
         return out
 
     def estimate(self, particles: Mapping[str, np.ndarray], weights: np.ndarray) -> dict:
@@ -262,7 +258,106 @@ class GrowthChange(Effect):
         }
 
 
-EFFECTS: dict[str, type[Effect]] = {cls.name: cls for cls in (Slip, InnerRace, ExtraResonance, GrowthChange)}
+def _one_event(times_min: np.ndarray, tau: float, site: str) -> dict:
+    """Bernoulli sites ``<site>_<t>`` of a jump process pinned to one event, at the first step
+    that starts at or after ``tau`` (min)."""
+    first = int(np.searchsorted(times_min[:-1], tau - 1e-9))
+    return {f"{site}_{t}": torch.tensor(float(t - 1 == first), dtype=F64) for t in range(1, len(times_min))}
+
+
+@dataclass(frozen=True)
+class DormantOnset(Effect):
+    """No defect until an initiation time, then eq. 14 growth from the initial state.
+
+    Real lives run flat for most of their length and then rise, which an exponential law from
+    the first snapshot can only follow with rates too slow for the rise. Here the defect is
+    dormant (it neither grows nor sends a signal) until it initiates; the onset is a jump
+    process like :class:`GrowthChange`'s, one expected over the horizon after the noise
+    baseline. Dormant particles grow at ``DORMANT`` times their rates and their simulated
+    defect response is zero (on a learned rig the sensors then read the measured background
+    alone; on the paper's rig, white noise alone). State: ``active`` (0/1) and
+    ``onset_time_min`` (inf while dormant). The estimate is the onset time over the particles
+    that initiated, and their share.
+    """
+
+    name = "dormant_onset"
+    state_sites: tuple[str, ...] = ("active", "onset_time_min")
+    onsets_per_life: float = 1.0
+
+    def initial(self, like: torch.Tensor) -> dict:
+        return {"active": torch.zeros_like(like), "onset_time_min": torch.full_like(like, math.inf)}
+
+    def jump(self, state, t, times_min, priors, horizon_min) -> dict:
+        start, dt = float(times_min[t - 1]), float(times_min[t] - times_min[t - 1])
+        first, last = horizon_min
+        rate = self.onsets_per_life / max(last - first, 1e-9)
+        p = 1.0 - math.exp(-rate * dt) if first <= start < last else 0.0
+        active = state["active"]
+        onset = pyro.sample(f"onset_{t}", dist.Bernoulli(torch.full_like(active, p))) > 0
+        new = onset & (active < 0.5)
+        return {
+            **state,
+            "active": torch.where(new, torch.ones_like(active), active),
+            "onset_time_min": torch.where(new, torch.full_like(active, start), state["onset_time_min"]),
+        }
+
+    def rate_multiplier(self, state, time_min):
+        return torch.where(state["active"] > 0.5, torch.ones_like(state["active"]), torch.full_like(state["active"], DORMANT))
+
+    def postprocess(self, x, state, fs_hz, rpm=None):
+        active = _numpy(state["active"]).reshape((-1,) + (1,) * (x.ndim - 1))
+        return x * active
+
+    def conditioning(self, fixed, times_min):
+        return _one_event(times_min, fixed["onset_time_min"], "onset")
+
+    def estimate(self, particles, weights):
+        on = np.isfinite(particles["onset_time_min"])
+        share = float(np.sum(weights[on]))
+        tau = float(np.sum(weights[on] * particles["onset_time_min"][on]) / share) if share > 0 else math.nan
+        return {"onset_time_min": tau, "active_share": share}
+
+
+DORMANT = 1e-6  # rate factor of a dormant defect: not 0, as the filter divides the rates back out
+
+
+@dataclass(frozen=True)
+class ShaftModulation(Effect):
+    """Shaft-synchronous vibration: 1x and 2x lines of unbalance, misalignment or looseness.
+
+    Adds ``shaft_1x_g sin(2 pi f_r t + phi_1) + shaft_2x_g sin(4 pi f_r t + phi_2)`` (g) to the
+    sensors' input, with f_r the shaft rate; phases per row from ``SHAFT_PHASE_SEED`` (the lines'
+    phase is not a summary's business). The amplitudes are sites, LogUniform(1e-3, 2) g, walked,
+    so a line that grows through the life can be followed.
+    """
+
+    name = "shaft_modulation"
+    sites: tuple[str, ...] = ("shaft_1x_g", "shaft_2x_g")
+    walked: tuple[str, ...] = ("shaft_1x_g", "shaft_2x_g")
+    regularized: tuple[str, ...] = ("shaft_1x_g", "shaft_2x_g")
+
+    def priors(self, horizon_min):
+        return {"shaft_1x_g": log_uniform(1e-3, 2.0), "shaft_2x_g": log_uniform(1e-3, 2.0)}
+
+    def postprocess(self, x, state, fs_hz, rpm=None):
+        if rpm is None:
+            raise SimulationError("shaft_modulation needs the shaft speed (rpm)")
+        n = x.shape[-1]
+        t = np.arange(n) / fs_hz
+        rows = x.shape[0]
+        phase = np.random.default_rng(SHAFT_PHASE_SEED).uniform(0, 2 * np.pi, size=(2, rows))
+        fr = rpm / 60.0
+        tone = (_numpy(state["shaft_1x_g"])[:, None] * np.sin(2 * np.pi * fr * t[None] + phase[0][:, None])
+                + _numpy(state["shaft_2x_g"])[:, None] * np.sin(4 * np.pi * fr * t[None] + phase[1][:, None]))
+        return x + tone.reshape((rows,) + (1,) * (x.ndim - 2) + (n,))
+
+
+SHAFT_PHASE_SEED = 11
+
+
+EFFECTS: dict[str, type[Effect]] = {
+    cls.name: cls for cls in (Slip, InnerRace, ExtraResonance, GrowthChange, DormantOnset, ShaftModulation)
+}
 
 
 @dataclass(frozen=True)
@@ -323,9 +418,9 @@ class ModelVariant:
         mults = [m for e in self.effects if (m := e.rate_multiplier(state, time_min)) is not None]
         return None if not mults else torch.stack(mults).prod(0)
 
-    def postprocess(self, x: np.ndarray, state: Mapping, fs_hz: float) -> np.ndarray:
+    def postprocess(self, x: np.ndarray, state: Mapping, fs_hz: float, rpm: float | None = None) -> np.ndarray:
         for e in self.effects:
-            x = e.postprocess(x, state, fs_hz)
+            x = e.postprocess(x, state, fs_hz, rpm)
         return x
 
     def race(self, default: str) -> str:
@@ -356,7 +451,7 @@ class ModelVariant:
                            **simulate_kwargs)
         if reference is not None:
             x = x - reference
-        return self.postprocess(x, state, fs_hz) if self.effects else x
+        return self.postprocess(x, state, fs_hz, simulate_kwargs.get("rpm")) if self.effects else x
 
 
 @dataclass(frozen=True, eq=False)
@@ -379,7 +474,7 @@ class LearnedPath(Effect):
     def priors(self, horizon_min):
         return {"channel_gain_h": log_uniform(0.1, 10.0)}
 
-    def postprocess(self, x, state, fs_hz):
+    def postprocess(self, x, state, fs_hz, rpm=None):
         from probrul.models.rig import transmit
 
         y = transmit(x[..., 1, :], self.rig)
@@ -397,6 +492,12 @@ VARIANTS: dict[str, ModelVariant] = {
     ),
     "growth_change": ModelVariant(
         "growth_change", (GrowthChange(),), "a change point tau after which the growth rates multiply by kappa"
+    ),
+    "dormant_onset": ModelVariant(
+        "dormant_onset", (DormantOnset(),), "no defect until an initiation time, then eq. 14 growth"
+    ),
+    "shaft_modulation": ModelVariant(
+        "shaft_modulation", (ShaftModulation(),), "1x and 2x shaft lines: unbalance, misalignment, looseness"
     ),
 }
 EXTENSIONS = tuple(name for name in VARIANTS if name != "base")
@@ -604,7 +705,8 @@ def parse_effects(items: Sequence[str]) -> EffectSpec:
             raise ConfigError(f"--effect {item!r}: values must be comma-separated numbers") from None
         if not all(math.isfinite(v) for v in values):
             raise ConfigError(f"--effect {item!r}: values must be finite")
-        want = {"slip": (1, 2), "inner_race": (1, 1), "extra_resonance": (2, 2), "growth_change": (2, 2)}[name]
+        want = {"slip": (1, 2), "inner_race": (1, 1), "extra_resonance": (2, 2), "growth_change": (2, 2),
+                "dormant_onset": (1, 1), "shaft_modulation": (2, 2)}[name]
         if not want[0] <= len(values) <= want[1]:
             raise ConfigError(f"--effect {item!r}: {name} takes {want[0]}{'-' + str(want[1]) if want[1] > want[0] else ''} value(s); see --help")
         if name == "slip":
@@ -624,6 +726,16 @@ def parse_effects(items: Sequence[str]) -> EffectSpec:
                 raise ConfigError(f"--effect {item!r}: need F >= 100 Hz and 0 < Z < 0.5, were {f:g}, {zeta:g}")
             effects.append(ExtraResonance())
             fixed.update(resonance_hz=f, resonance_damping=zeta)
+        elif name == "dormant_onset":
+            if not values[0] >= 0:
+                raise ConfigError(f"--effect {item!r}: the onset time must be >= 0 min, was {values[0]:g}")
+            effects.append(DormantOnset())
+            fixed["onset_time_min"] = values[0]
+        elif name == "shaft_modulation":
+            if not all(v >= 0 for v in values):
+                raise ConfigError(f"--effect {item!r}: the 1x and 2x amplitudes must be >= 0 g, were {values}")
+            effects.append(ShaftModulation())
+            fixed.update(shaft_1x_g=values[0], shaft_2x_g=values[1])
         else:
             tau, kappa = values
             if not (tau >= 0 and kappa > 0):

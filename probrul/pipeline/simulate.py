@@ -262,7 +262,10 @@ def simulate_life(
         progress=progress,
     )
     if variant.effects:
-        x = variant.postprocess(x, rows, fs_hz)
+        # The effects' sensor hooks read the fixed sites and the trajectory's own state (a
+        # dormant defect's ``active`` flag, snapshot by snapshot).
+        rows.update({site: truth[site] for site in variant.state_sites})
+        x = variant.postprocess(x, rows, fs_hz, rpm)
     x = x + noise_g * np.random.default_rng(seed).standard_normal(x.shape)
     return BearingRecord(
         dataset="simulated",

@@ -112,8 +112,10 @@ def test_effect_syntax(items, sites):
         ("extra_resonance=4500", "takes 2"),
         ("extra_resonance=50,0.02", "F >= 100"),
         ("growth_change=20,-1", "K > 0"),
+        ("dormant_onset=-3", "onset time"),
+        ("shaft_modulation=0.1", "takes 2"),
     ],
-    ids=["no-value", "unknown", "text", "slip-range", "flag", "arity", "f-range", "k-range"],
+    ids=["no-value", "unknown", "text", "slip-range", "flag", "arity", "f-range", "k-range", "onset", "shaft-arity"],
 )
 def test_bad_effect(item, match):
     with pytest.raises(ConfigError, match=match):
@@ -121,7 +123,8 @@ def test_bad_effect(item, match):
 
 
 def test_registry():
-    assert set(EXTENSIONS) == {"slip", "inner_race", "extra_resonance", "growth_change"}
+    assert set(EXTENSIONS) == {"slip", "inner_race", "extra_resonance", "growth_change", "dormant_onset",
+                               "shaft_modulation"}
     assert set(EFFECTS) == set(EXTENSIONS)
     assert get_variant("inner_race").location == "inner"
     assert VARIANTS["base"].effects == ()
@@ -229,3 +232,28 @@ def test_pooled_model_variance():
     np.testing.assert_allclose(pooled[:, 0], [1.01, 1.01])
     ll = gaussian_log_likelihood(sim, np.array([0.0]), noise, pooled=True)
     assert ll[0] == pytest.approx(ll[1])  # same mean, same pooled variance
+
+
+def test_dormant_defect_is_silent_until_its_onset_then_grows():
+    from probrul.signal import rms
+
+    fixed = {"initial_width_um": 150.0, "initial_depth_um": 10.0, "width_rate": [20.0, 100.0], "depth_rate": [10.0, 60.0]}
+    life = simulate_life(minutes=40, cadence_s=120, n_samples=1280, seed=1, effects=["dormant_onset=20"],
+                         fixed=fixed, progress=False)
+    level = rms(life.v)
+    t = life.t_s / 60
+    assert np.all(np.abs(level[t < 20] / 0.4 - 1) < 0.05)  # white noise of 0.4 g alone
+    assert level[-1] > 1.5 * level[t < 20].mean()
+    assert life.meta["truth"]["effects"]["onset_time_min"] == 20
+
+
+def test_shaft_lines_appear_at_1x_and_2x():
+    from probrul.models.rig import shaft_lines
+
+    life = simulate_life(minutes=4, cadence_s=120, n_samples=2560, seed=2, effects=["shaft_modulation=0.5,0.2"],
+                         noise_g=0.05, progress=False)
+    assert shaft_lines(life.v, life.fs_hz, life.rpm) == pytest.approx([0.5, 0.2], rel=0.1)
+    with pytest.raises(ConfigError, match="joins distinct"):
+        get_variant("slip+slip")
+    with pytest.raises(ConfigError, match="not 'base'"):
+        get_variant("slip+base")
