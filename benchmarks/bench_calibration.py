@@ -27,6 +27,17 @@ from probrul.models.dynamics import simulate_batch
 from probrul.models.likelihood import snapshot_summaries
 
 
+def _update_seconds(likelihood, state, obs) -> float:
+    """Best of three timed updates, after one that compiles or loads the numba cache."""
+    likelihood(state, obs, 0)
+    times = []
+    for t in range(3):
+        t0 = time.perf_counter()
+        likelihood(state, obs, t)
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--particles", type=int, default=100)
@@ -48,25 +59,12 @@ def main(argv=None) -> int:
         "depth_um": torch.as_tensor(rng.uniform(5, 40, n)),
         "stage": torch.as_tensor(rng.integers(0, 2, n)),
     }
-    like(state, obs, 0)  # compile or load the numba cache
-    times = []
-    for t in range(3):
-        t0 = time.perf_counter()
-        like(state, obs, t)
-        times.append(time.perf_counter() - t0)
-    update = min(times)
-
+    update = _update_seconds(like, state, obs)
     learned_cfg = CalibrationConfig(particles=args.particles, ensemble=args.ensemble, rig="learned")
     learned = SimulatorLikelihood(record, learned_cfg, noise_g=(0.4, 0.4), summary_sd=np.full(obs.shape, 0.1),
                                   rig=learn_rig(record, 9 * 60.0))
     learned_state = {**state, "channel_gain_h": torch.as_tensor(rng.uniform(0.5, 2.0, n))}
-    learned(learned_state, obs, 0)
-    times = []
-    for t in range(3):
-        t0 = time.perf_counter()
-        learned(learned_state, obs, t)
-        times.append(time.perf_counter() - t0)
-    update_learned = min(times)
+    update_learned = _update_seconds(learned, learned_state, obs)
 
     # Baseline: the same simulations, one call per particle and member, one thread.
     members = like.members

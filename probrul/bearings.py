@@ -153,11 +153,23 @@ def fault_frequencies(bearing: BearingGeometry, rpm: float) -> FaultFrequencies:
     )
 
 
-def damage_caps_um(bearing: BearingGeometry) -> tuple[float, float]:
-    """(width, depth) in um at which a race defect has failed and growth stops: one ball spacing
-    (a longer defect always holds a ball) and the ball radius. The calibration grows damage to
-    these caps and the biased variants V5/V6 keep it within them."""
+def damage_caps_um(bearing: BearingGeometry, location: str = "outer") -> tuple[float, float]:
+    """(width, depth) in um at which a defect has failed and growth stops. The calibration grows
+    damage to these caps and the biased variants V5/V6 keep it within them.
+
+    A race defect ("outer", "inner"): one ball spacing (a longer defect always holds a ball) and
+    the ball radius. A ball defect ("ball"): the ball radius deep, and ``BALL_WIDTH_CAP`` of an
+    eighth of the ball's circumference (pi d / 8) wide, just inside the widest ball defect the
+    5-DOF model simulates (``probrul.models.dynamics``: its span limit pi/2, two contacts a spin).
+    """
+    if location == "ball":
+        return BALL_WIDTH_CAP * math.pi * bearing.ball_diameter / 8.0 * 1e6, 0.5 * bearing.ball_diameter * 1e6
     return math.pi * bearing.pitch_diameter / bearing.n_balls * 1e6, 0.5 * bearing.ball_diameter * 1e6
+
+
+#: Fraction of pi d / 8 a ball defect may grow to: the margin keeps a width clamped at the cap
+#: (and rounded through um and float32 on its way to the simulator) below the span limit.
+BALL_WIDTH_CAP = 0.98
 
 
 # --------------------------------------------------------------------------- a user's rig

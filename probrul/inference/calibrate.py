@@ -247,7 +247,8 @@ def calibrate(
         summary_sd = np.maximum(observed[base].std(axis=0, ddof=1), config.summary_sd_floor)
 
     times_min = record.t_s[idx] / 60.0
-    max_width_um, max_depth_um = damage_caps_um(record.geometry)
+    # A defect on a ball fails at a smaller width than one on a race.
+    max_width_um, max_depth_um = damage_caps_um(record.geometry, get_variant(config.model).race(config.location))
     damage_kwargs = dict(
         noise_scale=config.noise_scale,
         rate_walk=config.rate_walk,

@@ -72,8 +72,10 @@ a band energy from 40 replicated sds off to 3 has explained it up to the precisi
 filter, and the strict form would let the filter's Monte Carlo error (a resonance a few Hz off,
 say) veto the right cause. Selection stops when no misfit remains, no trial qualifies, or
 ``max_steps`` (2) are kept. ``cause`` is ``none`` if the base model (on its learned rig) has no
-misfit, the first kept step if there is one, and ``unexplained`` otherwise: misfits remain that
-no step removes. The JSON lists every step (extension, delta ELPD and SE, misfits removed,
+misfit, the first kept step if there is one and the selected model passes at least ``adequacy``
+(90 %) of the checks, and ``unexplained`` otherwise: misfits remain that no step removes. The
+gate matters on a base that fails most checks: there every extension gains some ELPD and
+removes a misfit or two, and the first kept step is no finding. The JSON lists every step (extension, delta ELPD and SE, misfits removed,
 estimates, kept or not) and the misfits the selected model leaves.
 """
 
@@ -142,6 +144,7 @@ class CriticismConfig:
         always_fit_extensions: fit the extensions even when the base model has no misfit
             (their gains go into the report); False skips them, the cause is then ``none``.
         max_steps: at most this many steps of forward selection are kept.
+        adequacy: a cause is named only if the selected model passes this share of the checks.
         search_walk, search_spread, min_search_sd: the two-pass search of ``fit_model``.
     """
 
@@ -154,6 +157,7 @@ class CriticismConfig:
     gain_se: float = 2.0
     always_fit_extensions: bool = True
     max_steps: int = 2
+    adequacy: float = 0.9
     search_walk: float = 0.1
     search_spread: float = 2.0
     min_search_sd: float = 0.05
@@ -173,6 +177,8 @@ class CriticismConfig:
             raise ConfigError(f"alpha must lie in (0, 1), was {self.alpha!r}")
         if self.replicates < 100:
             raise ConfigError(f"replicates must be >= 100, was {self.replicates!r}")
+        if not 0 <= self.adequacy <= 1:
+            raise ConfigError(f"adequacy must lie in [0, 1], was {self.adequacy!r}")
         if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
             raise ConfigError(f"max_steps must be an integer >= 1, was {self.max_steps!r}")
         if not self.gain_se >= 0:
@@ -276,7 +282,8 @@ class Diagnosis:
             "gain": _issue_gain(kept_step["gain"]) if kept_step else None,
             "base_model": "base",
             "extended_model": "+".join(self.kept) if self.kept else None,
-            "selection": f"forward, a step kept above {self.config.gain_se:g} SE of ELPD that removes a misfit and breaks no check",
+            "selection": (f"forward, a step kept above {self.config.gain_se:g} SE of ELPD that removes a misfit and "
+                          f"breaks no check; a cause named if the selected model passes {self.config.adequacy:g} of the checks"),
             "steps": [
                 {k: v for k, v in step.items() if k != "gain"} | {"gain": _issue_gain(step["gain"])} for step in self.steps
             ],
@@ -287,6 +294,8 @@ class Diagnosis:
                 for name, fit in self.candidates.items()
             },
             "base_estimate": self.base.estimate,
+            "base_elpd": self.base.elpd,
+            "selected_elpd": self.selected.elpd,
             "checks": [c.row() | {"failed": c.failed} for c in self.base.checks],
             "checks_selected": [c.row() | {"failed": c.failed} for c in self.selected.checks],
         }
@@ -442,12 +451,18 @@ def best_step(gains: dict[str, dict], *, gain_se: float) -> str | None:
     return max(kept, key=lambda name: gains[name]["delta_elpd"]) if kept else None
 
 
-def decide(base_failing, kept: list[str]) -> str:
-    """``none`` if the base (on its learned rig) has no misfit, else the first kept step, else
-    ``unexplained``."""
+def decide(base_failing, kept: list[str], *, selected_failing=(), n_checks: int = 1, adequacy: float = 0.0) -> str:
+    """``none`` if the base (on its learned rig) has no misfit; the first kept step if the
+    selected model passes at least ``adequacy`` of the ``n_checks`` checks; else ``unexplained``.
+
+    The adequacy gate: on a base that fails most of its checks every extension gains some ELPD
+    and removes a misfit or two (a filter that tracks a little better by luck), so naming the
+    first kept step would name a cause the data do not support."""
     if not base_failing:
         return "none"
-    return kept[0] if kept else "unexplained"
+    if kept and 1.0 - len(selected_failing) / max(n_checks, 1) >= adequacy:
+        return kept[0]
+    return "unexplained"
 
 
 def estimate_of(cal: Calibration) -> dict:

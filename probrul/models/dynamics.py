@@ -42,9 +42,23 @@ defect, so the kernel needs no branch. Spans are arc lengths over the contact ra
 ``(D_m +- d)/2`` (see ``race_radius``). An outer-race defect is fixed (centred in the load zone by
 default); an inner-race defect turns with the shaft and passes the load zone once a revolution.
 
+Ball defect (``location="ball"``): a defect on one rolling element, ball 0. Rolling on the outer
+race, a ball spins relative to the cage ``D_m/d + cos alpha`` times per cage turn (BSF / FTF), and
+its defect meets a race twice per spin, the outer race and half a spin later the inner, so for
+ball 0 ``psi`` is twice its spin angle (less the defect's angle): impacts at 2 x BSF. The one
+contact deformation ``delta_0`` of eq. 10 stands for both contacts, so both impacts lower it
+alike: the envelope holds 2 x BSF and its harmonics, not the odd multiples of BSF that unequal
+impacts on the two races would add. Ball 0 travels with the cage, so its impacts are loaded only while it crosses the load zone,
+once per cage turn: sidebands at +- FTF and a line at FTF. The profile is eqs. 11-13 on the ball's
+surface (the race taken as flat against the defect), in ``psi`` units: a width L spans
+``L / (d/2)`` of spin, ``L / (d/4)`` of ``psi``, so ``race_radius`` is d/4 and the span limit pi/2
+caps L at ``pi d / 8``, an eighth of the ball's circumference. The other balls' profile is zero
+(a per-ball mask on the ball angles in psi, see ``_contact_forces``).
+
 Cage speed: eq. 9 gives the cage's angular speed; ``cage_speed_factor`` (scalar or one per
 particle) multiplies it, which is how rolling-element slip (factor ``1 - s``) enters
-(``probrul.models.extensions``). With one speed for the batch the ball angles are computed once
+(``probrul.models.extensions``); a ball defect's ``psi`` is a multiple of the cage angle, so its
+2 x BSF drops by the same factor. With one speed for the batch the ball angles are computed once
 per step and shared; with one per particle they are rotated per particle (about 35 % slower).
 
 Numerics: classic RK4 with ``substeps`` internal steps per output sample (step ``1/(fs substeps)``),
@@ -89,11 +103,14 @@ DEFAULT_SUBSTEPS = 4  # 1/102400 s at 25.6 kHz: see tests/models/test_dynamics_c
 
 @dataclass(frozen=True)
 class Defect:
-    """A race defect. ``location``: "none", "outer" or "inner"; ``stage``: "crack" or "spall".
+    """A defect. ``location``: "none", "outer", "inner" (race) or "ball" (on ball 0);
+    ``stage``: "crack" or "spall".
 
     ``width_m`` is the circumferential width L (m), ``depth_m`` the depth h (m).
-    ``angle_rad`` is where the defect's leading edge sits at t = 0 (default: centred on the
-    load zone). Healthy bearings use ``Defect()``.
+    ``angle_rad`` is where the defect's leading edge sits at t = 0: a race angle (default:
+    centred on the load zone), or for a ball defect twice the spin angle still to turn before
+    its leading edge meets a race (default: its centre meets one at t = 1 / (8 BSF), a quarter of
+    the impact period). Healthy bearings use ``Defect()``.
     """
 
     location: str = "none"
@@ -122,11 +139,15 @@ def mech_matrix(geometry: BearingGeometry, n: int, overrides: dict[str, np.ndarr
 
 
 def race_radius(geometry: BearingGeometry, location: str) -> float:
-    """Radius (m) of the raceway where the balls touch it: (D_m +- d) / 2.
+    """Radius (m) of the raceway where the balls touch it: (D_m +- d) / 2; d / 4 for "ball".
 
     Derived rather than read from Table III's race diameters, which for XJTU-SY (39.80/29.30 mm)
     are not the contact diameters (D_m +- d = 42.47/26.63 mm); for PRONOSTIA both agree.
+    A ball defect's ``psi`` is twice the spin angle (module docstring), so an arc L on the ball
+    (radius d/2) spans L / (d/4) of it.
     """
+    if location == "ball":
+        return 0.25 * geometry.ball_diameter
     sign = -1.0 if location == "inner" else 1.0
     return 0.5 * (geometry.pitch_diameter + sign * geometry.ball_diameter)
 
@@ -170,20 +191,24 @@ def defect_profile(
 def _validate_spall_width(geometry: BearingGeometry, location: str, width_m: np.ndarray) -> None:
     radius = race_radius(geometry, location)
     if np.any(np.asarray(width_m) / radius >= 0.5 * math.pi):
+        where = "an eighth of the ball's circumference" if location == "ball" else "a quarter of the race"
         raise SimulationError(
-            f"defect width up to {np.max(width_m) * 1e3:.2f} mm spans a quarter of the race or more; "
-            "the defect model holds for spans below pi/2"
+            f"defect width up to {np.max(width_m) * 1e3:.2f} mm spans {where} or more "
+            f"(span {np.max(width_m) / radius:.2f} rad); the defect model holds for spans below pi/2"
         )
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
-def _angles(t, omega_s, omega_c, omega_d, phase0, trig):
+def _angles(t, omega_s, omega_c, gain_d, omega_d, phase0, trig):
     """cos/sin of the cage angle, of ball 0 past the defect's leading edge, and of the shaft angle.
 
-    The defect profile is written in sin(psi) and sin(span - psi), which are 2 pi periodic, so
-    psi needs no wrapping. These six values are shared by every particle of a batch.
+    Ball 0's psi advances at ``gain_d omega_c - omega_d``: ``gain_d`` is 1 for a race defect
+    (``omega_d`` the race's speed) and 2 BSF / FTF for a ball defect (``omega_d`` 0), see
+    ``_kinematics``. The defect profile is written in sin(psi) and sin(span - psi), which are
+    2 pi periodic, so psi needs no wrapping. These six values are shared by every particle of a
+    batch.
     """
-    base = (omega_c - omega_d) * t - phase0
+    base = (gain_d * omega_c - omega_d) * t - phase0
     trig[0] = math.cos(omega_c * t)
     trig[1] = math.sin(omega_c * t)
     trig[2] = math.cos(base)
@@ -206,18 +231,18 @@ def _rotate(src, rot, dst):
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
-def _group_angles(t, omega_s, omega_c, omega_d, phase0, trig):
+def _group_angles(t, omega_s, omega_c, gain_d, omega_d, phase0, trig):
     """``_angles`` for each cage speed ``omega_c`` (G,) into the rows of ``trig`` (G, 6).
 
     G is 1 (every particle turns at the cage speed of eq. 9) or the number of particles (a
     per-particle cage speed, e.g. rolling-element slip, ``probrul.models.extensions``).
     """
     for g in range(omega_c.shape[0]):
-        _angles(t, omega_s, omega_c[g], omega_d, phase0, trig[g])
+        _angles(t, omega_s, omega_c[g], gain_d, omega_d, phase0, trig[g])
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
-def _contact_forces(trig, u, w, mech, dprof, cb, sb, balls, fx, fy):
+def _contact_forces(trig, u, w, mech, dprof, cb, sb, dcb, dsb, balls, fx, fy):
     """Sum eq. 7 over the balls for n particles; u, w (n,) are x_s - x_p, y_s - y_p in m.
 
     ``trig`` is (G, 6): G = 1 when every particle's cage turns at one speed, G = n when each
@@ -225,6 +250,13 @@ def _contact_forces(trig, u, w, mech, dprof, cb, sb, balls, fx, fy):
     shared by every particle, so they are computed once into ``balls`` (4, n_b) and the
     per-particle loop over balls is a short contiguous reduction that vectorises whatever the
     batch size; with n groups they are rotated inline, per particle.
+
+    ``dcb, dsb`` (n_b,) are cos/sin of the ball angles (``cb, sb``) as the defect sees them, in
+    psi_j = psi_0 + angle_j: times a mask, 1 for a ball the defect acts on and 0 for one it never
+    meets (every ball but ball 0 for a ball defect, ``_prepare``). A masked ball has sin psi_j =
+    sin(span - psi_j) = 0, so its profile ``min(peak, A sin psi, ...)`` is 0 exactly: one ball is
+    singled out without a branch or any extra arithmetic, and a race defect (mask of ones, so
+    dcb, dsb equal cb, sb) runs the same operations as without the mask.
     """
     nb = cb.shape[0]
     shared = trig.shape[0] == 1
@@ -233,8 +265,8 @@ def _contact_forces(trig, u, w, mech, dprof, cb, sb, balls, fx, fy):
         for j in range(nb):
             balls[0, j] = cc * cb[j] - sc * sb[j]  # cos theta_j
             balls[1, j] = sc * cb[j] + cc * sb[j]  # sin theta_j
-            balls[2, j] = sbase * cb[j] + cbase * sb[j]  # sin psi_j
-            balls[3, j] = cbase * cb[j] - sbase * sb[j]  # cos psi_j
+            balls[2, j] = sbase * dcb[j] + cbase * dsb[j]  # sin psi_j
+            balls[3, j] = cbase * dcb[j] - sbase * dsb[j]  # cos psi_j
     for p in range(u.shape[0]):
         up, wp = u[p], w[p]
         slope, peak, sspan, cspan = dprof[1, p], dprof[2, p], dprof[3, p], dprof[4, p]
@@ -256,8 +288,8 @@ def _contact_forces(trig, u, w, mech, dprof, cb, sb, balls, fx, fy):
             for j in range(nb):
                 cj = cc * cb[j] - sc * sb[j]
                 sj = sc * cb[j] + cc * sb[j]
-                spsi = sbase * cb[j] + cbase * sb[j]
-                cpsi = cbase * cb[j] - sbase * sb[j]
+                spsi = sbase * dcb[j] + cbase * dsb[j]
+                cpsi = cbase * dcb[j] - sbase * dsb[j]
                 s_out = sspan * cpsi - cspan * spsi
                 eta = max(min(peak, slope * spsi, slope * s_out), 0.0)
                 delta = max(up * cj + wp * sj - clearance - eta, 0.0)
@@ -269,7 +301,7 @@ def _contact_forces(trig, u, w, mech, dprof, cb, sb, balls, fx, fy):
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
-def _rhs(trig, y, dy, mech, load, ref, dprof, omega_s, cb, sb, balls, u, w, fx, fy):
+def _rhs(trig, y, dy, mech, load, ref, dprof, omega_s, cb, sb, dcb, dsb, balls, u, w, fx, fy):
     """Eq. 6 for n particles: y, dy are (10, n); ref (2, n) is the shaft spring's rest position.
 
     balls (4, n_b) and u, w, fx, fy (n,) are work buffers: the integration loop allocates
@@ -279,7 +311,7 @@ def _rhs(trig, y, dy, mech, load, ref, dprof, omega_s, cb, sb, balls, u, w, fx, 
     for p in range(n):
         u[p] = y[0, p] - y[2, p]
         w[p] = y[1, p] - y[3, p]
-    _contact_forces(trig, u, w, mech, dprof, cb, sb, balls, fx, fy)
+    _contact_forces(trig, u, w, mech, dprof, cb, sb, dcb, dsb, balls, fx, fy)
     ce = trig[0, 4]
     se = trig[0, 5]
     for p in range(n):
@@ -308,7 +340,7 @@ def _rhs(trig, y, dy, mech, load, ref, dprof, omega_s, cb, sb, balls, u, w, fx, 
 
 
 @njit(cache=True)
-def _static_equilibrium(mech_p, load_p, dprof_p, omega_s, omega_c, omega_d, phase0, cb, sb):
+def _static_equilibrium(mech_p, load_p, dprof_p, omega_s, omega_c, gain_d, omega_d, phase0, cb, sb, dcb, dsb):
     """Relative displacement (u, w) at which the balls carry load_p + m_s g, by damped Newton."""
     K = mech_p[9]
     cr = mech_p[10]
@@ -317,7 +349,7 @@ def _static_equilibrium(mech_p, load_p, dprof_p, omega_s, omega_c, omega_d, phas
     mech1 = mech_p.reshape(-1, 1)
     dprof1 = dprof_p.reshape(-1, 1)
     trig = np.empty((1, 6))  # at t = 0 the angles do not depend on the speeds
-    _angles(0.0, omega_s, omega_c, omega_d, phase0, trig[0])
+    _angles(0.0, omega_s, omega_c, gain_d, omega_d, phase0, trig[0])
     balls = np.empty((4, nb))
     fx = np.zeros(1)
     fy = np.zeros(1)
@@ -326,7 +358,7 @@ def _static_equilibrium(mech_p, load_p, dprof_p, omega_s, omega_c, omega_d, phas
     step0 = (target / (K * 0.25 * nb)) ** (2.0 / 3.0)
     w[0] = cr + step0
     for _ in range(200):
-        _contact_forces(trig, u, w, mech1, dprof1, cb, sb, balls, fx, fy)
+        _contact_forces(trig, u, w, mech1, dprof1, cb, sb, dcb, dsb, balls, fx, fy)
         rx = fx[0]
         ry = fy[0] - target
         if abs(rx) < 1e-9 * target and abs(ry) < 1e-9 * target:
@@ -352,7 +384,7 @@ def _static_equilibrium(mech_p, load_p, dprof_p, omega_s, omega_c, omega_d, phas
 
 
 @njit(cache=True, fastmath=True, error_model="numpy")
-def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase0, cb, sb, h, substeps, n_settle, v_state, out):
+def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, gain_d, omega_d, phase0, cb, sb, dcb, dsb, h, substeps, n_settle, v_state, out):
     """RK4 over one chunk of particles; writes accelerations in g to out (n, 2, n_samples).
 
     ``omega_c`` (G,) holds one cage speed (G = 1) or one per particle of the chunk (G = n).
@@ -379,15 +411,15 @@ def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase
     # Stage times t, t + h/2 (twice), t + h: the angles advance by rotation through h/2, and are
     # evaluated afresh once per output sample so rounding cannot accumulate.
     rot = np.empty((n_groups, 6))
-    _group_angles(0.5 * h, omega_s, omega_c, omega_d, 0.0, rot)
+    _group_angles(0.5 * h, omega_s, omega_c, gain_d, omega_d, 0.0, rot)
     n_samples = out.shape[2]
     total = (n_settle + n_samples) * substeps
     for step in range(total):
         if step % substeps == 0:
-            _group_angles(step * h, omega_s, omega_c, omega_d, phase0, trig_now)
+            _group_angles(step * h, omega_s, omega_c, gain_d, omega_d, phase0, trig_now)
         _rotate(trig_now, rot, trig_half)
         _rotate(trig_half, rot, trig_next)
-        _rhs(trig_now, y, k1, mech, load, ref, dprof, omega_s, cb, sb, balls, u, w, fx, fy)
+        _rhs(trig_now, y, k1, mech, load, ref, dprof, omega_s, cb, sb, dcb, dsb, balls, u, w, fx, fy)
         sample = step // substeps - n_settle
         if sample >= 0 and step % substeps == 0:
             for p in range(n):
@@ -395,20 +427,20 @@ def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase
                 out[p, 1, sample] = k1[v_state, p] / GRAVITY
         for i in range(m):
             tmpf[i] = yf[i] + 0.5 * h * k1f[i]
-        _rhs(trig_half, tmp, k2, mech, load, ref, dprof, omega_s, cb, sb, balls, u, w, fx, fy)
+        _rhs(trig_half, tmp, k2, mech, load, ref, dprof, omega_s, cb, sb, dcb, dsb, balls, u, w, fx, fy)
         for i in range(m):
             tmpf[i] = yf[i] + 0.5 * h * k2f[i]
-        _rhs(trig_half, tmp, k3, mech, load, ref, dprof, omega_s, cb, sb, balls, u, w, fx, fy)
+        _rhs(trig_half, tmp, k3, mech, load, ref, dprof, omega_s, cb, sb, dcb, dsb, balls, u, w, fx, fy)
         for i in range(m):
             tmpf[i] = yf[i] + h * k3f[i]
-        _rhs(trig_next, tmp, k4, mech, load, ref, dprof, omega_s, cb, sb, balls, u, w, fx, fy)
+        _rhs(trig_next, tmp, k4, mech, load, ref, dprof, omega_s, cb, sb, dcb, dsb, balls, u, w, fx, fy)
         for i in range(m):
             yf[i] += h / 6.0 * (k1f[i] + 2.0 * k2f[i] + 2.0 * k3f[i] + k4f[i])
         trig_now[:, :] = trig_next
 
 
 @njit(cache=True, parallel=True)
-def _simulate_kernel(y0, mech, load, ref, dprof, omega_s, omega_c, omega_d, phase0, cb, sb, h, substeps, n_settle, n_samples, n_chunks, v_state):
+def _simulate_kernel(y0, mech, load, ref, dprof, omega_s, omega_c, gain_d, omega_d, phase0, cb, sb, dcb, dsb, h, substeps, n_settle, n_samples, n_chunks, v_state):
     """Split the particles into n_chunks contiguous blocks, one thread each (field-major inputs).
 
     ``omega_c`` is (1,) (shared cage speed) or (n,) (one per particle, split with the chunks).
@@ -424,29 +456,42 @@ def _simulate_kernel(y0, mech, load, ref, dprof, omega_s, omega_c, omega_d, phas
         oc = omega_c[lo:hi].copy() if per_particle else omega_c.copy()
         _integrate_chunk(
             y0[:, lo:hi].copy(), mech[:, lo:hi].copy(), load[lo:hi].copy(), ref[:, lo:hi].copy(),
-            dprof[:, lo:hi].copy(), omega_s, oc, omega_d, phase0, cb, sb, h, substeps, n_settle, v_state, part,
+            dprof[:, lo:hi].copy(), omega_s, oc, gain_d, omega_d, phase0, cb, sb, dcb, dsb, h, substeps, n_settle,
+            v_state, part,
         )
         out[lo:hi] = part
     return out
 
 
-def _kinematics(geometry: BearingGeometry, rpm: float, location: str) -> tuple[float, float]:
-    """Shaft and cage angular speeds (rad/s, eq. 9) and the defect's angular speed."""
+def _kinematics(geometry: BearingGeometry, rpm: float, location: str) -> tuple[float, float, float, float]:
+    """Shaft and cage angular speeds (rad/s, eq. 9), the defect's gain on the cage angle and
+    its angular speed (rad/s): ball 0's psi advances at ``gain omega_c - omega_d``.
+
+    A race defect has gain 1 and the race's speed (the shaft's for the inner race). A ball defect
+    has gain 2 BSF / FTF = 2 (1 + d cos a / D_m) D_m / d and speed 0: psi is twice ball 0's spin
+    angle relative to the cage, which rolls on the outer race, so a cage slower by a factor
+    (slip) lowers 2 x BSF by the same factor.
+    """
     omega_s = 2.0 * math.pi * rpm / 60.0
-    omega_c = 0.5 * (1.0 - geometry.diameter_ratio) * omega_s  # eq. 9
-    omega_d = omega_s if location == "inner" else 0.0
-    return omega_s, omega_c, omega_d
+    ratio = geometry.diameter_ratio
+    omega_c = 0.5 * (1.0 - ratio) * omega_s  # eq. 9
+    if location == "ball":
+        return omega_s, omega_c, 2.0 * (1.0 + ratio) * geometry.pitch_diameter / geometry.ball_diameter, 0.0
+    return omega_s, omega_c, 1.0, omega_s if location == "inner" else 0.0
 
 
 def _default_defect_angle(geometry: BearingGeometry, span: float) -> float:
     # Centre the defect on the load zone (theta = pi/2) so an outer-race defect is always loaded.
+    # The same angle puts a ball defect's first contact (its centre) at t = 1 / (8 BSF), a quarter
+    # of the impact period, rather than at t = 0, where the integration starts.
     return 0.5 * math.pi - 0.5 * span
 
 
 def default_defect_angle(geometry: BearingGeometry, location: str, stage, width_m, depth_m) -> float:
     """The ``defect_angle_rad`` that ``simulate_batch`` picks by default for this batch: the
-    largest defect centred on the load zone. Pass it to each part of a batch simulated in parts
-    to get the numbers of the whole batch."""
+    largest defect centred on the load zone (for a ball defect: on the phase pi/2, see
+    ``Defect``). Pass it to each part of a batch simulated in parts to get the numbers of the
+    whole batch."""
     width = np.atleast_1d(np.asarray(width_m, dtype=float))
     depth = np.broadcast_to(np.atleast_1d(np.asarray(depth_m, dtype=float)), width.shape)
     stage_arr = np.broadcast_to(np.asarray(stage), width.shape)
@@ -464,8 +509,11 @@ def _check_positive(name: str, value: float) -> float:
 class _Prepared:
     """Kernel inputs: y0 (10, n), mech (12, n), load (n,), ref (2, n), dprof (5, n).
 
-    ``omega`` is (shaft, cage of eq. 9, defect) in rad/s; ``omega_cage`` the cage speeds the
-    kernel runs, (1,) or (n,) rad/s (``cage_speed_factor`` times eq. 9).
+    ``omega`` is (shaft rad/s, cage of eq. 9 rad/s, defect gain on the cage angle, defect rad/s),
+    see ``_kinematics``; ``omega_cage`` the cage speeds the kernel runs, (1,) or (n,) rad/s
+    (``cage_speed_factor`` times eq. 9). ``cb, sb`` (n_b,) are cos/sin of the ball angles
+    2 pi j / n_b; ``dcb, dsb`` the same times 1 for each ball the defect acts on (every ball for
+    a race defect, ball 0 for a ball defect) and 0 for the others, see ``_contact_forces``.
     """
 
     y0: np.ndarray
@@ -473,10 +521,12 @@ class _Prepared:
     load: np.ndarray
     ref: np.ndarray
     dprof: np.ndarray
-    omega: tuple[float, float, float]
+    omega: tuple[float, float, float, float]
     phase0: float
     cb: np.ndarray
     sb: np.ndarray
+    dcb: np.ndarray
+    dsb: np.ndarray
     omega_cage: np.ndarray | None = None
 
 
@@ -496,8 +546,8 @@ def _prepare(
 ) -> _Prepared:
     _check_positive("rpm", rpm)
     _check_positive("load_n", load_n)
-    if location not in ("none", "outer", "inner"):
-        raise SimulationError(f"defect location must be 'none', 'outer' or 'inner', was {location!r}")
+    if location not in ("none", "outer", "inner", "ball"):
+        raise SimulationError(f"defect location must be 'none', 'outer', 'inner' or 'ball', was {location!r}")
     width = np.atleast_1d(np.asarray(width_m, dtype=float))
     depth = np.atleast_1d(np.asarray(depth_m, dtype=float))
     factor = None if cage_speed_factor is None else np.atleast_1d(np.asarray(cage_speed_factor, dtype=float))
@@ -533,11 +583,16 @@ def _prepare(
     phase0 = _default_defect_angle(geometry, span_ref) if defect_angle_rad is None else float(defect_angle_rad)
     angles = 2.0 * math.pi * np.arange(geometry.n_balls) / geometry.n_balls
     cb, sb = np.cos(angles), np.sin(angles)
+    # A ball defect rides on ball 0 alone; a race defect meets every ball.
+    mask = np.ones(geometry.n_balls)
+    if location == "ball":
+        mask[1:] = 0.0
+    dcb, dsb = mask * cb, mask * sb
     load = np.full(n, load_n * load_share)
     y0 = np.zeros((N_STATES, n))
     ref = np.zeros((2, n))
     for p in range(n):
-        u, w, ok = _static_equilibrium(mech[p], load[p], dprof[p], *omega, phase0, cb, sb)
+        u, w, ok = _static_equilibrium(mech[p], load[p], dprof[p], *omega, phase0, cb, sb, dcb, dsb)
         if not ok:
             raise SimulationError(f"no static equilibrium found for particle {p} (load {load[p]:.0f} N)")
         # Pedestal carries its weight plus the contact force; the resonator sits on the pedestal.
@@ -546,7 +601,8 @@ def _prepare(
         ref[:, p] = (u, y_p + w)
     # Field-major copies for the kernel (see _contact_forces).
     return _Prepared(
-        y0, np.ascontiguousarray(mech.T), load, ref, np.ascontiguousarray(dprof.T), omega, phase0, cb, sb, omega_cage
+        y0, np.ascontiguousarray(mech.T), load, ref, np.ascontiguousarray(dprof.T), omega, phase0, cb, sb, dcb, dsb,
+        omega_cage,
     )
 
 
@@ -575,7 +631,8 @@ def simulate_batch(
     Args:
         geometry: catalogued bearing (``probrul.bearings``).
         rpm: shaft speed (rev/min). load_n: radial load on the shaft (N).
-        location: "none", "outer" or "inner".
+        location: "none", "outer", "inner" (race defects) or "ball" (a defect on one rolling
+            element: impacts at 2 x BSF, loaded once per cage turn; module docstring).
         stage: "crack"/"spall", scalar or (n,) array (one per particle).
         width_m, depth_m: (n,) defect width L and depth h in m (scalars broadcast).
         n_samples: output samples per particle, at ``fs_hz``.
@@ -583,7 +640,8 @@ def simulate_batch(
         settle_s: initial transient discarded (s).
         mech_overrides: per-particle Table III values, see ``mech_matrix``.
         load_share: fraction of ``load_n`` the tested bearing carries.
-        defect_angle_rad: leading edge of the defect at t = 0; default centred on the load zone.
+        defect_angle_rad: leading edge of the defect at t = 0 (see ``Defect.angle_rad``);
+            default centred on the load zone.
         cage_speed_factor: None (the cage turns at the speed of eq. 9), or a scalar or (n,) array
             in (0, 2) multiplying it: ``1 - s`` for a rolling-element slip ratio s, which lowers
             BPFO, BSF and FTF by the factor and moves BPFI towards the shaft rate.
@@ -621,10 +679,11 @@ def simulate_batch(
     threads = numba.get_num_threads() if n_threads is None else int(n_threads)
     n_chunks = max(1, min(n, threads))
     h = 1.0 / (fs_hz * substeps)
-    omega_s, _, omega_d = prep.omega
+    omega_s, _, gain_d, omega_d = prep.omega
     out = _simulate_kernel(
-        prep.y0, prep.mech, prep.load, prep.ref, prep.dprof, omega_s, prep.omega_cage, omega_d, prep.phase0,
-        prep.cb, prep.sb, h, int(substeps), int(round(settle_s * fs_hz)), int(n_samples), n_chunks, SENSORS[sensor],
+        prep.y0, prep.mech, prep.load, prep.ref, prep.dprof, omega_s, prep.omega_cage, gain_d, omega_d, prep.phase0,
+        prep.cb, prep.sb, prep.dcb, prep.dsb, h, int(substeps), int(round(settle_s * fs_hz)), int(n_samples), n_chunks,
+        SENSORS[sensor],
     )
     if not np.all(np.isfinite(out)):
         bad = np.unique(np.nonzero(~np.isfinite(out))[0])
@@ -690,8 +749,9 @@ def rhs_single(prep: _Prepared):
 
     def f(t, y):
         dy = np.empty((N_STATES, 1))
-        _angles(t, prep.omega[0], omega_c, prep.omega[2], prep.phase0, trig[0])
-        _rhs(trig, y.reshape(N_STATES, 1), dy, mech, load, ref, dprof, prep.omega[0], prep.cb, prep.sb, balls, *bufs)
+        _angles(t, prep.omega[0], omega_c, prep.omega[2], prep.omega[3], prep.phase0, trig[0])
+        _rhs(trig, y.reshape(N_STATES, 1), dy, mech, load, ref, dprof, prep.omega[0], prep.cb, prep.sb,
+             prep.dcb, prep.dsb, balls, *bufs)
         return dy[:, 0]
 
     return f

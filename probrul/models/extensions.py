@@ -12,6 +12,9 @@ variant                what changes                               extra sites (d
                        BSF and FTF drop by 1 - s (rolling-element  0.1)
                        slip, or a speed below the nominal one)
 ``inner_race``         the defect is on the inner race            none
+``ball``               the defect is on one rolling element:      none
+                       impacts at 2 x BSF, loaded once per cage
+                       turn (sidebands at +- FTF)
 ``extra_resonance``    the sensor reads a housing mode (f_n,      ``resonance_hz``: LogUniform(1e3,
                        zeta) driven by the model's acceleration   1.2e4); ``resonance_damping``:
                                                                   LogUniform(0.01, 0.1), the
@@ -165,6 +168,18 @@ class InnerRace(Effect):
 
     def location(self):
         return "inner"
+
+
+@dataclass(frozen=True)
+class BallDefect(Effect):
+    """The defect is on one rolling element: it meets a race twice per spin (impacts at 2 x BSF)
+    and crosses the load zone with the cage (modulated at FTF); ``location="ball"`` of
+    ``probrul.models.dynamics``. Its width is capped at pi d / 8 (``probrul.bearings.damage_caps_um``)."""
+
+    name = "ball"
+
+    def location(self):
+        return "ball"
 
 
 @dataclass(frozen=True)
@@ -356,7 +371,8 @@ SHAFT_PHASE_SEED = 11
 
 
 EFFECTS: dict[str, type[Effect]] = {
-    cls.name: cls for cls in (Slip, InnerRace, ExtraResonance, GrowthChange, DormantOnset, ShaftModulation)
+    cls.name: cls
+    for cls in (Slip, InnerRace, BallDefect, ExtraResonance, GrowthChange, DormantOnset, ShaftModulation)
 }
 
 
@@ -431,7 +447,10 @@ class ModelVariant:
     def on_rig(self, rig) -> ModelVariant:
         """This variant seen through a learned rig (``probrul.models.rig.LearnedRig``): its
         effects, then :class:`LearnedPath` to the sensors."""
-        return ModelVariant(self.name, (*self.effects, LearnedPath(rig=rig)), self.description)
+        # A defect path identified from the record's excess spectrum carries each channel's
+        # level already; only the healthy modes' path leaves the horizontal gain to the data.
+        path = LearnedPath(rig=rig) if rig.defect_taps is None else LearnedPath(rig=rig, sites=(), walked=(), regularized=())
+        return ModelVariant(self.name, (*self.effects, path), self.description)
 
     def simulate(self, geometry, state: Mapping, *, location: str, rng: np.random.Generator, fs_hz: float,
                  reference: np.ndarray | None = None, **simulate_kwargs) -> np.ndarray:
@@ -459,9 +478,11 @@ class LearnedPath(Effect):
     """The learned rig's path from the pedestal to the sensors (``probrul.models.rig.transmit``).
 
     Healthy data show the path's shape but not how strongly a defect couples into each channel
-    (the sensors are off the model's axes), so the horizontal channel's gain relative to the
-    vertical is a site, ``channel_gain_h``, LogUniform(0.1, 10) by default: a decade either way
-    of the healthy RMS ratio the path already carries. The simulation must be run with
+    (the sensors are off the model's axes), so on the healthy modes' path the horizontal
+    channel's gain relative to the vertical is a site, ``channel_gain_h``, LogUniform(0.1, 10) by
+    default: a decade either way of the healthy RMS ratio the path already carries. A defect path
+    identified from the record's excess spectrum (``rig.defect_taps``) carries each channel's
+    level itself and has no site. The simulation must be run with
     ``sensor="pedestal"``; the vertical pedestal acceleration (channel 1) drives both channels.
     """
 
@@ -478,8 +499,8 @@ class LearnedPath(Effect):
         from probrul.models.rig import transmit
 
         y = transmit(x[..., 1, :], self.rig)
-        gain = _numpy(state["channel_gain_h"]).reshape((-1,) + (1,) * (y.ndim - 2))
-        y[..., 0, :] *= gain
+        if self.sites:
+            y[..., 0, :] *= _numpy(state["channel_gain_h"]).reshape((-1,) + (1,) * (y.ndim - 2))
         return y
 
 
@@ -487,6 +508,7 @@ VARIANTS: dict[str, ModelVariant] = {
     "base": ModelVariant("base", (), "the paper's model: outer-race defect, eq. 9 kinematics, eq. 14 growth"),
     "slip": ModelVariant("slip", (Slip(),), "rolling-element slip / speed deviation: cage speed x (1 - s)"),
     "inner_race": ModelVariant("inner_race", (InnerRace(),), "the defect on the inner race instead of the outer"),
+    "ball": ModelVariant("ball", (BallDefect(),), "a defect on a rolling element: 2 x BSF, modulated at the cage rate"),
     "extra_resonance": ModelVariant(
         "extra_resonance", (ExtraResonance(),), "an extra structural resonance (f_n, zeta) before the sensor"
     ),
@@ -683,8 +705,9 @@ def parse_effects(items: Sequence[str]) -> EffectSpec:
     """``["slip=0.03", "growth_change=20,3"]`` -> :class:`EffectSpec`; ConfigError naming the item.
 
     ``slip=S[,J]`` (slip ratio in [0, 0.5), optional per-snapshot jitter sd), ``inner_race=1``
-    (0: no effect), ``extra_resonance=F,Z`` (Hz >= 100, damping ratio in (0, 0.5)),
-    ``growth_change=TAU,K`` (minute >= 0, factor > 0); ``probrul simulate --help`` shows the same.
+    and ``ball=1`` (0: no effect; not both), ``extra_resonance=F,Z`` (Hz >= 100, damping ratio in
+    (0, 0.5)), ``growth_change=TAU,K`` (minute >= 0, factor > 0); ``probrul simulate --help``
+    shows the same.
     """
     effects: list[Effect] = []
     fixed: dict[str, float] = {}
@@ -705,8 +728,8 @@ def parse_effects(items: Sequence[str]) -> EffectSpec:
             raise ConfigError(f"--effect {item!r}: values must be comma-separated numbers") from None
         if not all(math.isfinite(v) for v in values):
             raise ConfigError(f"--effect {item!r}: values must be finite")
-        want = {"slip": (1, 2), "inner_race": (1, 1), "extra_resonance": (2, 2), "growth_change": (2, 2),
-                "dormant_onset": (1, 1), "shaft_modulation": (2, 2)}[name]
+        want = {"slip": (1, 2), "inner_race": (1, 1), "ball": (1, 1), "extra_resonance": (2, 2),
+                "growth_change": (2, 2), "dormant_onset": (1, 1), "shaft_modulation": (2, 2)}[name]
         if not want[0] <= len(values) <= want[1]:
             raise ConfigError(f"--effect {item!r}: {name} takes {want[0]}{'-' + str(want[1]) if want[1] > want[0] else ''} value(s); see --help")
         if name == "slip":
@@ -715,11 +738,12 @@ def parse_effects(items: Sequence[str]) -> EffectSpec:
                 raise ConfigError(f"--effect {item!r}: the slip ratio must lie in [0, 0.5), was {s:g}")
             effects.append(Slip(jitter=jitter))
             fixed["slip_ratio"] = s
-        elif name == "inner_race":
+        elif name in ("inner_race", "ball"):
             if values[0] not in (0.0, 1.0):
-                raise ConfigError(f"--effect {item!r}: inner_race takes 1 (inner race) or 0 (no effect)")
+                where = "the inner race" if name == "inner_race" else "a ball"
+                raise ConfigError(f"--effect {item!r}: {name} takes 1 (defect on {where}) or 0 (no effect)")
             if values[0] == 1.0:
-                effects.append(InnerRace())
+                effects.append(InnerRace() if name == "inner_race" else BallDefect())
         elif name == "extra_resonance":
             f, zeta = values
             if not (f >= 100 and 0 < zeta < 0.5):
@@ -742,6 +766,9 @@ def parse_effects(items: Sequence[str]) -> EffectSpec:
                 raise ConfigError(f"--effect {item!r}: need TAU >= 0 min and K > 0, were {tau:g}, {kappa:g}")
             effects.append(GrowthChange())
             fixed.update(change_time_min=tau, growth_factor=kappa)
+    races = sorted({e.location() for e in effects if e.location() is not None})
+    if len(races) > 1:
+        raise ConfigError(f"--effect puts the defect in two places ({', '.join(races)}); give one of them")
     order = list(EFFECTS)
     effects.sort(key=lambda e: order.index(e.name))
     return EffectSpec(tuple(effects), fixed)

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import minimum_filter1d, uniform_filter1d
-from scipy.signal import bilinear, find_peaks, lfilter, welch
+from scipy.signal import bilinear, fftconvolve, find_peaks, lfilter, minimum_phase, welch
 
 from probrul.errors import DataError
 
@@ -93,6 +93,7 @@ class LearnedRig:
     shaft_g: np.ndarray
     rms_g: np.ndarray
     healthy: np.ndarray
+    defect_taps: np.ndarray | None = None
 
     def n_modes(self, channel: int) -> int:
         return int(self.modes_hz[channel].size)
@@ -113,6 +114,7 @@ class LearnedRig:
                 "broadband_gain": float(self.broadband[c]),
             }
         out["healthy_snapshots"] = int(self.healthy.size)
+        out["defect_path"] = "excess spectrum" if self.defect_taps is not None else "healthy modes"
         return out
 
     def to_dataset(self):
@@ -127,6 +129,8 @@ class LearnedRig:
             "rms_g": (("channel",), self.rms_g, {"units": "g"}),
             "healthy": (("healthy",), self.healthy, {"semantics": "snapshot indices the rig was learned from"}),
         }
+        if self.defect_taps is not None:
+            data["defect_taps"] = (("channel", "tap"), self.defect_taps, {"semantics": "minimum-phase FIR of the defect path"})
         for c, ch in enumerate("hv"):
             dim = f"mode_{ch}"
             data[f"modes_hz_{ch}"] = ((dim,), self.modes_hz[c], {"units": "Hz"})
@@ -153,6 +157,7 @@ class LearnedRig:
             shaft_g=ds["shaft_g"].values,
             rms_g=ds["rms_g"].values,
             healthy=ds["healthy"].values,
+            defect_taps=ds["defect_taps"].values if "defect_taps" in ds else None,
         )
 
 
@@ -289,7 +294,12 @@ def _mode_filter(f_n: float, zeta: float, fs_hz: float) -> tuple[np.ndarray, np.
 
 def transmit(excitation: np.ndarray, rig: LearnedRig) -> np.ndarray:
     """excitation (..., n_samples) g at the pedestal -> (..., 2, n_samples) g at the sensors:
-    per channel, ``broadband * (e + sum_m gain_m * mode_m(e))``."""
+    per channel, the defect path's FIR if the rig has one (``defect_path_taps``), else
+    ``broadband * (e + sum_m gain_m * mode_m(e))``, the path the healthy modes imply."""
+    if rig.defect_taps is not None:
+        n = excitation.shape[-1]
+        return np.stack([fftconvolve(excitation, taps.reshape((1,) * (excitation.ndim - 1) + (-1,)), axes=-1)[..., :n]
+                         for taps in rig.defect_taps], axis=-2)
     out = []
     for c in range(2):
         y = np.array(excitation, dtype=float, copy=True)
@@ -338,3 +348,20 @@ def model_psd(rig: LearnedRig) -> np.ndarray:
     """(2, F) the healthy PSD the identified path implies: the floor (the excitation through the
     broadband gain) times ``|H|^2``. Set beside ``rig.psd``, it shows what the identification caught."""
     return np.stack([rig.floor[c] * path_response(rig, c) for c in range(2)])
+
+
+def defect_path_taps(excess_psd: np.ndarray, excitation_psd: np.ndarray) -> np.ndarray:
+    """(2, 2F - 3) minimum-phase FIR taps of the defect path, from the measured excess PSD
+    (2, F) (what the defect added to each channel, g^2/Hz) over the simulated excitation's PSD
+    (F,) on the same grid: ``|H| = sqrt(excess / excitation)``, so the simulated defect response
+    lands where the measured one does, whatever modes carry it; the simulation keeps its timing
+    (ball passes, modulation) and its growth. Minimum phase: a mode rings after the impact, not
+    before it."""
+    tiny = 1e-30
+    out = []
+    for excess in np.atleast_2d(excess_psd):
+        mag = np.sqrt(np.maximum(excess, tiny) / np.maximum(excitation_psd, tiny))
+        mag[0] = 0.0  # no DC path: an accelerometer does not read a static force
+        h = np.roll(np.fft.irfft(mag), mag.size - 1)[1:]  # linear phase, odd length
+        out.append(minimum_phase(h * np.hanning(h.size), method="homomorphic", half=False))
+    return np.stack(out)

@@ -56,7 +56,8 @@ def diagnose(record: BearingRecord, config: CriticismConfig = CriticismConfig(),
             break
         kept.append(chosen)
         current = trials[chosen]
-    cause = decide(base.failing, kept)
+    cause = decide(base.failing, kept, selected_failing=current.failing, n_checks=len(current.checks),
+                   adequacy=config.adequacy)
     return Diagnosis(record.bearing, cause, base, candidates, gains, config, tuple(steps), tuple(kept),
                      current if kept else None)
 

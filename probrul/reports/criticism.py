@@ -50,12 +50,14 @@ def write_diagnosis(diagnosis: Diagnosis, record: BearingRecord, out_dir: str | 
 
 def summary_table(json_paths) -> str:
     """Markdown table of several diagnoses (the JSON files ``probrul diagnose`` wrote): per
-    bearing its cause and number of misfits, per extension its gain (delta ELPD +- SE), how many
-    misfits it removes (passing or reduced) and which checks it breaks."""
+    bearing its cause, the misfits of the base and of the selected model, and per extension of
+    the first round its gain (delta ELPD +- SE), how many misfits it removes (passing or
+    reduced) and which checks it breaks."""
     rows = [json.loads(Path(p).read_text()) for p in json_paths]
     names = sorted({name for r in rows for name in r["candidates"]})
-    lines = ["| bearing | cause | base misfits | " + " | ".join(f"`{n}`: delta ELPD (SE); removed; broken" for n in names)
-             + " |", "|---" * (3 + len(names)) + "|"]
+    lines = ["| bearing | cause | kept steps | base misfits | selected misfits | "
+             + " | ".join(f"`{n}`: delta ELPD (SE); removed; broken" for n in names)
+             + " |", "|---" * (5 + len(names)) + "|"]
     for r in rows:
         cells = []
         for n in names:
@@ -63,14 +65,30 @@ def summary_table(json_paths) -> str:
             cells.append("not fitted" if c is None else (
                 f"{c['delta_elpd']:+.0f} ({c['se']:.0f}); {len(c['checks_fixed']) + len(c['checks_reduced'])}; "
                 + (", ".join(f"`{b}`" for b in c["checks_broken"]) or "none")))
-        lines.append(f"| {r['bearing']} | `{r['cause']}` | {len(r['misfits'])} | " + " | ".join(cells) + " |")
+        kept = r.get("extended_model") or "none"
+        remaining = len(r.get("misfits_remaining", r["misfits"]))
+        lines.append(f"| {r['bearing']} | `{r['cause']}` | {kept} | {len(r['misfits'])} | {remaining} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def rig_table(paper_jsons, learned_jsons) -> str:
+    """Markdown table: per bearing, the base model's failing checks and held-out log predictive
+    density on the paper's rig and on the learned one (JSON files of ``probrul diagnose``)."""
+    paper = {r["bearing"]: r for r in (json.loads(Path(p).read_text()) for p in paper_jsons)}
+    learned = {r["bearing"]: r for r in (json.loads(Path(p).read_text()) for p in learned_jsons)}
+    lines = ["| bearing | checks | failing, paper rig | failing, learned rig | ELPD, paper rig | ELPD, learned rig |",
+             "|---|---|---|---|---|---|"]
+    for b in sorted(set(paper) & set(learned)):
+        p, q = paper[b], learned[b]
+        lines.append(f"| {b} | {len(q['checks'])} | {len(p['misfits'])} | {len(q['misfits'])} "
+                     f"| {p['base_elpd']:.0f} | {q['base_elpd']:.0f} |")
     return "\n".join(lines) + "\n"
 
 
 def _comparison_fit(d: Diagnosis) -> ModelFit | None:
     """The extension shown beside the base: the cause, else the largest ELPD gain."""
-    if d.cause in d.candidates:
-        return d.candidates[d.cause]
+    if d.final is not None:
+        return d.final
     if not d.candidates:
         return None
     return d.candidates[max(d.gains, key=lambda n: d.gains[n]["delta_elpd"])]
@@ -90,7 +108,11 @@ def _markdown(d: Diagnosis, other: ModelFit | None, command: str, figures: dict[
         "",
         "## Method",
         "",
-        f"Every model is calibrated by the SIR filter on the same {len(d.base.calibration.summary_names)} summaries "
+        f"Rig: `{cal.rig}`"
+        + (" (modes, floor and shaft lines learned from the record's healthy start; the defect's path "
+           f"from {'its excess spectrum' if _defect_path(d) else 'the healthy modes'}; `probrul.models.rig`)."
+           if cal.rig == "learned" else " (the paper's resonator and white noise).")
+        + f" Every model is calibrated by the SIR filter on the same {len(d.base.calibration.summary_names)} summaries "
         f"(`criticism` set: {cal.particles} particles, {cal.ensemble} ensemble members, {cal.cadence_s:g} s cadence, "
         f"sd floor {cal.summary_sd_floor:g}, seed {cal.seed}). Checks compare each statistic of the measured "
         f"summaries with {cfg.replicates} data sets replicated from the one-step-ahead predictive (observation "
@@ -98,10 +120,13 @@ def _markdown(d: Diagnosis, other: ModelFit | None, command: str, figures: dict[
         f"two-sided p-values (dispersion and tail share of the residuals: upper tail), Benjamini-Hochberg at FDR "
         f"{cfg.alpha:g}. The gain of an extension is its held-out log predictive density summed over the "
         "scored snapshots (log p(y_t | y_<t), the filter's log-evidence increments) minus the base model's, "
-        "with standard error sqrt(n) sd of the per-snapshot differences. The cause is the extension with the "
-        f"largest gain above {cfg.gain_se:g} standard errors that removes every misfit (its check passes, or "
-        f"its discrepancy shrinks at least {REDUCTION:g}-fold) and fails no check the base passed; `none` "
-        "when the base model fails none, `unexplained` when no extension qualifies.",
+        "with standard error sqrt(n) sd of the per-snapshot differences. Forward selection: each round fits "
+        "every remaining extension on top of the steps kept so far and keeps the one with the largest gain "
+        f"above {cfg.gain_se:g} standard errors that removes a misfit (its check passes, or its discrepancy "
+        f"shrinks at least {REDUCTION:g}-fold) and fails no check the model it extends passed; at most "
+        f"{cfg.max_steps} steps. The cause is the first kept step if the selected model passes at least "
+        f"{100 * cfg.adequacy:g} % of the checks; `none` when the base model fails no check, `unexplained` "
+        "otherwise.",
         "",
         "## Misfits of the base model",
         "",
@@ -127,6 +152,14 @@ def _markdown(d: Diagnosis, other: ModelFit | None, command: str, figures: dict[
         lines += ["", *(f"- `{n}`: {get_variant(n).description}." for n in d.candidates)]
     else:
         lines.append("Not fitted: the base model has no misfit.")
+    if d.steps and any(step["round"] > 1 for step in d.steps) or d.kept:
+        lines += ["", "## Forward selection", "", "| round | model | delta ELPD | SE | removed | broken | kept |",
+                  "|---|---|---|---|---|---|---|"]
+        for step in d.steps:
+            g = step["gain"]
+            lines.append(f"| {step['round']} | {step['model']} | {g['delta_elpd']:+.1f} | {g['se']:.1f} "
+                         f"| {len(g['checks_fixed']) + len(g['checks_reduced'])} | {len(g['checks_broken'])} "
+                         f"| {'yes' if step['kept'] else ''} |")
     if other is not None:
         lines += ["", f"### Checks that fail under `{other.model}`", ""]
         failing = [c for c in other.checks if c.failed]
@@ -147,16 +180,30 @@ def _markdown(d: Diagnosis, other: ModelFit | None, command: str, figures: dict[
 
 
 def _cause_note(d: Diagnosis) -> str:
-    if d.cause in d.candidates:
-        g = d.gains[d.cause]
+    if d.kept and d.cause == "unexplained":
+        return _gate_note(d)
+    if d.kept:
+        g = d.gains[d.kept[0]]
         return (
-            f": delta ELPD {g['delta_elpd']:+.1f} (SE {g['se']:.1f}), removes all {len(d.misfits)} misfits "
-            f"({len(g['checks_reduced'])} of them by shrinking the discrepancy at least "
-            f"{REDUCTION:g}-fold rather than passing); estimate {_estimate(d.candidates[d.cause].estimate)}."
+            f": delta ELPD {g['delta_elpd']:+.1f} (SE {g['se']:.1f}) over the base, removes "
+            f"{len(g['checks_fixed']) + len(g['checks_reduced'])} of its {len(d.misfits)} misfits "
+            f"({len(g['checks_reduced'])} by shrinking the discrepancy at least {REDUCTION:g}-fold rather than "
+            f"passing); selected model `{d.selected.model}`, {len(d.selected.failing)} checks still failing; "
+            f"estimate {_estimate(d.selected.estimate)}."
         )
     if d.cause == "none":
         return ": the base model passes every check."
-    return f": {len(d.misfits)} checks fail and no extension both gains enough and removes them."
+    return f": {len(d.misfits)} checks fail and no extension both gains enough and removes one."
+
+
+def _gate_note(d: Diagnosis) -> str:
+    return (f" Forward selection kept `{d.selected.model}`, which still fails {len(d.selected.failing)} of "
+            f"{len(d.selected.checks)} checks: short of the {100 * d.config.adequacy:g} % a named cause needs.")
+
+
+def _defect_path(d: Diagnosis) -> bool:
+    rig = d.base.calibration.extra.get("rig")
+    return rig is not None and rig.path.defect_taps is not None
 
 
 def _check_table(checks, *, failed_column: bool = False) -> list[str]:

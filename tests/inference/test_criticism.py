@@ -94,10 +94,13 @@ def test_forward_step_rule(gains, step):
     assert best_step(gains, gain_se=2.0) == step
 
 
-def test_decision_names_the_first_kept_step():
+def test_decision_names_the_first_kept_step_of_an_adequate_model():
     assert decide((), ["slip"]) == "none"
     assert decide(("mean:x",), []) == "unexplained"
     assert decide(("mean:x",), ["growth_change", "slip"]) == "growth_change"
+    # a selected model still failing 3 of 10 checks names nothing under a 90 % gate
+    assert decide(("mean:x",), ["slip"], selected_failing=("a", "b", "c"), n_checks=10, adequacy=0.9) == "unexplained"
+    assert decide(("mean:x",), ["slip"], selected_failing=("a",), n_checks=10, adequacy=0.9) == "slip"
 
 
 @pytest.mark.parametrize(
@@ -276,5 +279,18 @@ def test_summary_table_of_several_diagnoses(tmp_path):
         paths.append(tmp_path / f"{r['bearing']}.json")
         paths[-1].write_text(json.dumps(r))
     table = summary_table(paths).splitlines()
-    assert table[2] == "| B1 | `unexplained` | 3 | +12 (3); 2; `c` |"
-    assert table[3] == "| B2 | `none` | 0 | not fitted |"
+    assert table[2] == "| B1 | `unexplained` | none | 3 | 3 | +12 (3); 2; `c` |"
+    assert table[3] == "| B2 | `none` | none | 0 | 0 | not fitted |"
+
+
+def test_rig_table_sets_the_two_rigs_side_by_side(tmp_path):
+    from probrul.reports.criticism import rig_table
+
+    def write(folder, failing, elpd):
+        folder.mkdir(exist_ok=True)
+        row = {"bearing": "B1", "misfits": [{}] * failing, "checks": [{}] * 31, "base_elpd": elpd}
+        (folder / "B1.json").write_text(json.dumps(row))
+        return folder / "B1.json"
+
+    table = rig_table([write(tmp_path / "p", 27, -3000.0)], [write(tmp_path / "l", 20, -1000.0)]).splitlines()
+    assert table[2] == "| B1 | 31 | 27 | 20 | -3000 | -1000 |"

@@ -1,10 +1,11 @@
-"""5-DOF model (eqs. 6-13): load path, fault signatures, step convergence, reference solver."""
+"""5-DOF model (eqs. 6-13): load path, fault signatures (races and a ball), step convergence,
+reference solver."""
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from probrul.bearings import fault_frequencies, get_bearing
+from probrul.bearings import damage_caps_um, fault_frequencies, get_bearing
 from probrul.errors import SimulationError
 from probrul.models import dynamics
 from probrul.models.dynamics import Defect, simulate_batch, simulate_bearing, static_contact_forces
@@ -61,6 +62,51 @@ def test_inner_race_spall_peaks_at_bpfi_with_shaft_sidebands(name):
         assert _line(freqs, spec, side) > 20 * floor
     # The load zone modulates the impacts once per revolution.
     assert peak_frequency(freqs, spec, ff.shaft) == pytest.approx(ff.shaft, rel=0.01)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_ball_spall_peaks_at_twice_bsf_with_cage_sidebands(name):
+    freqs, spec = _envelope(name, "ball", **SPALL)
+    ff = fault_frequencies(get_bearing(name), CASES[name][0])
+    floor = np.median(spec[(freqs > 5) & (freqs < 1000)])
+    # Two impacts per spin, one on each race: 2 x BSF, ...
+    assert peak_frequency(freqs, spec, 2 * ff.bsf, rel_window=0.05) == pytest.approx(2 * ff.bsf, rel=0.005)
+    assert _line(freqs, spec, 2 * ff.bsf) > 50 * floor
+    # ... alike, so no line at BSF itself, ...
+    assert _line(freqs, spec, ff.bsf) < 0.1 * _line(freqs, spec, 2 * ff.bsf)
+    # ... loaded only while ball 0 crosses the load zone with the cage: FTF and its sidebands.
+    for side in (2 * ff.bsf - ff.ftf, 2 * ff.bsf + ff.ftf):
+        assert peak_frequency(freqs, spec, side, rel_window=0.03) == pytest.approx(side, rel=0.005)
+        assert _line(freqs, spec, side, rel=0.01) > 20 * floor
+    assert peak_frequency(freqs, spec, ff.ftf) == pytest.approx(ff.ftf, rel=0.01)
+
+
+def test_ball_defect_line_follows_the_cage_speed():
+    """The ball rolls on the outer race, so slip (cage speed x 0.95) lowers 2 x BSF by 0.95."""
+    geometry = get_bearing("femto")
+    rpm, load = CASES["femto"]
+    x = simulate_batch(geometry, rpm=rpm, load_n=load, location="ball", n_samples=25600, cage_speed_factor=0.95, **SPALL)
+    freqs, spec = envelope_spectrum(x[0, 1], FS, pad_to=2**17)
+    line = 0.95 * 2 * fault_frequencies(geometry, rpm).bsf
+    assert peak_frequency(freqs, spec, line, rel_window=0.02) == pytest.approx(line, rel=0.005)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_ball_defect_width_cap(name):
+    """A ball defect grows to ``damage_caps_um(..., "ball")``, which the model simulates; an eighth
+    of the ball's circumference (span pi/2 of twice the spin angle) it refuses. Race caps unchanged."""
+    geometry = get_bearing(name)
+    rpm, load = CASES[name]
+    d = geometry.ball_diameter
+    assert dynamics.race_radius(geometry, "ball") == pytest.approx(d / 4)
+    width_um, depth_um = damage_caps_um(geometry, "ball")
+    assert width_um * 1e-6 < np.pi * d / 8 and depth_um == pytest.approx(d / 2 * 1e6)
+    race = (np.pi * geometry.pitch_diameter / geometry.n_balls * 1e6, d / 2 * 1e6)
+    assert damage_caps_um(geometry) == damage_caps_um(geometry, "inner") == race
+    kw = dict(rpm=rpm, load_n=load, location="ball", stage="spall", depth_m=20e-6, n_samples=256)
+    assert np.all(np.isfinite(simulate_batch(geometry, width_m=np.float32(width_um) * 1e-6, **kw)))
+    with pytest.raises(SimulationError, match="eighth of the ball's circumference .*span 1.57 rad"):
+        simulate_batch(geometry, width_m=np.pi * d / 8, **kw)
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
@@ -133,9 +179,12 @@ def test_finite_over_prior_range():
     widths = np.array([0.0, 50e-6, 200e-6, 1e-3, 3e-3, 5e-3])
     depths = np.array([1.3e-6, 13e-6, 50e-6])
     w, d = (a.ravel() for a in np.meshgrid(widths, depths))
-    for location in ("outer", "inner"):
+    for location in ("outer", "inner", "ball"):
+        # a ball defect grows to at most 1.35 mm, just inside pi d / 8 (test_ball_defect_width_cap)
+        cap = np.minimum(w, damage_caps_um(geometry, "ball")[0] * 1e-6) if location == "ball" else w
         for stage in ("crack", "spall"):
-            x = simulate_batch(geometry, rpm=1800, load_n=4000, location=location, stage=stage, width_m=w, depth_m=d, n_samples=1280)
+            x = simulate_batch(geometry, rpm=1800, load_n=4000, location=location, stage=stage, width_m=cap, depth_m=d,
+                               n_samples=1280)
             assert np.all(np.isfinite(x))
             assert np.max(np.abs(x)) < 500.0
 
@@ -152,8 +201,10 @@ def test_finite_over_prior_range():
         (dict(mech_overrides={"mass_ball": 1.0}), "unknown model parameter"),
         (dict(mech_overrides={"mass_shaft": -1.0}), "positive"),
         (dict(width_m=30e-3), "quarter"),
+        (dict(location="ball", width_m=1.4e-3), "eighth of the ball"),
     ],
-    ids=["rpm", "load", "width", "location", "stage", "substeps", "param-name", "param-sign", "too-wide"],
+    ids=["rpm", "load", "width", "location", "stage", "substeps", "param-name", "param-sign", "too-wide",
+         "ball-too-wide"],
 )
 def test_bad_input(kwargs, match):
     base = dict(rpm=1800.0, load_n=4000.0, location="outer", stage="spall", width_m=1e-3, depth_m=1e-5, n_samples=64)

@@ -20,6 +20,7 @@ from probrul.models.extensions import (
 )
 from probrul.models.likelihood import snapshot_summaries, summary_names
 from probrul.pipeline.simulate import simulate_life
+from probrul.signal import envelope_spectrum, peak_frequency
 
 GEOM = get_bearing("femto")
 SPALL = dict(rpm=1800.0, load_n=4000.0, location="outer", stage="spall", width_m=6e-4, depth_m=2e-5)
@@ -90,15 +91,23 @@ def test_housing_mode_rows_have_their_own_frequency():
         (["slip=0.03"], {"slip_ratio": 0.03}),
         (["slip=0.03,0.004"], {"slip_ratio": 0.03}),
         (["inner_race=1"], {}),
+        (["ball=1"], {}),
         (["extra_resonance=4500,0.02"], {"resonance_hz": 4500.0, "resonance_damping": 0.02}),
         (["growth_change=20,3", "slip=0.01"], {"change_time_min": 20.0, "growth_factor": 3.0, "slip_ratio": 0.01}),
     ],
-    ids=["slip", "slip-jitter", "inner", "resonance", "two"],
+    ids=["slip", "slip-jitter", "inner", "ball", "resonance", "two"],
 )
 def test_effect_syntax(items, sites):
     spec = parse_effects(items)
     assert spec.fixed == sites
     assert {e.name for e in spec.effects} == {i.split("=")[0] for i in items}
+
+
+def test_ball_effect_syntax():
+    assert parse_effects(["ball=1"]).variant.location == "ball"
+    assert parse_effects(["ball=0"]).effects == ()
+    with pytest.raises(ConfigError, match="two places"):
+        parse_effects(["inner_race=1", "ball=1"])
 
 
 @pytest.mark.parametrize(
@@ -109,13 +118,15 @@ def test_effect_syntax(items, sites):
         ("slip=abc", "numbers"),
         ("slip=0.7", "slip ratio"),
         ("inner_race=2", "inner_race takes 1"),
+        ("ball=0.5", "ball takes 1"),
         ("extra_resonance=4500", "takes 2"),
         ("extra_resonance=50,0.02", "F >= 100"),
         ("growth_change=20,-1", "K > 0"),
         ("dormant_onset=-3", "onset time"),
         ("shaft_modulation=0.1", "takes 2"),
     ],
-    ids=["no-value", "unknown", "text", "slip-range", "flag", "arity", "f-range", "k-range", "onset", "shaft-arity"],
+    ids=["no-value", "unknown", "text", "slip-range", "flag", "ball-flag", "arity", "f-range", "k-range", "onset",
+         "shaft-arity"],
 )
 def test_bad_effect(item, match):
     with pytest.raises(ConfigError, match=match):
@@ -123,10 +134,13 @@ def test_bad_effect(item, match):
 
 
 def test_registry():
-    assert set(EXTENSIONS) == {"slip", "inner_race", "extra_resonance", "growth_change", "dormant_onset",
+    assert set(EXTENSIONS) == {"slip", "inner_race", "ball", "extra_resonance", "growth_change", "dormant_onset",
                                "shaft_modulation"}
     assert set(EFFECTS) == set(EXTENSIONS)
     assert get_variant("inner_race").location == "inner"
+    assert get_variant("ball").location == "ball" and get_variant("slip+ball").location == "ball"
+    with pytest.raises(ConfigError, match="two races"):
+        get_variant("inner_race+ball")
     assert VARIANTS["base"].effects == ()
     with pytest.raises(ConfigError, match="unknown model"):
         get_variant("wobble")
@@ -193,6 +207,27 @@ def test_effects_reach_the_simulated_signal():
     assert res[band] > base[band] + 1.0
     # the same noise stream: without effects the records are identical
     np.testing.assert_array_equal(simulate_life(**LIFE, effects=[]).v, plain.v)
+
+
+def test_ball_effect_puts_the_envelope_line_at_twice_bsf():
+    """``probrul simulate --life --effect ball=1``: the life's envelope (mean over its snapshots)
+    has its line at 2 x BSF, where the plain (outer-race) life has none."""
+    life = dict(minutes=3, fixed={"initial_width_um": 600.0, "initial_depth_um": 20.0, "width_rate": [20.0, 20.0],
+                                  "depth_rate": [15.0, 15.0]}, seed=4, noise_g=0.1, n_samples=8192, progress=False)
+    ball = simulate_life(**life, effects=["ball=1"])
+    assert ball.meta["defect"]["location"] == "ball"
+    assert ball.meta["truth"]["effects"]["names"] == ["ball"]
+    line = 2 * fault_frequencies(GEOM, ball.rpm).bsf
+
+    def envelope(rec):
+        freqs, spec = envelope_spectrum(rec.v.astype(float), FS, pad_to=2**16)
+        spec = spec.mean(axis=0)
+        return freqs, spec, spec[np.argmin(abs(freqs - line))] / np.median(spec[(freqs > 5) & (freqs < 1000)])
+
+    freqs, spec, snr = envelope(ball)
+    assert peak_frequency(freqs, spec, line, rel_window=0.03) == pytest.approx(line, rel=0.005)
+    assert snr > 10
+    assert envelope(simulate_life(**life))[2] < 3
 
 
 def test_robust_sd_ignores_trend_and_outliers():

@@ -9,6 +9,7 @@ from probrul.data.record import BearingRecord
 from probrul.errors import DataError
 from probrul.inference.rig import healthy_start, learn_rig
 from probrul.models.rig import (
+    defect_path_taps,
     LearnedRig,
     healthy_background,
     identify_rig,
@@ -111,3 +112,36 @@ def test_too_short_and_degrading_healthy_starts_are_refused():
         bad = h.copy()
         bad[2, 5] = np.nan
         identify_rig(bad, bad, fs_hz=FS, rpm=1800.0)
+
+
+def test_defect_path_puts_the_response_where_the_excess_is():
+    """A defect that rings a 6 kHz mode the healthy rig does not show: the path from the excess
+    spectrum over the excitation's carries a flat excitation to a response peaking there."""
+    freqs = np.linspace(0, FS / 2, 257)
+    excitation = np.full(freqs.size, 1e-6)
+    excess = np.stack([np.full(freqs.size, 1e-8), 1e-8 + 1e-5 * np.exp(-0.5 * ((freqs - 6000) / 150) ** 2)])
+    taps = defect_path_taps(excess, excitation)
+    assert taps.shape == (2, 511)
+    response = np.abs(np.fft.rfft(taps, n=4096, axis=-1)) ** 2
+    f = np.fft.rfftfreq(4096, 1 / FS)
+    assert abs(f[np.argmax(response[1])] - 6000) < 100
+    assert response[1].max() / np.median(response[1]) > 100
+    # minimum phase: the energy comes first, a mode rings after its impact
+    energy = np.cumsum(taps[1] ** 2) / np.sum(taps[1] ** 2)
+    assert energy[100] > 0.9
+
+
+def test_learned_rig_identifies_the_defect_path_only_when_the_record_shows_one():
+    rng = np.random.default_rng(9)
+    h = _healthy(40, rng)
+    quiet = learn_rig(_record(h, h.copy()), until_s=100.0)
+    assert quiet.path.defect_taps is None  # nothing added after the healthy start
+    grown = h.copy()
+    grown[20:] += 3 * mode_response(rng.standard_normal((20, N)), 6000.0, 0.02, FS)
+    rig = learn_rig(_record(grown, grown.copy()), until_s=100.0)
+    assert rig.path.defect_taps is not None
+    y = transmit(np.eye(1, N, 50), rig.path)
+    spec = np.abs(np.fft.rfft(y[0, 1])) ** 2
+    f = np.fft.rfftfreq(N, 1 / FS)
+    assert abs(f[np.argmax(spec)] - 6000) < 200
+    assert LearnedRig.from_dataset(rig.path.to_dataset()).defect_taps.shape == rig.path.defect_taps.shape
