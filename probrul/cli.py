@@ -64,9 +64,13 @@ model extensions of `probrul diagnose`, with their sites fixed):
   slip=S[,J]              rolling-element slip ratio S in [0, 0.5): cage speed x (1 - S); J: sd of
                           a per-snapshot random speed deviation (default 0)
   inner_race=1            the defect on the inner race instead of the outer (0: no effect)
+  ball=1                  the defect on a rolling element instead: 2 x BSF, modulated at the cage
+                          rate FTF (0: no effect; not with inner_race; width below pi d / 8)
   extra_resonance=F,Z     a housing mode at F Hz (>= 100) with damping ratio Z in (0, 0.5) between
                           the structure and the sensor
   growth_change=TAU,K     the eq. 14 growth rates multiply by K (> 0) from minute TAU on
+  dormant_onset=TAU       no defect (no growth, no signal) until minute TAU (>= 0), then eq. 14
+  shaft_modulation=A1,A2  1x and 2x shaft lines of A1 and A2 g (unbalance, looseness)
 """
 
 EPILOG_CALIBRATE = """examples:
@@ -74,8 +78,16 @@ EPILOG_CALIBRATE = """examples:
       --out out/Bearing1_4.nc
   probrul calibrate out/life.npz --particles 50 --ensemble 3 --out out/life.nc --json
   python -c "import arviz as az; print(az.summary(az.from_netcdf('out/Bearing1_4.nc')))"
+  probrul calibrate Bearing1_1 Bearing1_2 --out out/calibration          # OUT/<bearing>.nc each
+  probrul calibrate '../shared/data/femto/Bearing1_*.npz' --workers 2 --out out/calibration
+  probrul calibrate --task tasks/F*.toml                  # warm the cache that `probrul fit` reads
+  probrul calibrate --task tasks/F6.toml --scheduler tcp://HOST:8786   # on a running Dask cluster
 
 An interrupted run resumes from OUT.ckpt (written after every snapshot, removed on success).
+Several bearings run as independent units (--scheduler local: one worker process per core; serial:
+in this process; tcp://HOST:PORT: a running `dask scheduler`). A bearing whose netCDF exists is
+skipped, one being calibrated by another command holds OUT.lock; a failed bearing is named on stderr
+while the others go on, and the exit status is then 2.
 """
 
 EPILOG_RESULTS = """examples:
@@ -141,7 +153,8 @@ CALIBRATION_HELP = {
     "location": "defect race: outer or inner",
     "ess_threshold": "resample when ESS < this x particles",
     "max_snapshots": "stop after this many updates",
-    "model": "base, or an extension: slip, inner_race, extra_resonance, growth_change, or extensions joined by +",
+    "model": "base, or an extension: slip, inner_race, extra_resonance, growth_change, dormant_onset, "
+             "shaft_modulation, or extensions joined by +",
     "rig": "paper (the paper's resonator and white noise) or learned (the rig learned from the healthy start)",
     "noise_g": "known measurement noise std (g), horizontal and vertical; default: RMS of the baseline snapshots",
 }
@@ -214,13 +227,14 @@ DIAGNOSE_FIELDS = ("particles", "ensemble", "cadence_s", "max_snapshots", "seed"
 NETWORK_FIELDS = ("iterations", "interval", "elapsed_input")
 
 
-def _add_data_args(p: argparse.ArgumentParser, *, json_flag: bool = True) -> None:
+def _add_data_args(p: argparse.ArgumentParser, *, json_flag: bool = True, many: bool = False) -> None:
     p.add_argument(
         "path",
-        nargs="?",
-        default=None,
-        help="a bearing (.npz, PRONOSTIA or XJTU-SY folder) or a folder of bearings; "
-        "default: $PROBRUL_DATA, else ../shared/data beside the repository",
+        nargs="*" if many else "?",
+        default=[] if many else None,
+        help="a bearing (.npz, PRONOSTIA or XJTU-SY folder) or a folder of bearings"
+        + ("; several, bearing ids or glob patterns too" if many else "")
+        + "; default: $PROBRUL_DATA, else ../shared/data beside the repository",
     )
     p.add_argument("--data", dest="data_flag", default=None, help="same as PATH")
     p.add_argument("--bearing", default=None, metavar="NAME|FILE.toml",
@@ -308,9 +322,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     cal = _sub(sub, "calibrate", "track a bearing's damage state with the particle filter (eqs. 14-16, Algorithm 1)",
                EPILOG_CALIBRATE, _cmd_calibrate)
-    _add_data_args(cal)
+    _add_data_args(cal, many=True)
     add_config_flags(cal, CalibrationConfig, CALIBRATE_FIELDS, CALIBRATION_HELP)
-    cal.add_argument("--out", required=True, help="output netCDF (ArviZ InferenceData)")
+    cal.add_argument("--out", default=None, help="output netCDF (ArviZ InferenceData); with several bearings a "
+                     "folder, which gets OUT/<bearing>.nc each")
+    cal.add_argument("--task", nargs="+", default=None, metavar="TASK.toml",
+                     help="instead of PATH and --out: every bearing of the tasks, with their [calibration], into the "
+                     "cache `probrul fit` reads ($PROBRUL_CACHE)")
+    job = cal.add_argument_group("several bearings or --task: the executor (probrul.pipeline.executor)")
+    job.add_argument("--scheduler", default="local", metavar="local|serial|ADDRESS",
+                     help="local: a Dask cluster of this machine's cores (default); serial: one after the other in "
+                     "this process; tcp://HOST:PORT: a running `dask scheduler`")
+    job.add_argument("--workers", type=int, default=None, help="worker processes of --scheduler local "
+                     "(default one per core)")
+    job.add_argument("--timeout-s", type=finite_float, default=None,
+                     help="a bearing still running after this long is reported failed (default none)")
+    job.add_argument("--retries", type=int, default=None, help="reruns of a bearing whose worker died, "
+                     "killed or out of memory (default 2; a running scheduler keeps its own allowed-failures)")
 
     diag = _sub(sub, "diagnose", "model criticism: predictive checks of the base model and a search over extensions",
                 EPILOG_DIAGNOSE, _cmd_diagnose)
@@ -523,15 +551,65 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from probrul.reports._common import check_output_file
+    from probrul.data.readers import bearing_targets
+    from probrul.reports._common import check_output_dir, check_output_file
 
-    check_output_file(args.out)  # before the bearing is looked up or the pipeline imported
-    from probrul.pipeline.calibrate import calibrate_bearing
-
+    if args.task is not None:
+        return _calibrate_tasks(args)
+    if args.out is None:
+        raise ConfigError("--out is required: a .nc file for one bearing, a folder for several (or --task TASK.toml "
+                          "to fill the cache that `probrul fit` reads)")
     config = CalibrationConfig(**given_fields(args, CALIBRATE_FIELDS))
-    run = calibrate_bearing(_data_path(args), config, args.out, progress=True, **_condition(args))
-    _print_rows([run.row()], args.json)
-    return 0
+    condition = _condition(args)
+    targets = bearing_targets(args.path or [args.data_flag], layout=condition.get("layout"),
+                              geometry=condition.get("geometry"))
+    if len(targets) == 1:
+        check_output_file(args.out)  # before the pipeline is imported
+        from probrul.pipeline.calibrate import calibrate_bearing
+
+        run = calibrate_bearing(targets[0][1], config, args.out, progress=True, **condition)
+        _print_rows([run.row()], args.json)
+        return 0
+    if args.out.endswith(".nc"):
+        raise ConfigError(f"--out {args.out}: {len(targets)} bearings ({targets[0][0]}, {targets[1][0]}, ...) get a "
+                          "netCDF each; name a folder for them, or pass one bearing")
+    check_output_dir(args.out)
+    from probrul.pipeline.calibrate import calibrate_bearings
+
+    summary, rows = calibrate_bearings(targets, config, args.out, read=condition, **_job_options(args))
+    return _job_done(summary, rows, args.json)
+
+
+def _calibrate_tasks(args: argparse.Namespace) -> int:
+    given = [flag for flag, value in (("PATH", args.path), ("--data", args.data_flag), ("--out", args.out),
+                                      ("--bearing", args.bearing), ("--data-layout", args.data_layout),
+                                      ("--rpm", args.rpm), ("--load-n", args.load_n))
+             if value not in (None, [])]
+    given += ["--" + name.replace("_", "-") for name in given_fields(args, CALIBRATE_FIELDS)]
+    if given or args.window != DEFAULT_WINDOW:
+        raise ConfigError(f"--task calibrates as the task files say (their bearings, [data], [bearing] and "
+                          f"[calibration]: what `probrul fit` reads); drop {', '.join(given) or '--window'} or edit "
+                          "the task file")
+    from probrul.pipeline.calibrate import calibrate_tasks
+
+    summary, rows = calibrate_tasks(args.task, **_job_options(args))
+    return _job_done(summary, rows, args.json)
+
+
+def _job_options(args: argparse.Namespace) -> dict:
+    options = {"scheduler": args.scheduler, "workers": args.workers, "timeout_s": args.timeout_s}
+    return options if args.retries is None else {**options, "retries": args.retries}
+
+
+def _job_done(summary, rows: list[dict], as_json: bool) -> int:
+    """Print the rows of the calibrations there, the job's summary on stderr; 2 if a unit failed."""
+    if as_json:
+        print(json.dumps(rows, indent=2))
+    else:
+        _print_rows(rows, False)
+    failed = f": {', '.join(summary.failed)}" if summary.failed else ""
+    print(f"probrul calibrate: {summary.line()}{failed}", file=sys.stderr)
+    return 2 if summary.failed else 0
 
 
 def _cmd_calibration_report(args: argparse.Namespace) -> int:
@@ -757,17 +835,21 @@ def main(argv: list[str] | None = None) -> int:
 
 def _kept_after_interrupt(args: argparse.Namespace) -> str:
     """What an interrupted command leaves behind, and how to resume (one clause, for one line)."""
-    command = getattr(args, "command", None)
-    if command == "calibrate":
-        from pathlib import Path
+    from pathlib import Path
 
+    from probrul.pipeline.paths import default_cache_dir
+
+    command = getattr(args, "command", None)
+    if command == "calibrate" and (args.task is not None or (args.out is not None and Path(args.out).is_dir())):
+        where = f"{default_cache_dir() / 'calibration'}" if args.task is not None else args.out
+        return (f"kept every finished calibration in {where} (a running one's in its .nc.ckpt); run the same command "
+                "again to resume (the finished ones are skipped)")
+    if command == "calibrate":
         checkpoint = f"{args.out}.ckpt"
         if Path(checkpoint).is_file():
             return f"kept {checkpoint} (every snapshot done so far); run the same command again to resume from it"
         return "stopped before the first snapshot was checkpointed; nothing was written"
     if command in ("fit", "phm2012", "results"):
-        from probrul.pipeline.paths import default_cache_dir
-
         cache = default_cache_dir() / "calibration"
         kept = f"kept the finished calibrations in {cache} (a running one in its .nc.ckpt)"
         if command == "results":

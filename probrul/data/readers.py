@@ -4,6 +4,7 @@ al., IEEE PHM 2012) and native XJTU-SY (Wang, Lei, Li & Li, IEEE Trans. Reliab. 
 ::
 
     path or bearing id ──resolve_data_path──> path
+    paths, ids, folders or globs ──bearing_targets──> [(bearing id, path), ...]   (several at once)
     path ──bearing_paths──> [(reader, bearing path), ...]   (a bearing, or a folder searched 3 deep)
              reader.header(): metadata only  ──> data_info rows (+ check_contents: every
                                                   snapshot file's header and shape, fast)
@@ -18,12 +19,13 @@ The readers, one per file layout, are in ``probrul.data.layouts``.
 
 from __future__ import annotations
 
+import glob
 import os
 import re
 import struct
 import zipfile
 import zlib
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -151,6 +153,38 @@ def bearing_paths(
             f"{path}: no bearing found (no .npz, acc_XXXXX.csv or <minute>.csv within {_DISCOVERY_DEPTH} levels)"
         )
     return sorted(found, key=lambda rp: (_natural_key(_bearing_id(*rp)), str(rp[1])))
+
+
+def bearing_targets(
+    specs: Sequence[str | os.PathLike | None], *, layout: GenericLayout | None = None,
+    geometry: BearingGeometry | None = None,
+) -> list[tuple[str, Path]]:
+    """(id, path) of every bearing that ``specs`` name, in their order and without repeats: each
+    spec a bearing, a folder of bearings, a bearing id of the data root, a glob pattern
+    (``data/femto/Bearing1_*.npz``) or None (the data root, :func:`resolve_data_path`).
+
+    Raises:
+        DataError: a spec names nothing, or two bearings have one id (their outputs would collide).
+    """
+    found: dict[Path, str] = {}
+    for spec in specs or [None]:
+        matches = [spec]
+        if spec is not None and any(ch in str(spec) for ch in "*?["):
+            matches = sorted(glob.glob(str(spec)))
+            if not matches:
+                raise DataError(f"{spec}: no file or folder matches the pattern; check it (`probrul data info` "
+                                "lists the bearings of a folder)")
+        for match in matches:
+            for reader, p in bearing_paths(resolve_data_path(match), layout=layout, geometry=geometry):
+                found.setdefault(p, _bearing_id(reader, p))
+    paths: dict[str, list[Path]] = {}
+    for p, name in found.items():
+        paths.setdefault(name, []).append(p)
+    for name, where in paths.items():
+        if len(where) > 1:
+            raise DataError(f"bearing {name} is named twice ({', '.join(map(str, where))}); their outputs would "
+                            "collide: calibrate them in separate runs, each with its own --out")
+    return [(name, p) for p, name in found.items()]
 
 
 def find_bearing(root: str | os.PathLike, bearing: str) -> Path:

@@ -235,10 +235,7 @@ class GrowthChange(Effect):
 
     def jump(self, state, t, times_min, priors, horizon_min) -> dict:
         """The change (or not) at the start of the step from snapshot t-1 to t."""
-        start, dt = float(times_min[t - 1]), float(times_min[t] - times_min[t - 1])
-        first, last = horizon_min
-        rate = self.changes_per_life / max(last - first, 1e-9)
-        p = 1.0 - math.exp(-rate * dt) if first <= start < last else 0.0
+        start, p = _event_probability(times_min, t, horizon_min, self.changes_per_life)
         mult = state["growth_multiplier"]
         changed = pyro.sample(f"growth_change_{t}", dist.Bernoulli(torch.full_like(mult, p))) > 0
         factor = pyro.sample(f"growth_factor_{t}", priors["growth_factor"].expand(mult.shape))
@@ -273,6 +270,15 @@ class GrowthChange(Effect):
         }
 
 
+def _event_probability(times_min: np.ndarray, t: int, horizon_min, per_life: float) -> tuple[float, float]:
+    """(start, p): the step from snapshot t-1 to t starts at ``start`` (min) and holds an event
+    of a Poisson process of ``per_life`` events over the horizon with probability p (0 outside)."""
+    start, dt = float(times_min[t - 1]), float(times_min[t] - times_min[t - 1])
+    first, last = horizon_min
+    rate = per_life / max(last - first, 1e-9)
+    return start, (1.0 - math.exp(-rate * dt) if first <= start < last else 0.0)
+
+
 def _one_event(times_min: np.ndarray, tau: float, site: str) -> dict:
     """Bernoulli sites ``<site>_<t>`` of a jump process pinned to one event, at the first step
     that starts at or after ``tau`` (min)."""
@@ -303,10 +309,7 @@ class DormantOnset(Effect):
         return {"active": torch.zeros_like(like), "onset_time_min": torch.full_like(like, math.inf)}
 
     def jump(self, state, t, times_min, priors, horizon_min) -> dict:
-        start, dt = float(times_min[t - 1]), float(times_min[t] - times_min[t - 1])
-        first, last = horizon_min
-        rate = self.onsets_per_life / max(last - first, 1e-9)
-        p = 1.0 - math.exp(-rate * dt) if first <= start < last else 0.0
+        start, p = _event_probability(times_min, t, horizon_min, self.onsets_per_life)
         active = state["active"]
         onset = pyro.sample(f"onset_{t}", dist.Bernoulli(torch.full_like(active, p))) > 0
         new = onset & (active < 0.5)

@@ -6,6 +6,8 @@
 - ``phm2012``: the challenge protocol.
 - ``diagnose``: model criticism of one record.
 - ``fpt``, ``simulate``: the FPT report and simulated records.
+- ``executor`` (with ``locks``): independent units of work (several calibrations) run once each, in
+  this process or on a local or a site's Dask cluster.
 
 Below this layer nothing orchestrates: ``reports`` writes, ``inference`` and ``models`` compute.
 """

@@ -7,8 +7,13 @@
     the same, keyed ──cached_calibration──> <cache>/calibration/<bearing>-<key>.nc
         (present: read it; missing: run_calibration into it)
 
+    several bearings ──calibrate_bearings──> OUT_DIR/<bearing>.nc each   } units of
+    every bearing of tasks ──calibrate_tasks──> the cache that fit reads  } probrul.pipeline.executor
+
 ``probrul calibrate`` and ``probrul fit`` (through ``cached_calibration``) run the same
-``run_calibration``. The cache key (:func:`calibration_key`) changes whenever the result could:
+``run_calibration``; several calibrations at once are independent units of the executor, so they
+run on a local or a site's Dask cluster, and ``calibrate_tasks`` warms a grid's cache before it
+trains. The cache key (:func:`calibration_key`) changes whenever the result could:
 
 - the settings (every ``CalibrationConfig`` field) and the priors;
 - the data: a file's bytes, a folder's file names, sizes and modification times;
@@ -30,16 +35,19 @@ from pathlib import Path
 import arviz as az
 import numpy as np
 
+from probrul.config import BearingRef, load_task, require_task_data
 from probrul.config.calibration import CalibrationConfig
 from probrul.data.fpt import FptRule
 from probrul.data.readers import DEFAULT_WINDOW, find_bearing, load_bearing
 from probrul.data.record import BearingRecord
-from probrul.errors import CalibrationError
+from probrul.errors import CalibrationError, ConfigError
 from probrul.inference.calibrate import calibrate, calibration_inference_data, select_snapshots
 from probrul.inference.calibration_fit import CalibrationFit, calibration_fit
 from probrul.inference.posterior import describe_flags, load_netcdf, save_netcdf
+from probrul.pipeline.executor import JobSummary, Unit, run_units
+from probrul.pipeline.paths import default_cache_dir, shipped_path
 from probrul.pipeline.simulate import check_memory
-from probrul.reports._common import check_output_file
+from probrul.reports._common import check_output_dir, check_output_file
 from probrul.reports.calibration import write_calibration_report
 
 _CHUNK = 1 << 20  # bytes per read when hashing a data file
@@ -120,6 +128,90 @@ def calibrate_bearing(
     check_output_file(out)
     record = load_bearing(path, rpm=rpm, load_n=load_n, window=window, layout=layout, geometry=geometry)
     return run_calibration(record, config, out, priors=priors, progress=progress)
+
+
+def calibrate_bearings(
+    targets: list[tuple[str, os.PathLike]], config: CalibrationConfig, out_dir: str | os.PathLike, *,
+    read: dict | None = None, **job,
+) -> tuple[JobSummary, list[dict]]:
+    """``probrul calibrate`` of several bearings: ``(bearing id, path)`` each into
+    ``out_dir/<bearing>.nc``, as units of :func:`probrul.pipeline.executor.run_units` (``job``:
+    its options). A bearing whose netCDF exists is skipped, so a rerun finishes an interrupted job.
+
+    ``read``: ``load_bearing``'s keywords (rpm, load_n, window, layout, geometry).
+    Returns the job's summary and the :meth:`CalibrationRun.row` of each netCDF there at the end.
+    """
+    out_dir = check_output_dir(out_dir)
+    units = [Unit(name, calibrate_unit, (Path(path), config, dict(read or {})), out_dir / f"{name}.nc")
+             for name, path in targets]
+    summary = run_units(units, desc="calibrate", **job)
+    return summary, _rows(units)
+
+
+def calibrate_unit(path: Path, config: CalibrationConfig, read: dict, out: Path) -> None:
+    """One bearing of :func:`calibrate_bearings` (an executor unit, run where a worker is)."""
+    calibrate_bearing(path, config, out, progress=False, **read)
+
+
+def calibrate_tasks(
+    task_files: list[str | os.PathLike], *, cache_dir: str | os.PathLike | None = None, **job,
+) -> tuple[JobSummary, list[dict]]:
+    """``probrul calibrate --task``: every bearing of each task, calibrated with its [calibration] and
+    priors into the cache ``probrul fit`` reads (``cache_dir``, default ``$PROBRUL_CACHE``), as
+    executor units (``job``: the options of ``run_units``); a bearing cached already is skipped.
+
+    Each bearing is read here once, for its cache key (which the record's rig and failure criterion
+    enter), and again by the worker that calibrates it.
+
+    Raises:
+        ConfigError, DataError: a task file or its data (before any calibration runs).
+        OutputError: the cache folder cannot be written.
+    """
+    cache_dir = default_cache_dir() if cache_dir is None else Path(cache_dir)
+    tasks = [load_task(shipped_path(f)) for f in task_files]  # every file checked before the first bearing is read
+    check_output_dir(cache_dir / "calibration", option="$PROBRUL_CACHE")
+    units: dict[Path, Unit] = {}
+    for task in tasks:
+        for ref, path in require_task_data(task).items():
+            out = _task_calibration_path(task, ref, path, cache_dir)
+            # tasks sharing a bearing and its settings share its calibration
+            units.setdefault(out, Unit(out.stem, task_calibration_unit, (task.path, ref, path), out))
+    summary = run_units(list(units.values()), desc="calibrate", **job)
+    return summary, _rows(list(units.values()))
+
+
+def task_calibration_unit(task_file: Path, ref: BearingRef, path: Path, out: Path) -> None:
+    """One bearing of :func:`calibrate_tasks` (an executor unit, run where a worker is).
+
+    Raises:
+        ConfigError: the key the worker computes is not the one planned: the task file, the data or
+            probrul's code differ between the worker and the command that planned the job.
+    """
+    task = load_task(task_file)
+    record = task.load_record(path)
+    if (mine := _task_calibration_path(task, ref, path, out.parent.parent, record)) != out:
+        raise ConfigError(f"this worker would write {mine.name}, the job planned {out.name}: the task file, the data "
+                          "or probrul's code differ here from where the command ran; install the same probrul on "
+                          "every worker (and leave the files alone while it runs), then run it again")
+    run_calibration(record, task.calibration, out, priors=task.priors, progress=False)
+
+
+def calibration_name(ref: BearingRef) -> str:
+    """A task bearing's name in the cache: ``<dataset>-<bearing>``."""
+    return f"{ref.dataset}-{ref.bearing}"
+
+
+def _task_calibration_path(task, ref: BearingRef, path: Path, cache_dir: Path,
+                           record: BearingRecord | None = None) -> Path:
+    """Where ``probrul fit`` of ``task`` finds the calibration of ``ref`` (its ``cached_calibration``)."""
+    record = task.load_record(path) if record is None else record
+    return calibration_path(cache_dir, calibration_name(ref),
+                            calibration_key(task.calibration, task.priors, path, record=record))
+
+
+def _rows(units: list[Unit]) -> list[dict]:
+    """The row of each unit's calibration that exists (made now or before)."""
+    return [CalibrationRun(load_netcdf(u.out), u.out, False).row() for u in units if u.out.is_file()]
 
 
 def cached_calibration(

@@ -79,7 +79,7 @@ from probrul.inference.train import SourceRegion, fit_bddn
 from probrul.metrics import crps_from_samples, interval_from_samples, mae, mean_interval_width, picp, rmse
 from probrul.models.bddn import BDDNConfig
 from probrul.models.dynamics import simulate_batch
-from probrul.pipeline.calibrate import cached_calibration, calibration_key, calibration_path
+from probrul.pipeline.calibrate import cached_calibration, calibration_key, calibration_name, calibration_path
 from probrul.pipeline.paths import default_cache_dir
 from probrul.reports._common import check_output_dir
 from probrul.reports.fit import write_fit_figure, write_metrics, write_predictions
@@ -319,7 +319,7 @@ def prepare_task(
         if life.ref not in calibrated:
             continue
         run = cached_calibration(
-            record, life.path, task.calibration, cache_dir=cache_dir, name=_calibration_name(life.ref),
+            record, life.path, task.calibration, cache_dir=cache_dir, name=calibration_name(life.ref),
             priors=task.priors, progress=progress,
         )
         idata = run.idata
@@ -460,10 +460,6 @@ def score(test: BearingLife, samples: np.ndarray, sources: list[BearingLife]) ->
 # --------------------------------------------------------------------------- helpers
 
 
-def _calibration_name(ref: BearingRef) -> str:
-    return f"{ref.dataset}-{ref.bearing}"
-
-
 def announce_calibrations(lives: list[BearingLife], task: Task, cache_dir: Path, *, progress: bool = True) -> list[str]:
     """Say up front (stderr) which calibrations of ``lives`` are not in ``cache_dir`` and about
     how long they take; check the cache is writable if any must run. Returns their names.
@@ -475,8 +471,9 @@ def announce_calibrations(lives: list[BearingLife], task: Task, cache_dir: Path,
     Raises:
         OutputError: a calibration must run and the cache folder cannot be written.
     """
-    missing = [life for life in lives if not calibration_path(
-        cache_dir, _calibration_name(life.ref), calibration_key(task.calibration, task.priors, life.path)).is_file()]
+    # the key of cached_calibration, which the record (rig, failure criterion, layout) enters
+    missing = [life for life in lives if not calibration_path(cache_dir, calibration_name(life.ref), calibration_key(
+        task.calibration, task.priors, life.path, record=task.load_record(life.path))).is_file()]
     if not missing:
         return []
     check_output_dir(cache_dir / "calibration", option="$PROBRUL_CACHE")

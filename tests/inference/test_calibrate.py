@@ -199,7 +199,7 @@ def test_flags_reach_the_netcdf_the_row_and_the_report(life, tmp_path, monkeypat
     tells them apart (here: flat, and a 1 um cap). The ESS says N; the flags say what happened."""
     from probrul.pipeline.calibrate import calibration_report, run_calibration
 
-    monkeypatch.setattr(calibrate_module, "damage_caps_um", lambda geometry: (1.0, 1750.0))
+    monkeypatch.setattr(calibrate_module, "damage_caps_um", lambda geometry, location="outer": (1.0, 1750.0))
     monkeypatch.setattr(calibrate_module, "student_t_log_likelihood", lambda sims, *a, **k: np.zeros(len(sims)))
     cfg = CalibrationConfig(particles=8, ensemble=1, max_snapshots=12)
     run = run_calibration(life, cfg, tmp_path / "capped.nc", progress=False)

@@ -85,7 +85,7 @@ def test_nothing_to_run_says_nothing(tmp_path, capsys, monkeypatch):
     rec = _record()
     path = write_npz(rec, tmp_path / "Bearing1_1.npz")
     task = _task(rec)
-    key = fit.calibration_key(task.calibration, None, path)
+    key = fit.calibration_key(task.calibration, None, path, record=rec)  # the key cached_calibration reads
     cached = fit.calibration_path(tmp_path / "cache", "pronostia-Bearing1_1", key)
     cached.parent.mkdir(parents=True)
     cached.touch()

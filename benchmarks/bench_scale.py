@@ -1,0 +1,104 @@
+"""Short calibrations run serially in this process against `--scheduler local` with 2 workers.
+
+    python benchmarks/bench_scale.py [--units 8] [--workers 2] [--minutes 12] [--write reports/benchmarks.md]
+
+The baseline, in the same process, is ``--scheduler serial`` (today's in-process path, numba on
+every core), after one warm-up calibration so that neither side pays for imports or JIT loads
+inside its timing. Prints the speed-up over the baseline of a cold ``local`` job (cluster start,
+workers importing probrul, shutdown: what one `probrul calibrate` pays) and of a job on a warm
+cluster; the overhead per unit (worker-seconds of the warm job not spent inside a unit, per unit);
+the bytes each unit ships (its pickled task); and the peak resident memory of each worker.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def main(argv=None) -> int:
+    # imported here: the cluster's workers start by importing this script, and should not pay for probrul twice
+    import dataclasses
+    import uuid
+
+    import cloudpickle
+    from distributed import Client
+
+    from probrul.config import CalibrationConfig
+    from probrul.data.readers import bearing_targets
+    from probrul.data.record import write_npz
+    from probrul.pipeline import calibrate as story
+    from probrul.pipeline.executor import Unit, local_cluster, run_unit
+    from probrul.pipeline.simulate import simulate_life
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--units", type=int, default=8, help="calibrations (default 8)")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--minutes", type=float, default=12.0, help="length of each simulated life (min)")
+    parser.add_argument("--write", default=None)
+    args = parser.parse_args(argv)
+
+    root = Path(tempfile.mkdtemp(prefix="bench_scale-"))
+    for k in range(args.units + 1):  # one more for the warm-up
+        life = simulate_life(minutes=args.minutes, n_samples=1280, seed=k, progress=False)
+        write_npz(dataclasses.replace(life, bearing=f"Bearing1_{k + 1}"), root / "data" / f"Bearing1_{k + 1}.npz")
+    targets = bearing_targets([root / "data"])
+    warm, targets = targets[:1], targets[1:]
+    config = CalibrationConfig(particles=8, ensemble=2, max_snapshots=12)
+
+    def job(name: str, scheduler: str, **options):
+        start = time.perf_counter()
+        summary, _ = story.calibrate_bearings(targets, config, root / name, scheduler=scheduler, progress=False,
+                                              **options)
+        wall = time.perf_counter() - start
+        if summary.failed or len(summary.done) != args.units:
+            raise SystemExit(f"{name}: {summary.line()}: {summary.failed}")
+        return wall, summary
+
+    story.calibrate_bearings(warm, config, root / "warm", scheduler="serial", progress=False)
+    serial, serial_summary = job("serial", "serial")
+    cold, _ = job("cold", "local", workers=args.workers)
+    with local_cluster(args.workers) as cluster, Client(cluster) as client:
+        client.run(lambda: __import__("probrul.pipeline.calibrate"))  # the imports a cold job pays
+        warm_wall, summary = job("warm", cluster.scheduler_address)
+        workers = len(client.scheduler_info()["workers"])
+
+    unit = Unit(targets[0][0], story.calibrate_unit, (targets[0][1], config, {}), root / "x.nc")
+    shipped = len(cloudpickle.dumps((run_unit, unit, uuid.uuid4().hex, None)))
+    computing = sum(summary.seconds.values())
+    overhead = (workers * warm_wall - computing) / args.units
+    unit_s = statistics.mean(summary.seconds.values())
+    serial_unit_s = statistics.mean(serial_summary.seconds.values())
+    rss = ", ".join(f"{mb:.0f}" for mb in sorted(summary.peak_rss_mb.values()))
+    lines = [
+        f"| path | {args.units} calibrations ({args.minutes:g}-min lives, {config.particles} particles x "
+        f"{config.ensemble} members, {config.max_snapshots} updates) | speed-up |",
+        "|---|---|---|",
+        f"| `--scheduler serial` (this process, numba on {os.cpu_count()} threads) | {serial:.1f} s | 1x |",
+        f"| `--scheduler local --workers {args.workers}`, cold (start, imports, shutdown) | {cold:.1f} s | "
+        f"{serial / cold:.2f}x |",
+        f"| the same on a warm cluster | {warm_wall:.1f} s | {serial / warm_wall:.2f}x |",
+        "",
+        f"One unit: {serial_unit_s:.2f} s in this process, {unit_s:.2f} s on a worker (one thread, "
+        f"{workers} workers sharing the cores); overhead per unit on the warm cluster {overhead:.2f} s "
+        f"(worker-seconds not spent inside a unit); each unit ships {shipped} bytes (its pickled task); peak "
+        f"resident memory per worker {rss} MB.",
+        f"Load average {os.getloadavg()[0]:.1f} when measured (the machine is shared; timings may be disturbed).",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if args.write:
+        from benchmarks_common import replace_section
+
+        replace_section(args.write, "Many bearings on a Dask cluster", f"python benchmarks/bench_scale.py --write "
+                        f"{args.write}", text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
