@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -43,12 +44,18 @@ def main(argv=None) -> int:
     p.add_argument("--max-steps", type=int, default=1)
     p.add_argument("--work", default="out/independent")
     p.add_argument("--out", required=True)
+    p.add_argument("--from-json", default=None, metavar="FILE", help="only re-render the report of an earlier run's JSON")
     args = p.parse_args(argv)
+    config = CriticismConfig(calibration=criticism_calibration(particles=args.particles), replicates=args.replicates,
+                             max_steps=args.max_steps)
+    command = " ".join(sys.argv[1:] if argv is None else argv)
+    if args.from_json:
+        rows = json.loads(Path(args.from_json).read_text())
+        write_report(rows, Path(args.out), command=command.replace(f"--from-json {args.from_json}", "").strip(), config=config)
+        return 0
     cases = standard_cases(args.work, seeds=tuple(args.seeds), magnitudes=tuple(args.magnitudes))
     if args.effects:
         cases = [c for c in cases if c.effect in args.effects]
-    config = CriticismConfig(calibration=criticism_calibration(particles=args.particles), replicates=args.replicates,
-                             max_steps=args.max_steps)
     rows = []
     for case in cases:
         start = time.perf_counter()
@@ -65,16 +72,16 @@ def main(argv=None) -> int:
             "baseline_seconds": time.perf_counter() - start,
         })
         print(json.dumps({k: rows[-1][k] for k in ("case", "cause", "baseline", "base_failing", "selected_failing", "seconds")}), flush=True)
-    write_report(rows, Path(args.out), argv=argv, config=config)
+    write_report(rows, Path(args.out), command=command, config=config)
     return 0
 
 
-def write_report(rows: list[dict], out: Path, *, argv, config) -> None:
+def write_report(rows: list[dict], out: Path, *, command: str, config) -> None:
     n = len(rows)
     lines = [
         "# diagnose on independent cases",
         "",
-        "Regenerate: `python -m tests.independent.evaluate " + " ".join(argv or []) + "`",
+        f"Regenerate: `python -m tests.independent.evaluate {command}` (about 35 min on 2 cores)",
         "",
         f"Cases: `tests/independent/generator.py` (impulse trains through modes probrul is not told, on real healthy "
         f"PRONOSTIA snapshots; not probrul's simulator). diagnose: rig `{config.calibration.rig}`, "
