@@ -3,6 +3,7 @@ structure is known, the path it implies, the netCDF round trip, and bad healthy 
 
 import numpy as np
 import pytest
+from scipy.signal import iirpeak, lfilter
 
 from probrul.bearings import get_bearing
 from probrul.data.record import BearingRecord
@@ -13,7 +14,6 @@ from probrul.models.rig import (
     LearnedRig,
     healthy_background,
     identify_rig,
-    mode_response,
     model_psd,
     path_response,
     transmit,
@@ -24,14 +24,16 @@ MODES = ((2300.0, 0.02, 5.0), (7100.0, 0.04, 3.0))  # (f_n, zeta, gain): the tru
 
 
 def _healthy(n_snap, rng, modes=MODES, shaft_g=(0.05, 0.02), rpm=1800.0):
-    """White excitation through known modes, plus 1x and 2x lines of known amplitude."""
+    """White excitation through known modes (scipy's peaking filters, not probrul's: unit gain at
+    f_n, quality factor 1 / (2 zeta)), plus 1x and 2x lines of known amplitude."""
     t = np.arange(N) / FS
     out = np.empty((n_snap, N))
+    peaks = [(g, iirpeak(f, 1.0 / (2.0 * z), fs=FS)) for f, z, g in modes]
     for k in range(n_snap):
         e = 0.1 * rng.standard_normal(N)
         x = e.copy()
-        for f, z, g in modes:
-            x += g * mode_response(e, f, z, FS)
+        for g, (b, a) in peaks:
+            x += g * lfilter(b, a, e)
         for harmonic, amp in enumerate(shaft_g, start=1):
             x += amp * np.sin(2 * np.pi * harmonic * rpm / 60 * t + rng.uniform(0, 2 * np.pi))
         out[k] = x
@@ -137,7 +139,8 @@ def test_learned_rig_identifies_the_defect_path_only_when_the_record_shows_one()
     quiet = learn_rig(_record(h, h.copy()), until_s=100.0)
     assert quiet.path.defect_taps is None  # nothing added after the healthy start
     grown = h.copy()
-    grown[20:] += 3 * mode_response(rng.standard_normal((20, N)), 6000.0, 0.02, FS)
+    b, a = iirpeak(6000.0, 25.0, fs=FS)
+    grown[20:] += 3 * lfilter(b, a, rng.standard_normal((20, N)), axis=-1)
     rig = learn_rig(_record(grown, grown.copy()), until_s=100.0)
     assert rig.path.defect_taps is not None
     y = transmit(np.eye(1, N, 50), rig.path)
@@ -145,3 +148,18 @@ def test_learned_rig_identifies_the_defect_path_only_when_the_record_shows_one()
     f = np.fft.rfftfreq(N, 1 / FS)
     assert abs(f[np.argmax(spec)] - 6000) < 200
     assert LearnedRig.from_dataset(rig.path.to_dataset()).defect_taps.shape == rig.path.defect_taps.shape
+
+
+@pytest.mark.needs_data
+def test_real_healthy_spectra_are_reproduced_by_the_learned_path(data_root):
+    """On measured PRONOSTIA healthy starts (data probrul did not make) the path the rig implies
+    reproduces the measured PSD over 0.5-12.8 kHz within 4 dB (median), both channels."""
+    from probrul.data.readers import load_bearing
+
+    for bearing in ("Bearing1_1", "Bearing2_1", "Bearing3_3"):
+        record = load_bearing(data_root / "femto" / f"{bearing}.npz")
+        rig = learn_rig(record, until_s=540.0, defect_path=False).path
+        band = rig.freqs_hz > 500
+        err_db = np.abs(10 * np.log10(model_psd(rig)[:, band] / rig.psd[:, band]))
+        assert np.all(np.median(err_db, axis=1) < 4.0), (bearing, np.median(err_db, axis=1))
+        assert all(rig.n_modes(c) >= 1 for c in range(2))
