@@ -298,7 +298,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="default: the rig's (condition 1 of femto or xjtu; rpm of a [bearing] table)")
     sim.add_argument("--load-n", type=finite_float, default=None,
                      help="default: the rig's (condition 1 of femto or xjtu; load_n of a [bearing] table)")
-    sim.add_argument("--defect", choices=["none", "outer", "inner"], default="none")
+    sim.add_argument("--defect", choices=["none", "outer", "inner", "ball"], default="none",
+                     help="where the defect sits: a race, or a rolling element (ball)")
     sim.add_argument("--stage", choices=["crack", "spall"], default="spall")
     sim.add_argument("--width-mm", type=finite_float, default=0.0, help="circumferential defect width (mm)")
     sim.add_argument("--depth-um", type=finite_float, default=0.0, help="defect depth (um)")

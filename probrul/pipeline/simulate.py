@@ -128,7 +128,7 @@ def simulate_to_npz(
     rig, rpm, load_n, rig_meta = _rig(bearing, rpm, load_n)
     geometry = rig.geometry
     if defect != "none" and (width_m <= 0 or depth_m <= 0):
-        raise SimulationError(f"a defect on the {defect} race needs --width-mm and --depth-um > 0")
+        raise SimulationError(f"a defect ({defect}) needs --width-mm and --depth-um > 0")
     if not (np.isfinite(noise_g) and noise_g >= 0):
         raise SimulationError(f"--noise-g must be >= 0, was {noise_g!r}")
     spec = Defect(location=defect, stage=stage, width_m=width_m, depth_m=depth_m)
@@ -222,7 +222,7 @@ def simulate_life(
     if not (minutes > 0 and cadence_s > 0):
         raise SimulationError(f"--minutes and --cadence-s must be > 0, were {minutes!r}, {cadence_s!r}")
     if defect == "none":
-        raise SimulationError("a life needs a defect: --defect outer or inner")
+        raise SimulationError("a life needs a defect: --defect outer, inner or ball")
     n_snapshots = math.floor(minutes * 60.0 / cadence_s + 1e-9) + 1
     check_memory(n_snapshots, n_samples, f"--minutes {minutes:g} at --cadence-s {cadence_s:g} ({n_snapshots:,} snapshots)",
                  "fewer --minutes or a longer --cadence-s")

@@ -29,6 +29,20 @@ def test_signal_round_trips_through_data_info(tmp_path, capsys):
     assert np.array_equal(load_bearing(out).v, record.v)
 
 
+def test_ball_defect_from_the_cli_rings_at_twice_bsf(tmp_path):
+    from probrul.bearings import fault_frequencies
+    from probrul.signal import envelope_spectrum, peak_frequency
+
+    out = tmp_path / "ball.npz"
+    assert main(["simulate", "--defect", "ball", "--width-mm", "0.5", "--depth-um", "20", "--duration-s", "0.5",
+                 "--noise-g", "0.01", "--out", str(out)]) == 0
+    record = load_bearing(out)
+    freqs, spec = envelope_spectrum(record.v[0].astype(float), record.fs_hz)
+    bsf = fault_frequencies(record.geometry, record.rpm).bsf
+    # within 3 %: the cage-rate sidebands (2 BSF +- FTF) lie 6 % away and may be as strong
+    assert peak_frequency(freqs, spec, 2 * bsf, rel_window=0.03) == pytest.approx(2 * bsf, rel=0.01)
+
+
 def test_life_round_trips_and_keeps_the_truth(tmp_path, capsys):
     out = tmp_path / "life.npz"
     assert main(["simulate", "--life", "--minutes", "20", "--cadence-s", "120", "--defect", "inner",
