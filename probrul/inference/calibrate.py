@@ -140,7 +140,7 @@ class SimulatorLikelihood:
         # Extension sites, one row per simulated (particle, member).
         rows = {site: np.repeat(state[site].detach().numpy().astype(float), T)
                 for site in (*self.variant.sites, *self.variant.state_sites)}
-        learned = {} if self.rig is None else {"sensor": "pedestal", "reference": np.tile(self.reference, (n, 1, 1))}
+        learned = {} if self.rig is None else {"sensor": "pedestal", "reference": self.reference}
         x = self.variant.simulate(
             self.record.geometry,
             rows,

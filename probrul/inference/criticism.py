@@ -549,7 +549,7 @@ def posterior_mean_simulation(fit: ModelFit, record: BearingRecord, step: int) -
     """(1, T, 2, n_samples) simulated snapshot (g) of ``fit``'s posterior-mean state at ``step``,
     with the calibration's ensemble and measurement noise: what the report's envelope figure shows."""
     cal = fit.calibration
-    lik = SimulatorLikelihood(record, cal.config, cal.noise_g, cal.summary_sd)
+    lik = SimulatorLikelihood(record, cal.config, cal.noise_g, cal.summary_sd, rig=cal.extra.get("rig"))
     return lik.simulate(_posterior_mean_state(fit, step), step)
 
 

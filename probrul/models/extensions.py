@@ -464,15 +464,16 @@ class ModelVariant:
             state: the variant's extra sites (``sites``), (N,) arrays, one row per snapshot.
             location: the base model's race (see :meth:`race`).
             rng: the stream of the snapshot-to-snapshot speed jitter of ``slip``.
-            reference: (N, 2, n_samples) defect-free runs to subtract before the sensor path,
-                which then carries the defect response alone (``probrul.models.rig``).
+            reference: (T, 2, n_samples) defect-free runs to subtract before the sensor path,
+                which then carries the defect response alone (``probrul.models.rig``); row i
+                of the batch has reference i mod T (rows run particle-major, T members each).
             simulate_kwargs: ``simulate_batch``'s damage state, operating point, sampling, sensor.
         """
         factor = self.cage_speed_factor(state, rng) if self.sites else None
         x = simulate_batch(geometry, location=self.race(location), fs_hz=fs_hz, cage_speed_factor=factor,
                            **simulate_kwargs)
         if reference is not None:
-            x = x - reference
+            x = (x.reshape(-1, *reference.shape) - reference).reshape(x.shape)
         return self.postprocess(x, state, fs_hz, simulate_kwargs.get("rpm")) if self.effects else x
 
 
