@@ -109,6 +109,11 @@ FPT so far, the task's source bearings train the network and the record so far a
 none yet, the RUL comes from the source bearings' lives (ISO 281-scaled Weibull) given survival.
 --loss picks the point prediction: symmetric (the median), phm2012 (the challenge's accuracy), or
 late-costs=K (a late prediction costs K times an early one: the 1/(1+K) quantile).
+--method physics runs the bearing's calibrated damage posterior forward (eq. 14) until the simulated
+vibration crosses the rig's failure criterion (its calibration is made into the cache if missing);
+life is the life given survival at any time; onset the sources' lives after FPT given survival since
+the bearing's FPT; stack mixes the three with weights chosen on the source bearings held out in turn
+and makes the result conformal on them (crepes).
 """
 
 EPILOG_PHM2012 = """examples:
@@ -379,7 +384,11 @@ def build_parser() -> argparse.ArgumentParser:
     res.add_argument("--runs", default="out/results", help="one folder per fit: RUNS/<task>/<variant>/seed<k>")
     res.add_argument("--protocol", default="tasks", choices=["tasks", "lobo"],
                      help="tasks: the task files' own splits (default); lobo: every bearing of the first task's data "
-                     "root predicted from all the others at 25/50/75 %% of its post-FPT life (reports/lobo.md)")
+                     "root predicted from all the others at every calibrated snapshot after its FPT "
+                     "(reports/lobo.md)")
+    res.add_argument("--methods", default="physics,life,onset,stack",
+                     help="lobo: comma-separated predictors among physics, life, onset, stack and bddn (bddn at "
+                     "25/50/75 %% of the post-FPT life only: a training each) (default physics,life,onset,stack)")
     res.add_argument("--out", default=None, help="the markdown table (default reports/results.md, or reports/lobo.md)")
     res.add_argument("--no-fit", action="store_true", help="only tabulate the fits already in RUNS")
 
@@ -390,6 +399,8 @@ def build_parser() -> argparse.ArgumentParser:
     pred.add_argument("--at", type=finite_float, default=None, metavar="MINUTES",
                       help="now, in minutes from the record's first snapshot (default: the record's end)")
     pred.add_argument("--loss", default="symmetric", help="symmetric, phm2012 or late-costs=K (default symmetric)")
+    pred.add_argument("--method", default="bddn", choices=["bddn", "physics", "life", "onset", "stack"],
+                      help="bddn: the task's network (default); physics, life or stack: no training (see below)")
     pred.add_argument("--out", default=None, help="output folder (default out/predict/<bearing>)")
     _add_task_overrides(pred)
     pred.add_argument("--json", action="store_true", help="print the prediction as JSON")
@@ -401,6 +412,8 @@ def build_parser() -> argparse.ArgumentParser:
                      "or else the probrul checkout)")
     _add_task_overrides(phm)
     phm.add_argument("--out", default="reports/phm2012.md", help="the markdown table")
+    phm.add_argument("--method", default="bddn", choices=["bddn", "physics", "life", "onset", "stack"],
+                     help="as for predict; physics, life and stack learn from every learning bearing (default bddn)")
     phm.add_argument("--json", action="store_true", help="print the predictions as JSON")
     return parser
 
@@ -707,9 +720,11 @@ def _results_lobo(args: argparse.Namespace) -> int:
         name: getattr(args, name) for name in NETWORK_FIELDS}))
     from probrul.pipeline.lobo import results_lobo
 
-    argv = ["--protocol", "lobo", args.tasks[0], "--out", str(out), *_network_override_argv(args)]
-    rows, path = results_lobo(template, out, command=command_line(argv, "results"), progress=True)
-    print(f"{sum(bool(r.checkpoints) for r in rows)} of {len(rows)} bearing(s) scored in {path}")
+    methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
+    argv = ["--protocol", "lobo", args.tasks[0], "--methods", ",".join(methods), "--out", str(out),
+            *_network_override_argv(args)]
+    rows, path = results_lobo(template, out, command=command_line(argv, "results"), methods=methods, progress=True)
+    print(f"{sum(bool(r.methods) for r in rows)} of {len(rows)} bearing(s) scored in {path}")
     return 0
 
 
@@ -729,7 +744,8 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     check_output_dir(out)  # before the pipeline is imported
     from probrul.pipeline.predict import predict
 
-    prediction, json_path, figure = predict(task, bearing, out, at_min=args.at, loss=loss, progress=True)
+    prediction, json_path, figure = predict(task, bearing, out, at_min=args.at, loss=loss, progress=True,
+                                            method=args.method)
     row = {**prediction.row(), "json": str(json_path), "figure": str(figure)}
     if args.json:
         print(json.dumps(row, indent=2))
@@ -753,8 +769,11 @@ def _cmd_phm2012(args: argparse.Namespace) -> int:
     for flag, value in (("--variant", args.variant), ("--seed", args.seed)):
         if value is not None:
             argv += [flag, str(value)]
+    if args.method != "bddn":
+        argv += ["--method", args.method]
     argv += _network_override_argv(args)
-    preds, path = phm2012(template, args.out, command=command_line(argv, "phm2012"), progress=True)
+    preds, path = phm2012(template, args.out, command=command_line(argv, "phm2012"), progress=True,
+                          method=args.method)
     if args.json:
         print(json.dumps([dataclasses.asdict(p) for p in preds], indent=2))
     else:

@@ -193,6 +193,21 @@ class SimulatorLikelihood:
         return torch.as_tensor(ll, dtype=torch.float64), torch.as_tensor(sims.mean(axis=1))
 
 
+def damage_model_kwargs(config: CalibrationConfig, geometry) -> dict:
+    """The keyword arguments of :class:`DamageStateModel` a calibration with ``config`` of a
+    bearing of ``geometry`` runs with (its noise, rate walk, jumps and damage caps)."""
+    # A defect on a ball fails at a smaller width than one on a race.
+    max_width_um, max_depth_um = damage_caps_um(geometry, get_variant(config.model).race(config.location))
+    return dict(
+        noise_scale=config.noise_scale,
+        rate_walk=config.rate_walk,
+        jump_rate=config.jump_rate,
+        max_width_um=max_width_um,
+        max_depth_um=max_depth_um,
+        ball_diameter_um=geometry.ball_diameter * 1e6,
+    )
+
+
 def warmup_power(config: CalibrationConfig, t: int) -> float:
     """Power on the likelihood of snapshot t: ``warmup_temper`` at t = 0 rising geometrically
     to 1 at the last baseline snapshot, 1 after it (and always, for the default 1)."""
@@ -247,16 +262,7 @@ def calibrate(
         summary_sd = np.maximum(observed[base].std(axis=0, ddof=1), config.summary_sd_floor)
 
     times_min = record.t_s[idx] / 60.0
-    # A defect on a ball fails at a smaller width than one on a race.
-    max_width_um, max_depth_um = damage_caps_um(record.geometry, get_variant(config.model).race(config.location))
-    damage_kwargs = dict(
-        noise_scale=config.noise_scale,
-        rate_walk=config.rate_walk,
-        jump_rate=config.jump_rate,
-        max_width_um=max_width_um,
-        max_depth_um=max_depth_um,
-        ball_diameter_um=record.geometry.ball_diameter * 1e6,
-    )
+    damage_kwargs = damage_model_kwargs(config, record.geometry)
     # The rig is learned from the raw snapshots of the noise baseline, every one of them, not
     # only those at the cadence: the PSD of a mode wants many averages.
     rig = learn_rig(record, float(record.t_s[idx[config.baseline_snapshots - 1]])) if config.rig == "learned" else None

@@ -15,8 +15,9 @@ speed halves it. The dynamic rating C cancels between conditions of one bearing 
 the ratios enter. ISO 281 fixes the exponent, not the spread: the Weibull shape is fitted to the
 lives. With a handful of lives (PRONOSTIA has 6 learning bearings) the shape and scale are
 uncertain; the bootstrap over bearings carries that into the RUL draws instead of trusting one
-point estimate. Fitting uses ``scipy.stats.weibull_min`` (location fixed at 0): every training
-life is complete (run to failure), so no censoring library is needed.
+point estimate. Fitting is maximum likelihood with the location fixed at 0 (``weibull_mle``, the
+estimate of ``scipy.stats.weibull_min.fit``): every training life is complete (run to failure), so
+no censoring library is needed.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
+from scipy import optimize
 
 from probrul.errors import ConfigError, DataError
 
@@ -81,7 +82,10 @@ class LifeModel:
         """(num_samples,) remaining lives (s) of a bearing at (rpm, load_n) alive at ``elapsed_s``.
 
         Each draw picks a bootstrap member and samples T from its Weibull truncated to
-        (elapsed_s, inf) by the inverse CDF: T = lambda ((t / lambda)^k - log U)^(1 / k).
+        (elapsed_s, inf) by the inverse CDF: T = lambda ((t / lambda)^k - log U)^(1 / k). The
+        remaining life T - t is computed as t expm1(log1p(-log U (lambda / t)^k) / k), in log
+        space, which neither rounds to 0 when t lies far in the tail (T and t agree to many digits)
+        nor overflows when t is small beside lambda.
         """
         if not (np.isfinite(elapsed_s) and elapsed_s >= 0):
             raise ConfigError(f"elapsed_s must be finite and >= 0, was {elapsed_s!r}")
@@ -90,8 +94,27 @@ class LifeModel:
         member = rng.integers(len(self.shape), size=num_samples)
         k, lam = self.shape[member], self.scale_at(rpm, load_n)[member]
         u = rng.random(num_samples)
-        total = lam * ((elapsed_s / lam) ** k - np.log1p(-u)) ** (1.0 / k)
-        return np.maximum(total - elapsed_s, 0.0)
+        e = -np.log1p(-u)  # a standard exponential: the cumulative hazard still to come
+        if elapsed_s == 0:
+            return lam * e ** (1.0 / k)
+        # log1p(e (lambda / t)^k) in log space: finite however far t lies from lambda
+        return elapsed_s * np.expm1(np.logaddexp(0.0, np.log(e) + k * np.log(lam / elapsed_s)) / k)
+
+
+def weibull_mle(lives) -> tuple[float, float]:
+    """Maximum-likelihood Weibull (shape k, scale lambda) of complete lives, location 0.
+
+    The same estimate as ``scipy.stats.weibull_min.fit(lives, floc=0)`` (tested), about a hundred
+    times faster: the scale is profiled out, lambda^k = mean(t^k), and k solves the profile score
+    equation sum(t^k ln t) / sum(t^k) - 1/k - mean(ln t) = 0, which is increasing in k.
+    """
+    t = np.asarray(lives, dtype=float)
+    u = np.log(t / t.max())  # scale-free and overflow-free powers
+    def score(k):
+        w = np.exp(k * u)
+        return float(np.sum(w * u) / np.sum(w) - 1.0 / k - u.mean())
+    k = optimize.brentq(score, 1e-3, 1e3, xtol=1e-10)
+    return float(k), float(t.max() * np.mean(np.exp(k * u)) ** (1.0 / k))
 
 
 def fit_life_model(
@@ -122,7 +145,7 @@ def fit_life_model(
         sample = eq[rng.integers(eq.size, size=eq.size)]
         if np.unique(sample).size < 2:
             continue
-        k, _, lam = stats.weibull_min.fit(sample, floc=0.0)
+        k, lam = weibull_mle(sample)
         shapes.append(k)
         scales.append(lam)
     return LifeModel(np.asarray(shapes), np.asarray(scales), rpm_ref, load_ref_n, float(exponent), lives_s, eq)

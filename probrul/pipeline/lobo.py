@@ -1,21 +1,26 @@
 """Leave-one-bearing-out evaluation, ``probrul results --protocol lobo TEMPLATE.toml``: every bearing
-of the data root predicted from all the others, causally, at 25, 50 and 75 % of its life after FPT.
+of the data root predicted from all the others, causally.
 
 ::
 
     each bearing b of the root with an FPT (its whole record, hindsight, for the truth only):
-        t_FPT, end of life t_EOL; checkpoints t_c = t_FPT + c (t_EOL - t_FPT), c = 0.25, 0.5, 0.75
-        at each t_c: probrul.pipeline.predict.predict_bearing(sources = every other bearing,
-            b's record up to t_c only) ──> RUL draws (min)
+        t_FPT, end of life t_EOL; scored at every calibrated snapshot after FPT (one a
+        [calibration] cadence) and at the 25, 50 and 75 % checkpoints t_FPT + c (t_EOL - t_FPT)
+        physics, life, stack (probrul.pipeline.prognosis): every snapshot, one run each, since
+            they train nothing on b; the stack's weights and conformal fit come from the other
+            bearings held out in turn, never from b
+        bddn (``--methods`` bddn): at the three checkpoints only, by
+            probrul.pipeline.predict.predict_bearing (a training per checkpoint, with b's record
+            up to then as the unlabelled target: a training per snapshot would cost hours)
         truth: t_EOL - now; normalised by b's post-FPT life (for CRPS and intervals on [0, 1])
     beside two trivial predictors at the same times: the constant 0.5 and the mean-life rule (the
     other bearings' mean post-FPT life minus the time since b's FPT)
     ──probrul.reports.lobo──> reports/lobo.md and its reliability diagram
 
-Each prediction trains on the other bearings with b's record up to now as the unlabelled target,
-so nothing after now enters it; b's FPT and end of life are used only to place the checkpoints and
-to score. Scoring at every post-FPT snapshot would need a training per snapshot (or a network that
-adapts without the target): this protocol scores the three checkpoints the issue names.
+Nothing after now enters a prediction: physics reads b's calibration (a causal filter) at now,
+life conditions on b having survived to now, bddn reads b's record up to now. b's FPT and end of
+life only place the scored times and score them. The constant 0.5 is exact at the 50 %
+checkpoint by construction: on the normalised scale it knows b's life, which no predictor does.
 """
 
 from __future__ import annotations
@@ -28,55 +33,72 @@ from pathlib import Path
 import numpy as np
 
 from probrul.config import BearingRef, Task, require_task_data
-from probrul.data.fpt import detect_fpt
 from probrul.data.readers import data_info
 from probrul.errors import ConfigError
 from probrul.metrics import crps_from_samples
+from probrul.pipeline.paths import default_cache_dir
 from probrul.pipeline.predict import predict_bearing
+from probrul.pipeline.prognosis import METHODS, PredictorPool
 from probrul.reports.lobo import write_lobo
 
 CHECKPOINTS = (0.25, 0.5, 0.75)
 LEVELS = (0.5, 0.8, 0.9, 0.95)
 CONSTANT = 0.5
+LOBO_METHODS = (*METHODS, "bddn")
+DEFAULT_METHODS = METHODS
 
 
 @dataclass(frozen=True)
-class Checkpoint:
-    """One prediction of one bearing: at ``fraction`` of its post-FPT life, times in minutes."""
+class MethodScores:
+    """One method's predictions of one bearing at its scored times (arrays (n,), minutes).
 
-    fraction: float
-    now_min: float
-    true_min: float
+    ``crps`` and ``width`` are on the normalised scale (RUL over the bearing's post-FPT life);
+    ``crps_constant`` and ``crps_mean_life`` score the trivial predictors at the same times;
+    ``checkpoints`` maps each checkpoint fraction to the index of its scored time.
+    """
+
     method: str
-    median_min: float
-    interval_min: tuple[float, float]
-    crps: float  # on the normalised scale (RUL / post-FPT life)
-    crps_constant: float
-    crps_mean_life: float
-    covered: dict  # nominal level -> truth inside the central interval
-    width: dict  # nominal level -> interval width, normalised
-    draws_min: np.ndarray = field(repr=False)
+    now_min: np.ndarray
+    true_min: np.ndarray
+    median_min: np.ndarray
+    crps: np.ndarray
+    crps_constant: np.ndarray
+    crps_mean_life: np.ndarray
+    covered: dict  # nominal level -> (n,) truth inside the central interval
+    width: dict  # nominal level -> (n,) interval width, normalised
+    lower_min: np.ndarray  # the central 90 % interval
+    upper_min: np.ndarray
+    checkpoints: dict
+    note: str | None = None
+
+    def mean(self, name: str) -> float:
+        return float(np.mean(getattr(self, name)))
 
     @property
-    def relative_error(self) -> float:
-        return abs(self.median_min - self.true_min) / self.true_min if self.true_min > 0 else float("nan")
+    def relative_error(self) -> np.ndarray:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(self.true_min > 0, np.abs(self.median_min - self.true_min) / self.true_min, np.nan)
 
 
 @dataclass(frozen=True)
 class LoboBearing:
-    """Every checkpoint of one held-out bearing, or why it was not scored."""
+    """Every method's scores of one held-out bearing, or why it was not scored."""
 
     bearing: str
     fpt_min: float | None
     end_min: float
-    checkpoints: tuple[Checkpoint, ...] = ()
+    methods: dict = field(default_factory=dict)  # method -> MethodScores
+    weights: dict | None = None  # the stack's, chosen on the other bearings
     note: str | None = None
 
 
-def lobo(template: Task, *, num_samples: int = 200, cache_dir: str | os.PathLike | None = None,
-         progress: bool = True) -> list[LoboBearing]:
+def lobo(template: Task, *, methods: tuple[str, ...] = DEFAULT_METHODS, num_samples: int = 200,
+         cache_dir: str | os.PathLike | None = None, progress: bool = True) -> list[LoboBearing]:
     """Leave each bearing of ``template``'s data root out in turn (module docstring); ``template``
     gives the dataset, data root and every setting, its own bearings are ignored."""
+    unknown = [m for m in methods if m not in LOBO_METHODS]
+    if unknown or not methods:
+        raise ConfigError(f"--methods takes some of {', '.join(LOBO_METHODS)}, got {', '.join(methods) or 'none'}")
     dataset = template.source[0].dataset
     root = template.data_root()
     names = sorted({row["bearing"] for row in data_info(root, check=False)})
@@ -84,27 +106,48 @@ def lobo(template: Task, *, num_samples: int = 200, cache_dir: str | os.PathLike
     if len(refs) < 3:
         raise ConfigError(f"{root}: leave-one-bearing-out needs at least 3 bearings, found {len(refs)}")
     paths = require_task_data(dataclasses.replace(template, source=tuple(refs), adaptation=(), test=(refs[0],)))
-    lives = {ref: _post_fpt(template, ref, paths[ref]) for ref in refs}
+    cache_dir = default_cache_dir() if cache_dir is None else cache_dir
+    pool = PredictorPool(template, paths, cache_dir=cache_dir, num_samples=num_samples, progress=progress)
     out = []
-    features: dict = {}  # every source's features, computed once for all 3 x (bearings - 1) trainings
+    features: dict = {}  # every source's features, computed once for all bddn trainings
     for ref in refs:
-        fpt, end = lives[ref]
-        if fpt is None:
-            out.append(LoboBearing(str(ref), None, end, note="the FPT rule never fires on its whole record"))
+        facts = pool.facts(ref)
+        if facts.fpt_min is None:
+            out.append(LoboBearing(str(ref), None, facts.life_min, note="the FPT rule never fires on its whole record"))
             continue
         others = tuple(r for r in refs if r != ref)
-        mean_life = float(np.mean([e - f for f, e in (lives[r] for r in others) if f is not None]))
-        task = dataclasses.replace(template, name=f"lobo-{ref.bearing}", source=others, adaptation=(ref,), test=(ref,))
-        span = end - fpt
-        points = []
-        for c in CHECKPOINTS:
+        with_fpt = [pool.facts(r) for r in others if pool.facts(r).fpt_min is not None]
+        mean_life = float(np.mean([f.life_min - f.fpt_min for f in with_fpt]))
+        span = facts.life_min - facts.fpt_min
+        nows = facts.post_fpt_nows()
+        scored, weights = {}, None
+        for method in methods:
             if progress:
-                print(f"lobo: {ref} at {c:.0%} of its life after FPT", flush=True)
-            p = predict_bearing(task, ref, at_min=fpt + c * span, num_samples=num_samples, cache_dir=cache_dir,
-                                progress=progress, inputs_cache=features)
-            true = max(end - p.now_min, 0.0)
-            points.append(_checkpoint(c, p, true, span, mean_life - (p.now_min - fpt)))
-        out.append(LoboBearing(str(ref), fpt, end, tuple(points)))
+                print(f"lobo: {ref} by {method}", flush=True)
+            if method == "bddn":
+                at = facts.fpt_min + span * np.asarray(CHECKPOINTS)
+                task = dataclasses.replace(template, name=f"lobo-{ref.bearing}", source=others, adaptation=(ref,),
+                                           test=(ref,))
+                preds = [predict_bearing(task, ref, at_min=float(t), num_samples=num_samples, cache_dir=cache_dir,
+                                         progress=progress, inputs_cache=features) for t in at]
+                times = np.array([p.now_min for p in preds])
+                draws = np.stack([p.draws_min for p in preds], axis=1)
+                marks = dict(zip(CHECKPOINTS, range(len(CHECKPOINTS))))
+                kinds = sorted({p.method for p in preds})
+                note = None if kinds == [f"bddn {template.variant.name}"] else "by " + ", ".join(kinds)
+            else:
+                if nows.size == 0:
+                    continue
+                times, note = nows, None
+                if method == "stack":
+                    stacked = pool.stack(ref, nows, others)
+                    draws, weights = stacked.draws_min, stacked.weights
+                else:
+                    draws = pool.predict(method, ref, nows, others)
+                marks = {c: int(np.argmin(np.abs(nows - (facts.fpt_min + c * span)))) for c in CHECKPOINTS}
+            scored[method] = _scores(method, times, draws, facts.life_min, facts.fpt_min, mean_life, marks, note)
+        out.append(LoboBearing(str(ref), facts.fpt_min, facts.life_min, scored, weights,
+                               None if scored else "no calibrated snapshot after its FPT"))
     return out
 
 
@@ -114,26 +157,21 @@ def results_lobo(template: Task, out: str | os.PathLike, *, command: str, **kwar
     return rows, write_lobo(rows, Path(out), command=command, template=template, levels=LEVELS)
 
 
-def _checkpoint(fraction: float, p, true_min: float, span_min: float, mean_life_min: float) -> Checkpoint:
-    r_true = true_min / span_min
-    r = p.draws_min / span_min
+def _scores(method: str, now_min: np.ndarray, draws_min: np.ndarray, end_min: float, fpt_min: float,
+            mean_life_min: float, checkpoints: dict, note: str | None) -> MethodScores:
+    span = end_min - fpt_min
+    true = np.maximum(end_min - now_min, 0.0)
+    r_true, r = true / span, draws_min / span
     covered, width = {}, {}
     for level in LEVELS:
-        lo, hi = np.quantile(r, [(1 - level) / 2, (1 + level) / 2])
-        covered[level] = bool(lo <= r_true <= hi)
-        width[level] = float(hi - lo)
-    point = lambda value: float(abs(value - r_true))  # noqa: E731  (CRPS of a point prediction)
-    return Checkpoint(
-        fraction=fraction, now_min=p.now_min, true_min=true_min, method=p.method, median_min=p.median_min,
-        interval_min=p.interval_min, crps=float(crps_from_samples(r[:, None], np.array([r_true]))[0]),
-        crps_constant=point(CONSTANT), crps_mean_life=point(max(mean_life_min, 0.0) / span_min),
-        covered=covered, width=width, draws_min=p.draws_min,
+        lo, hi = np.quantile(r, [(1 - level) / 2, (1 + level) / 2], axis=0)
+        covered[level] = (lo <= r_true) & (r_true <= hi)
+        width[level] = hi - lo
+    lo90, hi90 = np.quantile(draws_min, [0.05, 0.95], axis=0)
+    mean_life_rul = np.maximum(mean_life_min - (now_min - fpt_min), 0.0) / span
+    return MethodScores(
+        method=method, now_min=now_min, true_min=true, median_min=np.median(draws_min, axis=0),
+        crps=crps_from_samples(r, r_true), crps_constant=np.abs(CONSTANT - r_true),
+        crps_mean_life=np.abs(mean_life_rul - r_true), covered=covered, width=width, lower_min=lo90, upper_min=hi90,
+        checkpoints=checkpoints, note=note,
     )
-
-
-def _post_fpt(template: Task, ref: BearingRef, path: Path) -> tuple[float | None, float]:
-    """(FPT, end of life) in minutes of the whole record (hindsight: placing and scoring only)."""
-    record = template.load_record(path)
-    fixed = template.fpt.fixed(ref)
-    fpt = fixed if fixed is not None else detect_fpt(record, template.fpt.rule).fpt_min
-    return fpt, float(record.t_s[-1] + record.snapshot_interval_s) / 60.0

@@ -78,9 +78,14 @@ def predict_protocol(
     learning_set: Sequence[str] = LEARNING_SET,
     cache_dir=None,
     progress: bool = True,
+    method: str = "bddn",
 ) -> list[Prediction]:
     """One prediction per protocol test bearing present under the template's data root:
     ``probrul.pipeline.predict.predict_bearing`` at its truncation point, under the phm2012 loss.
+
+    ``method`` is ``predict``'s: "bddn" trains on the learning bearings of the test bearing's
+    condition; "physics", "life" and "stack" train nothing and learn from every learning bearing
+    (ISO 281 carries lives across conditions).
 
     ``template`` gives the dataset, data root and every setting (FPT rule, calibration,
     network, variant, seed); its bearings are replaced by the protocol's.
@@ -96,7 +101,7 @@ def predict_protocol(
     for name in present(protocol):
         given, actual = protocol[name]
         condition = name.split("_")[0]
-        learning = [b for b in all_learning if b.split("_")[0] == condition]
+        learning = [b for b in all_learning if method != "bddn" or b.split("_")[0] == condition]
         record = template.load_record(_path(template, ref(name)))
         given = record.n_snapshots if given is None else int(given)
         dt = record.snapshot_interval_s
@@ -118,7 +123,8 @@ def predict_protocol(
         task = _with(template, [ref(b) for b in learning], [ref(name)], [ref(name)], name=f"PHM2012-{name}")
         try:
             p = predict_bearing(task, ref(name), at_min=t_now / 60.0, loss=Loss("phm2012"), num_samples=NUM_SAMPLES,
-                                cache_dir=cache_dir, progress=progress, life_sources=tuple(map(ref, all_learning)))
+                                cache_dir=cache_dir, progress=progress, life_sources=tuple(map(ref, all_learning)),
+                                method=method)
         except LifeModelError as exc:
             notes.append(f"nothing to train and no life model ({exc})")
             mean_life = _mean_life_rule(template, learning, None, t_now)
@@ -162,10 +168,10 @@ def _mean_life_rule(template: Task, learning: Sequence[str], fpt_s: float | None
     return float(max(np.mean(lives) - t_now, 0.0)) if lives else 0.0
 
 
-def phm2012(template: Task, out: str | Path, *, command: str, cache_dir=None, progress: bool = True
-            ) -> tuple[list[Prediction], Path]:
+def phm2012(template: Task, out: str | Path, *, command: str, cache_dir=None, progress: bool = True,
+            method: str = "bddn") -> tuple[list[Prediction], Path]:
     """:func:`predict_protocol`, then reports/phm2012.md at ``out`` (``probrul.reports.phm2012``);
     ``out`` is checked before any work (OutputError)."""
     check_output_file(out)
-    preds = predict_protocol(template, cache_dir=cache_dir, progress=progress)
+    preds = predict_protocol(template, cache_dir=cache_dir, progress=progress, method=method)
     return preds, write_report(preds, out, command=command, template=template)

@@ -11,6 +11,7 @@ service, its record up to now, and how long it has left.
     no FPT yet (the record shows no degradation):
         the source bearings' lives ──ISO 281 + Weibull (probrul.inference.life)──> life model
             ──conditioned on survival to now──> RUL draws (min)
+    --method physics | life | onset | stack instead: probrul.pipeline.prognosis at now, nothing trained
     draws ──Bayes action under --loss (probrul.inference.decision)──> point; 90 % central interval
     ──probrul.reports.predict──> OUT/prediction.json, OUT/rul.png (health indicator and forecast)
 
@@ -30,12 +31,14 @@ from pathlib import Path
 import numpy as np
 
 from probrul.config import BearingRef, Task, require_task_data
+from probrul.data.fpt import detect_fpt
 from probrul.errors import ConfigError, DataError
 from probrul.inference.decision import Loss
-from probrul.inference.life import fit_life_model
 from probrul.inference.phm2012 import rul_seconds
 from probrul.metrics import interval_from_samples
 from probrul.pipeline.fit import predict_test_bearing, prepare_task, train_prepared
+from probrul.pipeline.paths import default_cache_dir
+from probrul.pipeline.prognosis import METHODS, PredictorPool
 from probrul.reports.predict import write_prediction
 
 NUM_SAMPLES = 200
@@ -115,8 +118,12 @@ def predict_bearing(
     progress: bool = True,
     life_sources: tuple[BearingRef, ...] | None = None,
     inputs_cache: dict | None = None,
+    method: str = "bddn",
 ) -> RulPrediction:
     """The RUL of ``bearing`` at ``at_min`` (default: the end of its record); module docstring.
+
+    ``method``: "bddn" (the task's network, or the life given survival before FPT), or one of
+    ``probrul.pipeline.prognosis.METHODS``: "physics", "life", "onset" or "stack", at any time.
 
     ``life_sources``: the bearings whose whole lives make the life model (default the task's
     sources); ISO 281 scales them to the bearing's condition, so they may come from any condition.
@@ -146,9 +153,20 @@ def predict_bearing(
     now_min = float(record.t_s[given - 1] + record.snapshot_interval_s) / 60.0
     history_min = np.asarray(selected.t_s, dtype=float) / 60.0
     history_rms = np.sqrt(np.mean(np.asarray(selected.h, dtype=float) ** 2, axis=1))
+    if method != "bddn":
+        if method not in METHODS:
+            raise ConfigError(f"--method must be bddn or one of {', '.join(METHODS)}, was {method!r}")
+        fixed = task.fpt.fixed(bearing)
+        fpt_min = fixed if fixed is not None or not task.fpt.rule.can_judge(given) else detect_fpt(
+            selected, task.fpt.rule).fpt_min
+        del record, selected
+        draws, extra = _pool_prediction(task, method, bearing, now_min, sources, life_sources, paths,
+                                        num_samples=num_samples, cache_dir=cache_dir, progress=progress)
+        notes += extra
+        return _prediction(task, bearing, now_min, given, method, loss, draws, fpt_min, sources, notes,
+                           history_min, history_rms)
     del record, selected
 
-    rng = np.random.default_rng([task.seed, 3])
     fpt_min, draws = None, None
     if task.fpt.fixed(bearing) is None and not task.fpt.rule.can_judge(given):
         notes.append(f"{given} snapshots are too few for the FPT rule's healthy baseline, so no degradation can "
@@ -169,8 +187,16 @@ def predict_bearing(
         else:
             notes.append("; ".join(prepared.report["degenerate_reasons"]) or "nothing to train")
     if draws is None:
-        draws = _life_given_survival(task, life_sources, paths, bearing, now_min, num_samples, rng)
+        pool = PredictorPool(task, paths, cache_dir=cache_dir or default_cache_dir(), num_samples=num_samples,
+                             progress=progress)
+        draws = pool.life(bearing, np.array([now_min]), life_sources)[:, 0]
         method = "life given survival"
+    return _prediction(task, bearing, now_min, given, method, loss, draws, fpt_min, sources, notes, history_min,
+                       history_rms)
+
+
+def _prediction(task, bearing, now_min, given, method, loss, draws, fpt_min, sources, notes, history_min,
+                history_rms) -> RulPrediction:
     lo, hi = interval_from_samples(draws[:, None], LEVEL)
     return RulPrediction(
         bearing=str(bearing), now_min=now_min, given=given, method=method, loss=str(loss),
@@ -180,24 +206,29 @@ def predict_bearing(
     )
 
 
+def _pool_prediction(task, method, bearing, now_min, sources, life_sources, paths, *, num_samples, cache_dir,
+                     progress) -> tuple[np.ndarray, list[str]]:
+    """Draws (min) and notes of physics, life or stack (``probrul.pipeline.prognosis``) at now."""
+    pool = PredictorPool(task, paths, cache_dir=default_cache_dir() if cache_dir is None else cache_dir,
+                         num_samples=num_samples, progress=progress)
+    nows = np.array([now_min])
+    if method == "physics":
+        run = pool.physics_runs(bearing, nows)[0]
+        return run.draws_min, [f"physics: {run.note()}"]
+    if method == "life":
+        return pool.life(bearing, nows, life_sources)[:, 0], []
+    if method == "onset":
+        fpt = pool.fpt_by(bearing, now_min)
+        note = [] if fpt is not None else ["onset: no FPT in the record so far, so the life given survival"]
+        return pool.onset(bearing, nows, life_sources)[:, 0], note
+    stacked = pool.stack(bearing, nows, sources)
+    weights = ", ".join(f"{k} {v:.1f}" for k, v in stacked.weights.items())
+    held = f"conformal on {stacked.conformal.bearings} held-out source bearing(s)" if stacked.conformal else ""
+    return stacked.draws_min[:, 0], [f"stack weights {weights} (chosen on the sources held out in turn); {held}"]
+
+
 def predict(task: Task, bearing: BearingRef, out: str | os.PathLike, **kwargs) -> tuple[RulPrediction, Path, Path]:
     """:func:`predict_bearing`, then OUT/prediction.json and OUT/rul.png (``probrul.reports.predict``)."""
     prediction = predict_bearing(task, bearing, **kwargs)
     json_path, figure = write_prediction(prediction, Path(out))
     return prediction, json_path, figure
-
-
-def _life_given_survival(task: Task, sources, paths, bearing: BearingRef, now_min: float, num_samples: int,
-                         rng: np.random.Generator) -> np.ndarray:
-    """RUL draws (min) of ``bearing`` from the source bearings' whole lives (ISO 281 + Weibull)."""
-    rows = [_metadata(task, paths[ref]) for ref in sources]
-    target = _metadata(task, paths[bearing])
-    model = fit_life_model([60.0 * r["life_min"] for r in rows], [r["rpm"] for r in rows],
-                           [r["load_n"] for r in rows], rpm_ref=target["rpm"], load_ref_n=target["load_n"])
-    return model.rul_draws(60.0 * now_min, target["rpm"], target["load_n"], num_samples, rng) / 60.0
-
-
-def _metadata(task: Task, path: Path) -> dict:
-    """life_min (to the rig's failure criterion), rpm and load_n of the bearing at ``path`` as ``task`` reads it."""
-    record = task.load_record(path)
-    return {"life_min": float(record.life_min), "rpm": float(record.rpm), "load_n": float(record.load_n)}

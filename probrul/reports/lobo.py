@@ -1,5 +1,6 @@
 """reports/lobo.md: leave-one-bearing-out predictions (``probrul.pipeline.lobo``) per bearing and
-checkpoint, CRPS beside the two trivial predictors, pooled coverage, and a reliability diagram."""
+method, CRPS beside the two trivial predictors, the checkpoints, pooled coverage, and a
+reliability diagram (empirical against nominal coverage, one line per method)."""
 
 from __future__ import annotations
 
@@ -14,18 +15,33 @@ from probrul.reports._common import save_figure, write_text
 GOAL_PICP = (0.85, 0.95)
 GOAL_WIDTH = 0.40
 GOAL_RELATIVE = 0.20
+GOAL_BEATS = 8
 
 
 def write_lobo(rows: Sequence, out: Path, *, command: str, template, levels: Sequence[float]) -> Path:
     """The markdown at ``out`` and ``<out stem>-reliability.png`` beside it."""
-    scored = [r for r in rows if r.checkpoints]
-    points = [c for r in scored for c in r.checkpoints]
-    figure = _reliability(points, levels, out.with_name(f"{out.stem}-reliability.png")) if points else None
-    return write_text(_markdown(rows, scored, points, command, template, levels, figure), out)
+    methods = _methods(rows)
+    figure = _reliability(rows, methods, levels, out.with_name(f"{out.stem}-reliability.png")) if methods else None
+    return write_text(_markdown(rows, methods, command, template, levels, figure), out)
 
 
-def _markdown(rows, scored, points, command, template, levels, figure) -> str:
-    net = template.network
+def _methods(rows) -> list[str]:
+    seen = []
+    for r in rows:
+        seen += [m for m in r.methods if m not in seen]
+    return seen
+
+
+def _pooled(rows, method: str, levels):
+    scores = [r.methods[method] for r in rows if method in r.methods]
+    coverage = {lv: float(np.mean(np.concatenate([s.covered[lv] for s in scores]))) for lv in levels}
+    width = {lv: float(np.mean(np.concatenate([s.width[lv] for s in scores]))) for lv in levels}
+    return scores, coverage, width
+
+
+def _markdown(rows, methods, command, template, levels, figure) -> str:
+    cal, net = template.calibration, template.network
+    scored = [r for r in rows if r.methods]
     lines = [
         "# Leave-one-bearing-out RUL",
         "",
@@ -35,71 +51,107 @@ def _markdown(rows, scored, points, command, template, levels, figure) -> str:
         command,
         "```",
         "",
-        f"Settings: {template.path} (variant {template.variant.name}, seed {template.seed}, {net.iterations} "
-        f"training iterations, elapsed input: {'yes' if net.elapsed_input else 'no'}). Each bearing is predicted "
-        "from all the others by `probrul predict` at 25, 50 and 75 % of its life after FPT, reading its record "
-        "only up to then; its FPT and end of life (hindsight) place the checkpoints and score them. CRPS and "
-        "interval widths are on the normalised scale (RUL over the bearing's post-FPT life); the trivial "
-        "predictors are the constant 0.5 and the mean-life rule (the others' mean post-FPT life minus the time "
-        "since FPT).",
+        f"Settings: {template.path} (seed {template.seed}; calibrations at a {cal.cadence_s:g} s cadence, "
+        f"{cal.particles} particles, rig {cal.rig!r}; bddn: variant {template.variant.name}, {net.iterations} "
+        f"iterations). Each bearing is predicted from all the others, reading its record only up to the time of "
+        "the prediction. physics, life and stack are scored at every calibrated snapshot after the bearing's FPT, "
+        "bddn at 25, 50 and 75 % of its post-FPT life (a training each). The bearing's FPT and end of life "
+        "(hindsight) place the times and score them. CRPS and widths are on the normalised scale (RUL over the "
+        "bearing's post-FPT life). The trivial predictors are the constant 0.5 and the mean-life rule (the "
+        "others' mean post-FPT life minus the time since FPT). Note that on this scale the constant 0.5 knows "
+        "the bearing's life, and it is exact at the 50 % checkpoint by construction.",
         "",
-        "| bearing | FPT (min) | post-FPT life (min) | at | now (min) | true RUL (min) | median [90 %] (min) "
-        "| method | rel. error | CRPS | CRPS 0.5 | CRPS mean-life |",
-        "|---" * 12 + "|",
+        "Methods: **physics**, the bearing's damage posterior run forward by eq. 14 until the simulated peak "
+        "crosses the rig's criterion or the damage reaches its caps. **life**, the other bearings' lives "
+        "(ISO 281 + Weibull) given survival to now. **onset**, the other bearings' lives after their FPT given "
+        "survival since this bearing's FPT (found in its record so far; life before it). **stack**, a mixture "
+        "of the three with weights chosen on the "
+        "other bearings held out in turn, made conformal on the same held-out bearings (crepes). **bddn**, the "
+        "network of `probrul predict`.",
+        "",
+        "## Per bearing: mean over its scored times",
+        "",
+        "| bearing | FPT (min) | post-FPT life (min) | method | times | CRPS | CRPS 0.5 | CRPS mean-life | beats both "
+        "| 90 % coverage | 90 % width |",
+        "|---" * 11 + "|",
     ]
     for r in rows:
-        if not r.checkpoints:
-            lines.append(f"| {r.bearing} | none | - | - | - | - | - | - | - | - | - | - |")
+        if not r.methods:
+            lines.append(f"| {r.bearing} | {'none' if r.fpt_min is None else f'{r.fpt_min:.1f}'} | - | - | 0 | - | - "
+                         "| - | - | - | - |")
             continue
-        for c in r.checkpoints:
-            lo, hi = c.interval_min
+        for m, s in r.methods.items():
+            beats = s.mean("crps") < min(s.mean("crps_constant"), s.mean("crps_mean_life"))
             lines.append(
-                f"| {r.bearing} | {r.fpt_min:.1f} | {r.end_min - r.fpt_min:.1f} | {c.fraction:.0%} | {c.now_min:.1f} "
-                f"| {c.true_min:.1f} | {c.median_min:.1f} [{lo:.1f}, {hi:.1f}] | {c.method} | {c.relative_error:.2f} "
-                f"| {c.crps:.3f} | {c.crps_constant:.3f} | {c.crps_mean_life:.3f} |"
+                f"| {r.bearing} | {r.fpt_min:.1f} | {r.end_min - r.fpt_min:.1f} | {m} | {s.now_min.size} "
+                f"| {s.mean('crps'):.3f} | {s.mean('crps_constant'):.3f} | {s.mean('crps_mean_life'):.3f} "
+                f"| {'yes' if beats else 'no'} | {np.mean(s.covered[0.9]):.2f} | {np.mean(s.width[0.9]):.2f} |"
             )
-    if not points:
+    if not scored:
         return "\n".join(lines + ["", "No bearing could be scored.", ""])
-    beats = sum(np.mean([c.crps for c in r.checkpoints]) < min(np.mean([c.crps_constant for c in r.checkpoints]),
-                                                                 np.mean([c.crps_mean_life for c in r.checkpoints]))
-                for r in scored)
-    coverage = {lv: float(np.mean([c.covered[lv] for c in points])) for lv in levels}
-    width = {lv: float(np.mean([c.width[lv] for c in points])) for lv in levels}
-    half = [c.relative_error for c in points if c.fraction == 0.5 and np.isfinite(c.relative_error)]
-    median_half = float(np.median(half)) if half else float("nan")
+    weights = [f"- {r.bearing}: " + ", ".join(f"{k} {v:.1f}" for k, v in r.weights.items())
+               for r in scored if r.weights]
+    if weights:
+        lines += ["", "Stack weights, chosen on the other bearings:", "", *weights]
     lines += [
         "",
-        "## Pooled over bearings and checkpoints",
+        "## At the checkpoints",
         "",
-        "| nominal | empirical coverage | mean width |",
-        "|---|---|---|",
-        *(f"| {lv:.0%} | {coverage[lv]:.2f} | {width[lv]:.2f} |" for lv in levels),
-        "",
-        f"![reliability]({figure.name})" if figure else "",
-        "",
-        "## Goals (issue 15)",
-        "",
-        f"- CRPS (mean over its checkpoints) below both trivial predictors: {beats} of {len(scored)} scored "
-        f"bearings ({len(rows)} in the root); the goal is 8 of 11: {'met' if beats >= 8 else 'missed'}.",
-        f"- Pooled 90 % coverage {coverage.get(0.9, float('nan')):.2f} with mean width {width.get(0.9, float('nan')):.2f}; "
-        f"the goal is coverage in {GOAL_PICP[0]}-{GOAL_PICP[1]} with width <= {GOAL_WIDTH}: "
-        f"{'met' if GOAL_PICP[0] <= coverage.get(0.9, 0) <= GOAL_PICP[1] and width.get(0.9, 1) <= GOAL_WIDTH else 'missed'}.",
-        f"- At 50 % of the post-FPT life, the median relative error of the median prediction is {median_half:.2f}; "
-        f"the goal is at most {GOAL_RELATIVE}: {'met' if median_half <= GOAL_RELATIVE else 'missed'}.",
-        "",
+        "| bearing | at | method | now (min) | true RUL (min) | median [90 %] (min) | rel. error | CRPS | CRPS 0.5 "
+        "| CRPS mean-life |",
+        "|---" * 10 + "|",
     ]
+    for r in scored:
+        for m, s in r.methods.items():
+            for c, j in s.checkpoints.items():
+                lines.append(
+                    f"| {r.bearing} | {c:.0%} | {m} | {s.now_min[j]:.1f} | {s.true_min[j]:.1f} | {s.median_min[j]:.1f} "
+                    f"[{s.lower_min[j]:.1f}, {s.upper_min[j]:.1f}] | {s.relative_error[j]:.2f} | {s.crps[j]:.3f} "
+                    f"| {s.crps_constant[j]:.3f} | {s.crps_mean_life[j]:.3f} |"
+                )
+    lines += ["", "## Pooled over bearings and scored times", "",
+              "| method | " + " | ".join(f"coverage {lv:.0%}" for lv in levels) + " | "
+              + " | ".join(f"width {lv:.0%}" for lv in levels) + " |",
+              "|---" * (1 + 2 * len(levels)) + "|"]
+    for m in methods:
+        _, coverage, width = _pooled(scored, m, levels)
+        lines.append(f"| {m} | " + " | ".join(f"{coverage[lv]:.2f}" for lv in levels) + " | "
+                     + " | ".join(f"{width[lv]:.2f}" for lv in levels) + " |")
+    lines += ["", f"![reliability]({figure.name})" if figure else "", "", "## Goals (issue 15)", ""]
+    for m in methods:
+        scores, coverage, width = _pooled(scored, m, levels)
+        beats = sum(s.mean("crps") < min(s.mean("crps_constant"), s.mean("crps_mean_life")) for s in scores)
+        half = [s.relative_error[s.checkpoints[0.5]] for s in scores if 0.5 in s.checkpoints]
+        half = [h for h in half if np.isfinite(h)]
+        median_half = float(np.median(half)) if half else float("nan")
+        c90, w90 = coverage.get(0.9, float("nan")), width.get(0.9, float("nan"))
+        lines += [
+            f"**{m}**:",
+            "",
+            f"- CRPS below both trivial predictors on {beats} of {len(scores)} scored bearings ({len(rows)} in the "
+            f"root); the goal is {GOAL_BEATS} of 11: {'met' if beats >= GOAL_BEATS else 'missed'}.",
+            f"- Pooled 90 % coverage {c90:.2f} with mean width {w90:.2f}; the goal is coverage in "
+            f"{GOAL_PICP[0]}-{GOAL_PICP[1]} with width <= {GOAL_WIDTH}: "
+            f"{'met' if GOAL_PICP[0] <= c90 <= GOAL_PICP[1] and w90 <= GOAL_WIDTH else 'missed'}.",
+            f"- At 50 % of the post-FPT life, the median relative error of the median prediction is "
+            f"{median_half:.2f}; the goal is at most {GOAL_RELATIVE}: {'met' if median_half <= GOAL_RELATIVE else 'missed'}.",
+            "",
+        ]
     notes = [f"- {r.bearing}: {r.note}" for r in rows if r.note]
+    notes += [f"- {r.bearing}, {m}: {s.note}" for r in scored for m, s in r.methods.items() if s.note]
     if notes:
-        lines += ["Not scored:", "", *notes, ""]
+        lines += ["Notes:", "", *notes, ""]
     return "\n".join(lines)
 
 
-def _reliability(points, levels, path: Path) -> Path:
-    fig = Figure(figsize=(4.2, 4))
+def _reliability(rows, methods, levels, path: Path) -> Path:
+    fig = Figure(figsize=(4.4, 4))
     ax = fig.subplots()
-    got = [np.mean([c.covered[lv] for c in points]) for lv in levels]
     ax.plot([0, 1], [0, 1], color="0.6", ls="--", lw=0.8, label="calibrated")
-    ax.plot(levels, got, "o-", color="tab:blue", label=f"probrul ({len(points)} predictions)")
+    for m in methods:
+        scores, coverage, _ = _pooled([r for r in rows if r.methods], m, levels)
+        n = sum(s.now_min.size for s in scores)
+        ax.plot(levels, [coverage[lv] for lv in levels], "o-", label=f"{m} ({n} predictions)")
     ax.set(xlim=(0.4, 1), ylim=(0, 1.02), xlabel="nominal coverage", ylabel="empirical coverage",
            title="Leave-one-bearing-out reliability")
     ax.legend(fontsize=7, loc="upper left")

@@ -69,3 +69,28 @@ def test_bad_input():
         fit_life_model([1000.0, 1000.0], 1800.0, 4000.0)
     with pytest.raises(ConfigError, match="elapsed_s"):
         _fixed(2.0, 1.0).rul_draws(float("nan"), 1800.0, 4000.0, 10, np.random.default_rng(0))
+
+
+def test_weibull_mle_is_scipys_estimate():
+    from probrul.inference.life import weibull_mle
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        x = rng.weibull(rng.uniform(0.6, 5.0), size=int(rng.integers(2, 15))) * rng.uniform(1.0, 1e5)
+        k, lam = weibull_mle(x)
+        k_ref, _, lam_ref = stats.weibull_min.fit(x, floc=0.0)
+        assert k == pytest.approx(k_ref, rel=1e-4) and lam == pytest.approx(lam_ref, rel=1e-4)
+
+
+def test_remaining_life_far_in_the_tail_is_small_but_not_zero():
+    """Alive at three times the training lives: T - t would round to 0 as T - t, not as computed."""
+    model = fit_life_model(np.array([145.0, 152.0, 132.0]) * 60, 1800, 4000)
+    rul = model.rul_draws(467.0 * 60, 1800, 4000, 500, np.random.default_rng(0))
+    assert np.all(rul > 0) and np.all(np.isfinite(rul)) and np.median(rul) < 60.0
+
+
+def test_remaining_life_early_in_a_long_life_is_finite():
+    """A few seconds into a life of hours, with a steep Weibull: (lambda / t)^k would overflow."""
+    model = LifeModel(np.array([40.0]), np.array([3e4]), 1800.0, 4000.0, 3.0, np.ones(2), np.ones(2))
+    rul = model.rul_draws(5.0, 1800.0, 4000.0, 300, np.random.default_rng(0))
+    assert np.all(np.isfinite(rul)) and np.median(rul) == pytest.approx(3e4, rel=0.05)

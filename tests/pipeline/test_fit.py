@@ -388,3 +388,18 @@ def test_test_fpt_in_the_last_tenth_of_life_is_flagged(data_dir, tmp_path, fpt, 
     assert (life.note is not None and "last 10% of the life" in life.note) is flagged
     assert _life(ref, "source", path, task, min_snapshots=2).used
     assert _life(ref, "test", path, task, min_snapshots=2, keep=30).used  # the protocol's truncation
+
+
+def test_phm2012_methods_that_train_nothing_learn_from_every_learning_bearing(data_dir, tmp_path):
+    """`probrul phm2012 --method life`: the life model takes every learning bearing, whatever its
+    condition, where the network takes those of the test bearing's condition."""
+    from probrul.pipeline.phm2012 import predict_protocol
+
+    template = dataclasses.replace(load_task(task_file(tmp_path, data_dir, name="PL")), seed=0)
+    learning = ("Bearing1_1", "Bearing1_2", "Bearing2_2")
+    (p,) = predict_protocol(template, protocol={"Bearing1_3": (20, 600.0)}, learning_set=learning, method="life",
+                            cache_dir=tmp_path / "cache", progress=False)
+    assert p.learning == learning and p.t_now_s == 1200.0
+    # the simulated lives are alike, so no life model can be fitted: the mean-life rule, said so
+    assert (p.method, p.predicted_s >= 0) in {("life", True), ("mean-life rule", True)}
+    assert p.method == "life" or "no life model" in p.note

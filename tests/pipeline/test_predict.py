@@ -36,7 +36,8 @@ def data_dir(tmp_path_factory):
     torch.set_num_threads(n)
 
 
-def _task(tmp_path, data_dir, *, source=("Bearing1_1", "Bearing1_2"), test="Bearing1_3"):
+def _task(tmp_path, data_dir, *, source=("Bearing1_1", "Bearing1_2"), test="Bearing1_3", adaptation=("Bearing2_2",),
+          extra=""):
     path = tmp_path / "T.toml"
     path.write_text(f"""
 [task]
@@ -44,7 +45,7 @@ name = "T"
 dataset = "pronostia"
 data = "{data_dir}"
 source = {json.dumps(list(source))}
-adaptation = ["Bearing2_2"]
+adaptation = {json.dumps(list(adaptation))}
 test = ["{test}"]
 [fpt]
 baseline_max_fraction = 0.5
@@ -58,12 +59,26 @@ image_size = 40
 cnn_channels = [4, 8]
 gru_hidden = 8
 seq_len = 4
-""")
+{extra}""")
     return load_task(path)
 
 
 def ref(name: str) -> BearingRef:
     return BearingRef("pronostia", name)
+
+
+def junk_after(tmp_path, data_dir, bearing: str, keep: int):
+    """A copy of the data root whose ``bearing`` has loud white noise after its first ``keep`` snapshots."""
+    altered = tmp_path / "altered"
+    (altered / "femto").mkdir(parents=True)
+    for p in (data_dir / "femto").glob("*.npz"):
+        rec = load_bearing(p)
+        if rec.bearing == bearing:
+            junk = np.random.default_rng(1).standard_normal(rec.h[keep:].shape).astype(np.float32) * 9.0
+            rec = dataclasses.replace(rec, h=np.concatenate([rec.h[:keep], junk]),
+                                      v=np.concatenate([rec.v[:keep], junk]))
+        write_npz(rec, altered / "femto" / p.name)
+    return altered
 
 
 @pytest.mark.slow
@@ -80,14 +95,7 @@ def test_prediction_reads_nothing_after_at(data_dir, tmp_path):
     row = json.loads(json_path.read_text())
     assert row["rul_min"] == pytest.approx(first.point_min) and len(row["draws_min"]) == 40 and png.stat().st_size > 0
 
-    altered = tmp_path / "altered"
-    (altered / "femto").mkdir(parents=True)
-    for p in (data_dir / "femto").glob("*.npz"):
-        rec = load_bearing(p)
-        if rec.bearing == "Bearing1_3":
-            junk = np.random.default_rng(1).standard_normal(rec.h[20:].shape).astype(np.float32) * 9.0
-            rec = dataclasses.replace(rec, h=np.concatenate([rec.h[:20], junk]), v=np.concatenate([rec.v[:20], junk]))
-        write_npz(rec, altered / "femto" / p.name)
+    altered = junk_after(tmp_path, data_dir, "Bearing1_3", 20)
     again = predict_bearing(dataclasses.replace(task, data=altered), ref("Bearing1_3"), at_min=20.0, num_samples=40,
                             progress=False, loss=Loss.parse("late-costs=4"))
     np.testing.assert_allclose(again.draws_min, first.draws_min)
@@ -149,35 +157,36 @@ def test_cli_prints_the_prediction_as_json(data_dir, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_leave_one_bearing_out_scores_every_bearing_with_an_fpt(data_dir, tmp_path, capsys):
-    """`probrul results --protocol lobo`: each bearing with an FPT predicted from the others at 25, 50
-    and 75 % of its post-FPT life; the white-noise bearing is listed as not scored."""
+def test_leave_one_bearing_out_scores_the_network_at_its_checkpoints(data_dir, tmp_path):
+    """`probrul results --protocol lobo --methods bddn`: each bearing with an FPT predicted from the
+    others by the network at 25, 50 and 75 % of its post-FPT life; the white-noise bearing is
+    listed as not scored."""
     from probrul.cli import main
     from probrul.pipeline.lobo import lobo
 
     task = _task(tmp_path, data_dir)
-    rows = lobo(dataclasses.replace(task, network=dataclasses.replace(task.network, iterations=5)), num_samples=30,
-                progress=False)
+    small = dataclasses.replace(task, network=dataclasses.replace(task.network, iterations=5))
+    rows = lobo(small, methods=("bddn",), num_samples=30, progress=False)
     by_name = {r.bearing: r for r in rows}
     assert set(by_name) == {f"pronostia:{b}" for b in ("Bearing1_1", "Bearing1_2", "Bearing1_3", "Bearing2_2")}
-    assert by_name["pronostia:Bearing2_2"].checkpoints == () and "never fires" in by_name["pronostia:Bearing2_2"].note
-    for name, (minutes, _) in LIVES.items():
+    assert not by_name["pronostia:Bearing2_2"].methods and "never fires" in by_name["pronostia:Bearing2_2"].note
+    for name in LIVES:
         r = by_name[f"pronostia:{name}"]
-        assert [c.fraction for c in r.checkpoints] == [0.25, 0.5, 0.75]
-        nows = [c.now_min for c in r.checkpoints]
-        assert nows == sorted(nows) and all(r.fpt_min < t <= r.end_min for t in nows)
-        for c in r.checkpoints:
-            assert c.true_min == pytest.approx(r.end_min - c.now_min) and c.crps >= 0
-            assert set(c.covered) == {0.5, 0.8, 0.9, 0.95} and c.width[0.5] <= c.width[0.95]
+        s = r.methods["bddn"]
+        assert s.checkpoints == {0.25: 0, 0.5: 1, 0.75: 2}
+        np.testing.assert_allclose(s.now_min, r.fpt_min + (r.end_min - r.fpt_min) * np.array([0.25, 0.5, 0.75]),
+                                   atol=1.0)
+        np.testing.assert_allclose(s.true_min, r.end_min - s.now_min)
+        assert np.all(s.crps >= 0) and set(s.covered) == {0.5, 0.8, 0.9, 0.95} and np.all(s.width[0.5] <= s.width[0.95])
     # the features kept across its trainings change no number: the last checkpoint, predicted afresh
-    small = dataclasses.replace(task, network=dataclasses.replace(task.network, iterations=5))
-    last = by_name["pronostia:Bearing1_3"].checkpoints[-1]
+    last = by_name["pronostia:Bearing1_3"].methods["bddn"]
     others = tuple(ref(b) for b in ("Bearing1_1", "Bearing1_2", "Bearing2_2"))
-    alone = predict_bearing(dataclasses.replace(small, source=others), ref("Bearing1_3"), at_min=last.now_min,
+    alone = predict_bearing(dataclasses.replace(small, source=others), ref("Bearing1_3"), at_min=float(last.now_min[-1]),
                             num_samples=30, progress=False)
-    np.testing.assert_array_equal(alone.draws_min, last.draws_min)
+    assert np.median(alone.draws_min) == pytest.approx(last.median_min[-1])
     out = tmp_path / "lobo.md"
-    assert main(["results", "--protocol", "lobo", str(task.path), "--iterations", "5", "--out", str(out)]) == 0
+    assert main(["results", "--protocol", "lobo", str(task.path), "--methods", "bddn", "--iterations", "5",
+                 "--out", str(out)]) == 0
     text = out.read_text()
     assert "| pronostia:Bearing1_3 |" in text and "of 3 scored bearings (4 in the root)" in text
     assert (tmp_path / "lobo-reliability.png").is_file()

@@ -1,0 +1,121 @@
+"""The physics prognosis of one bearing (``probrul predict --method physics``): its calibration,
+read at "now", run forward by ``probrul.inference.physics_rul``.
+
+::
+
+    the bearing's whole record ──cached_calibration (the task's [calibration], the cache `fit` and
+        `probrul calibrate --task` fill)──> filtering posterior at every calibrated snapshot
+    its observation model (noise, rig) ──failure_response──> peak (g) over the damage grid
+    at now: the posterior at the last calibrated snapshot read by now ──failure_times──> RUL draws
+
+The filter is causal, so the whole record's calibration read at now is the calibration of the
+record up to now (the convention of ``probrul.pipeline.fit``): nothing after now enters a
+prediction. :class:`PhysicsPrognosis` keeps one bearing's calibration and grid, so predicting at
+every snapshot (leave-one-bearing-out) costs one forward run for all of them.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from probrul.config import CATALOGUE_RIGS, BearingRef, Task
+from probrul.errors import ConfigError
+from probrul.inference.calibrate import SimulatorLikelihood, damage_model_kwargs, select_snapshots
+from probrul.inference.physics_rul import PhysicsRul, failure_response, failure_times, physics_rul, posterior_state
+from probrul.inference.rig import learn_rig
+from probrul.models.damage import DamageStateModel
+from probrul.pipeline.calibrate import cached_calibration, calibration_name
+
+#: How far a path is simulated (min) before it counts as censored: past the longest lives of
+#: PRONOSTIA (467 min) and of XJTU-SY (about 2500 min) with room to spare.
+HORIZON_MIN = 3000.0
+_DATASET_RIGS = {"PRONOSTIA": "femto", "XJTU-SY": "xjtu"}
+
+
+def failure_threshold_g(task: Task, record) -> float | None:
+    """The failure criterion (g) of ``record``'s rig: the task's [bearing] table, else the
+    catalogued rig of its dataset, else None (the damage caps alone)."""
+    if task.bearing is not None:
+        return task.bearing.failure_threshold_g
+    rig = CATALOGUE_RIGS.get(_DATASET_RIGS.get(record.dataset, ""))
+    return None if rig is None else rig.failure_threshold_g
+
+
+class PhysicsPrognosis:
+    """One bearing's calibration and failure response, to predict its RUL at any time.
+
+    Args:
+        task: its [calibration], [priors] and rig; ``path`` the bearing's data.
+        cache_dir: where calibrations are cached (made there if missing).
+        horizon_min: :data:`HORIZON_MIN` by default.
+
+    Raises:
+        ConfigError: the task's calibration model is not "base" (an extension's states have no
+            forward law here).
+    """
+
+    def __init__(self, task: Task, ref: BearingRef, path: str | os.PathLike, *, cache_dir: str | os.PathLike,
+                 progress: bool = True, horizon_min: float = HORIZON_MIN):
+        config = task.calibration
+        if config.model != "base":
+            raise ConfigError(f"{task.path}: physics RUL runs the base damage model forward; [calibration] model is "
+                              f"{config.model!r} (set it to \"base\")")
+        record = task.load_record(path)
+        run = cached_calibration(record, path, config, cache_dir=cache_dir, name=calibration_name(ref),
+                                 priors=dict(task.priors), progress=progress)
+        self.idata = run.idata
+        self.ref = ref
+        self.times_min = np.asarray(self.idata.posterior["time_min"].values, dtype=float)
+        self.snapshot_min = record.snapshot_interval_s / 60.0
+        self.dt_min = config.cadence_s / 60.0
+        self.horizon_min = float(horizon_min)
+        self.threshold_g = failure_threshold_g(task, record)
+        self.seed = config.seed
+        self.damage = DamageStateModel(dict(task.priors), **damage_model_kwargs(config, record.geometry))
+        attrs = self.idata.posterior.attrs
+        noise_g = (float(attrs["noise_g_h"]), float(attrs["noise_g_v"]))
+        summary_sd = np.asarray(self.idata.constant_data["summary_sd"].values)
+        rig = None
+        if config.rig == "learned":  # as the calibration learned it: from its noise baseline
+            idx = select_snapshots(record, config.cadence_s, config.max_snapshots)
+            rig = learn_rig(record, float(record.t_s[idx[config.baseline_snapshots - 1]]))
+        simulator = SimulatorLikelihood(record, config, noise_g, summary_sd, rig=rig)
+        self.response = failure_response(simulator.simulate, (self.damage.max_um["width"], self.damage.max_um["depth"]))
+
+    def index_at(self, now_min: float) -> int:
+        """The last calibrated snapshot read by ``now_min`` (one whose end is at or before it).
+
+        Raises:
+            ConfigError: none is (now before the first calibrated snapshot's end).
+        """
+        k = int(np.searchsorted(self.times_min + self.snapshot_min, now_min + 1e-9, side="right")) - 1
+        if k < 0:
+            raise ConfigError(f"{self.ref}: no calibrated snapshot ends by {now_min:g} min")
+        return k
+
+    def predict(self, now_min, num_samples: int) -> list[PhysicsRul]:
+        """RUL draws at each time of ``now_min`` (min, scalar or (P,)), one forward run for all.
+
+        The RUL counts from now: a posterior read at snapshot t (start t, read by t + dt) is
+        ``now - t`` min old, so that much of each path's failure time has already passed.
+        """
+        nows = np.atleast_1d(np.asarray(now_min, dtype=float))
+        index = [self.index_at(t) for t in nows]
+        states = [posterior_state(self.idata, k) for k in index]
+        n = len(states[0]["width_um"])
+        pick = np.arange(num_samples) % n
+        batch = {name: np.concatenate([s[name][pick] for s in states]) for name in states[0]}
+        failed, how = failure_times(batch, self.damage, self.response, threshold_g=self.threshold_g,
+                                    dt_min=self.dt_min, horizon_min=self.horizon_min + float(nows.max() - self.times_min[min(index)]),
+                                    seed=self.seed)
+        out = []
+        for j, (t, k) in enumerate(zip(nows, index)):
+            rows = slice(j * num_samples, (j + 1) * num_samples)
+            age = t - self.times_min[k]
+            rul = physics_rul(failed[rows] - age, how[rows], self.horizon_min)
+            out.append(PhysicsRul(np.maximum(rul.draws_min, 0.0), rul.by_criterion, rul.by_caps, rul.censored,
+                                  rul.horizon_min))
+        return out
+

@@ -1,0 +1,246 @@
+"""Predictors that need no training per prediction, for ``probrul predict --method`` and the
+leave-one-bearing-out protocol: physics RUL, life given survival (since the start or since the
+FPT), and their stack.
+
+::
+
+    physics  the bearing's calibration run forward (probrul.pipeline.physics)
+    life     the training bearings' whole lives, ISO 281 + Weibull, given survival to now
+             (probrul.inference.life)
+    onset    the training bearings' lives after their FPT, ISO 281 + Weibull, given survival
+             since the bearing's FPT found in its record so far; life where none is found yet
+    stack    a mixture of physics, life and onset, weights chosen on held-out source bearings
+             (probrul.inference.stacking), then a conformal distribution calibrated on the
+             same held-out bearings (probrul.inference.conformal)
+
+Held out, for a target bearing b and its sources S: each source k in S is predicted at its
+post-FPT snapshots (at most ``PER_BEARING``, evenly spaced) as b is, by physics (k's own
+calibration, which no other bearing enters) and by life and onset from S minus k. Its FPT and end of life
+are known (it is labelled); b's are never read. The same held-out predictions choose the stack's
+weights and fit its conformal distribution, so both see only the sources.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from probrul.config import BearingRef, Task
+from probrul.data.fpt import detect_fpt
+from probrul.errors import ConfigError
+from probrul.inference.calibrate import select_snapshots
+from probrul.inference.conformal import PER_BEARING, ConformalRul, evenly_spaced, fit_conformal
+from probrul.inference.life import LifeModel, LifeModelError, fit_life_model
+from probrul.inference.stacking import mixture, stack_weights
+from probrul.inference.physics_rul import PhysicsRul
+from probrul.pipeline.physics import PhysicsPrognosis
+
+METHODS = ("physics", "life", "onset", "stack")
+COMPONENTS = ("physics", "life", "onset")
+
+
+@dataclass(frozen=True)
+class BearingFacts:
+    """What the pool knows of one bearing: its condition, life and FPT (hindsight, for sources)."""
+
+    ref: BearingRef
+    path: Path
+    rpm: float
+    load_n: float
+    life_min: float
+    fpt_min: float | None
+    snapshot_min: float
+    calibrated_min: np.ndarray  # start times (min) of the snapshots at the calibration cadence
+    fpt_known_min: float | None = None  # when the FPT rule, run on the record so far, first fires
+    exact_after_min: float = 0.0  # from then on a record so far has the whole record's baseline
+
+    def post_fpt_nows(self) -> np.ndarray:
+        """Times (min) at which each calibrated snapshot from FPT on has been read, before the end."""
+        if self.fpt_min is None:
+            return np.zeros(0)
+        ends = self.calibrated_min + self.snapshot_min
+        return ends[(self.calibrated_min >= self.fpt_min - 1e-9) & (ends < self.life_min - 1e-9)]
+
+
+@dataclass(frozen=True)
+class StackedPrediction:
+    """The stack at some times: draws (num_samples, n) (min), its weights and its conformal fit."""
+
+    draws_min: np.ndarray
+    weights: dict
+    held_out_crps: float
+    conformal: ConformalRul | None
+
+
+class PredictorPool:
+    """Physics, life and stacked RUL draws for the bearings of one task's data (module docstring).
+
+    Args:
+        task: settings ([calibration], [fpt], the rig); ``paths`` every bearing it may predict
+            or learn from.
+        conformal: fit the stack's conformal distribution (else the mixture's draws as they are).
+    """
+
+    def __init__(self, task: Task, paths: dict[BearingRef, Path], *, cache_dir: str | os.PathLike,
+                 num_samples: int = 200, progress: bool = True, conformal: bool = True):
+        self.task, self.paths, self.cache_dir = task, paths, cache_dir
+        self.num_samples, self.progress, self.use_conformal = num_samples, progress, conformal
+        self._facts: dict[BearingRef, BearingFacts] = {}
+        self._physics: dict[BearingRef, PhysicsPrognosis] = {}
+        self._physics_runs: dict = {}
+        self._held_out: dict = {}
+        self._life_models: dict = {}
+
+    def facts(self, ref: BearingRef) -> BearingFacts:
+        if ref not in self._facts:
+            record = self.task.load_record(self.paths[ref])
+            rule, fixed = self.task.fpt.rule, self.task.fpt.fixed(ref)
+            dt_min = record.snapshot_interval_s / 60.0
+            t_min = np.asarray(record.t_s, dtype=float) / 60.0
+            if fixed is not None:
+                fpt, known, exact = fixed, fixed, 0.0
+            else:
+                # The rule is causal once the record so far has the whole record's healthy baseline
+                # (B = min(baseline_snapshots, fraction x n) snapshots): its first run of
+                # run_length outside-band snapshots is then found as soon as the run is complete.
+                found = detect_fpt(record, rule)
+                fpt = found.fpt_min
+                known = None if fpt is None else float(t_min[found.fpt_snapshot + rule.run_length - 1] + dt_min)
+                n_exact = int(np.ceil(found.baseline_snapshots / rule.baseline_max_fraction))
+                exact = float(t_min[min(n_exact, record.n_snapshots) - 1] + dt_min)
+            idx = select_snapshots(record, self.task.calibration.cadence_s)
+            self._facts[ref] = BearingFacts(ref, self.paths[ref], float(record.rpm), float(record.load_n),
+                                            float(record.life_min), fpt, dt_min, t_min[idx], known, exact)
+        return self._facts[ref]
+
+    def fpt_by(self, ref: BearingRef, now: float) -> float | None:
+        """The FPT (min) the task's rule finds in ``ref``'s record up to ``now``, None if none yet."""
+        facts = self.facts(ref)
+        if now + 1e-9 >= facts.exact_after_min:
+            return facts.fpt_min if facts.fpt_known_min is not None and facts.fpt_known_min <= now + 1e-9 else None
+        record = self.task.load_record(self.paths[ref])  # a short record so far: its own, smaller baseline
+        given = int(np.searchsorted(np.asarray(record.t_s) / 60.0 + facts.snapshot_min, now + 1e-9, side="right"))
+        if not self.task.fpt.rule.can_judge(given):
+            return None
+        return detect_fpt(record.head(given), self.task.fpt.rule).fpt_min
+
+    def physics_runs(self, ref: BearingRef, nows: np.ndarray) -> list[PhysicsRul]:
+        """The physics prognosis of ``ref`` at each of ``nows`` (kept: the held-out sources of
+        every target ask for the same ones)."""
+        key = (ref, np.asarray(nows, dtype=float).tobytes())
+        if key not in self._physics_runs:
+            if ref not in self._physics:
+                self._physics[ref] = PhysicsPrognosis(self.task, ref, self.paths[ref], cache_dir=self.cache_dir,
+                                                      progress=self.progress)
+            self._physics_runs[key] = self._physics[ref].predict(nows, self.num_samples)
+        return self._physics_runs[key]
+
+    def physics(self, ref: BearingRef, nows: np.ndarray) -> np.ndarray:
+        """(num_samples, n) physics RUL draws (min) of ``ref`` at ``nows``."""
+        return np.stack([r.draws_min for r in self.physics_runs(ref, nows)], axis=1)
+
+    def life_model(self, target: BearingRef, sources: tuple[BearingRef, ...]) -> LifeModel:
+        """The Weibull life model of ``sources``' lives, referred to ``target``'s condition."""
+        key = (target, frozenset(sources))
+        if key not in self._life_models:
+            rows = [self.facts(r) for r in sources]
+            me = self.facts(target)
+            self._life_models[key] = fit_life_model([60.0 * r.life_min for r in rows], [r.rpm for r in rows],
+                                                    [r.load_n for r in rows], rpm_ref=me.rpm, load_ref_n=me.load_n,
+                                                    seed=self.task.seed)
+        return self._life_models[key]
+
+    def life(self, ref: BearingRef, nows: np.ndarray, sources: tuple[BearingRef, ...]) -> np.ndarray:
+        """(num_samples, n) life-given-survival RUL draws (min) of ``ref`` at ``nows``."""
+        model, me = self.life_model(ref, sources), self.facts(ref)
+        rng = np.random.default_rng([self.task.seed, 5])
+        return np.stack([model.rul_draws(60.0 * t, me.rpm, me.load_n, self.num_samples, rng) / 60.0 for t in nows],
+                        axis=1)
+
+    def onset_model(self, target: BearingRef, sources: tuple[BearingRef, ...]) -> LifeModel:
+        """The Weibull life model of ``sources``' lives after their FPT, at ``target``'s condition."""
+        key = ("onset", target, frozenset(sources))
+        if key not in self._life_models:
+            rows = [f for f in map(self.facts, sources) if f.fpt_min is not None]
+            me = self.facts(target)
+            self._life_models[key] = fit_life_model([60.0 * (f.life_min - f.fpt_min) for f in rows],
+                                                    [f.rpm for f in rows], [f.load_n for f in rows], rpm_ref=me.rpm,
+                                                    load_ref_n=me.load_n, seed=self.task.seed)
+        return self._life_models[key]
+
+    def onset(self, ref: BearingRef, nows: np.ndarray, sources: tuple[BearingRef, ...]) -> np.ndarray:
+        """(num_samples, n) RUL draws (min): the sources' lives after FPT given survival since
+        ``ref``'s FPT, where the record so far has one; the life given survival where not yet, or
+        where fewer than two sources with an FPT make no onset model."""
+        out = self.life(ref, nows, sources)
+        try:
+            model = self.onset_model(ref, sources)
+        except LifeModelError:
+            return out
+        me = self.facts(ref)
+        rng = np.random.default_rng([self.task.seed, 6])
+        for j, now in enumerate(nows):
+            fpt = self.fpt_by(ref, float(now))
+            if fpt is not None:
+                out[:, j] = model.rul_draws(60.0 * (now - fpt), me.rpm, me.load_n, self.num_samples, rng) / 60.0
+        return out
+
+    def components(self, ref: BearingRef, nows: np.ndarray, sources: tuple[BearingRef, ...]) -> list[np.ndarray]:
+        """Draws of each of :data:`COMPONENTS` at ``nows``."""
+        return [self.physics(ref, nows), self.life(ref, nows, sources), self.onset(ref, nows, sources)]
+
+    def held_out(self, sources: tuple[BearingRef, ...]):
+        """Per source with an FPT: (components at its post-FPT snapshots, truths, post-FPT life)."""
+        key = frozenset(sources)
+        if key not in self._held_out:
+            rows = []
+            for k in sources:
+                facts = self.facts(k)
+                nows = facts.post_fpt_nows()
+                if nows.size == 0:
+                    continue
+                nows = nows[evenly_spaced(nows.size, PER_BEARING)]
+                others = tuple(r for r in sources if r != k)
+                try:
+                    components = self.components(k, nows, others)
+                except LifeModelError:  # the others' lives make no life model (too few, or all equal)
+                    continue
+                rows.append((components, facts.life_min - nows, facts.life_min - facts.fpt_min))
+            if not rows:
+                raise ConfigError(f"{self.task.path}: no source bearing has an FPT and a life model of the others, so "
+                                  "nothing can weigh the stack; add source bearings")
+            self._held_out[key] = rows
+        return self._held_out[key]
+
+    def stack(self, ref: BearingRef, nows: np.ndarray, sources: tuple[BearingRef, ...]) -> StackedPrediction:
+        """The stacked prediction of ``ref`` at ``nows`` from ``sources`` (module docstring)."""
+        if len(sources) < 3:
+            raise ConfigError(f"{self.task.path}: stacking holds each source out in turn and fits a life model to "
+                              f"the others, so it needs at least 3 source bearings, got {len(sources)}; add sources to "
+                              "[task] source (any condition: ISO 281 scales their lives)")
+        rows = self.held_out(sources)
+        weights, score = stack_weights([r[0] for r in rows], [r[1] for r in rows], [r[2] for r in rows],
+                                       num_samples=self.num_samples, seed=self.task.seed)
+        rng = np.random.default_rng([self.task.seed, 7])
+        draws = mixture(self.components(ref, nows, sources), weights, self.num_samples, rng)
+        conformal = None
+        if self.use_conformal:
+            held = [mixture(r[0], weights, self.num_samples, rng) for r in rows]
+            conformal = fit_conformal([r[1] for r in rows], held, offset_min=self.facts(ref).snapshot_min)
+            draws = np.stack([conformal.draws(draws[:, j], self.num_samples) for j in range(draws.shape[1])], axis=1)
+        return StackedPrediction(draws, dict(zip(COMPONENTS, map(float, weights))), score, conformal)
+
+    def predict(self, method: str, ref: BearingRef, nows: np.ndarray, sources: tuple[BearingRef, ...]) -> np.ndarray:
+        """(num_samples, n) draws (min) of ``method`` (one of :data:`METHODS`)."""
+        if method == "physics":
+            return self.physics(ref, nows)
+        if method == "life":
+            return self.life(ref, nows, sources)
+        if method == "onset":
+            return self.onset(ref, nows, sources)
+        if method == "stack":
+            return self.stack(ref, nows, sources).draws_min
+        raise ConfigError(f"method must be one of {', '.join(METHODS)}, was {method!r}")

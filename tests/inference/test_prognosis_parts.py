@@ -1,0 +1,164 @@
+"""Physics RUL forward runs, stacking weights and conformal RUL distributions, on cases whose
+answer is known in closed form or by construction."""
+
+import numpy as np
+import pytest
+
+from probrul.errors import ConfigError
+from probrul.inference.conformal import fit_conformal
+from probrul.inference.physics_rul import CAPS, CRITERION, FailureResponse, failure_times, physics_rul
+from probrul.inference.stacking import mixture, simplex_grid, stack_weights
+from probrul.models.damage import DamageStateModel
+
+# ------------------------------------------------------------------ physics RUL
+
+
+def _linear_response() -> FailureResponse:
+    """Peak (g) = width / 100 um in both stages, whatever the depth."""
+    lw = np.linspace(np.log(5.0), np.log(10000.0), 40)
+    ld = np.linspace(np.log(0.5), np.log(2000.0), 5)
+    log_peak = np.broadcast_to(lw[None, :, None] - np.log(100.0), (2, lw.size, ld.size)).copy()
+    return FailureResponse(lw, ld, log_peak)
+
+
+def _state(n, width=200.0, rate=20.0):
+    return {"width_um": np.full(n, width), "depth_um": np.full(n, 5.0), "stage": np.zeros(n, dtype=np.int64),
+            "width_rate": np.full((n, 2), rate), "depth_rate": np.full((n, 2), 1e-6)}
+
+
+def test_failure_response_is_the_median_peak_over_members_on_the_damage_grid():
+    """A fake observation model whose peak is width/100 g (member 0), twice that (member 1) and
+    three times (member 2): the grid holds the median, 2 width/100, in both stages."""
+    import torch
+
+    from probrul.inference.physics_rul import failure_response
+
+    def simulate(state, t):
+        assert t == 0 and state["stage"].dtype == torch.int64
+        w = state["width_um"].numpy()
+        x = np.zeros((w.size, 3, 2, 16))
+        x[:, :, 1, 3] = (w[:, None] / 100.0) * np.array([1.0, 2.0, 3.0])
+        return x
+
+    response = failure_response(simulate, (6000.0, 1750.0), n_widths=7, n_depths=4)
+    assert response.log_peak.shape == (2, 7, 4)
+    np.testing.assert_allclose(np.exp(response.log_peak[1, :, 0]), 2 * np.exp(response.log_width) / 100.0)
+    w = np.array([50.0, 700.0])
+    np.testing.assert_allclose(response.peak_g(w, np.array([3.0, 30.0]), np.array([0, 1])), 2 * w / 100.0, rtol=1e-9)
+
+
+def test_a_noiseless_exponential_crosses_the_criterion_when_eq_14_says():
+    """Width 200 um growing at 20 um/min per mm (c = 0.02 /min): peak = width/100 reaches 20 g at
+    2000 um, after ln(10) / ln(1 + c dt) steps of dt = 1 min."""
+    damage = DamageStateModel(noise_scale=1e-9, ball_diameter_um=3500.0, max_width_um=1e5, max_depth_um=1e5)
+    failed, how = failure_times(_state(8), damage, _linear_response(), threshold_g=20.0, dt_min=1.0, horizon_min=500)
+    expected = np.ceil(np.log(10.0) / np.log(1.02))
+    np.testing.assert_allclose(failed, expected, atol=1.0)
+    assert np.all(how == CRITERION)
+
+
+def test_caps_and_the_horizon_end_paths_without_a_criterion():
+    damage = DamageStateModel(noise_scale=1e-9, ball_diameter_um=3500.0, max_width_um=1000.0, max_depth_um=5.0)
+    failed, how = failure_times(_state(4), damage, _linear_response(), threshold_g=None, dt_min=1.0, horizon_min=500)
+    assert np.all(how == CAPS) and np.all(failed == np.ceil(np.log(5.0) / np.log(1.02)))
+    slow = DamageStateModel(noise_scale=1e-9, ball_diameter_um=3500.0, max_width_um=1e5, max_depth_um=1e5)
+    failed, how = failure_times(_state(4, rate=0.1), slow, _linear_response(), threshold_g=20.0, dt_min=1.0,
+                                horizon_min=50)
+    rul = physics_rul(failed, how, 50.0)
+    assert rul.censored == 4 and np.all(rul.draws_min == 50.0) and "did neither within 50 min" in rul.note()
+
+
+def test_a_state_already_over_the_criterion_has_failed():
+    damage = DamageStateModel(noise_scale=1e-9, ball_diameter_um=3500.0)
+    failed, how = failure_times(_state(3, width=5000.0), damage, _linear_response(), threshold_g=20.0, dt_min=1.0,
+                                horizon_min=10)
+    assert np.all(failed == 0) and np.all(how == CRITERION)
+
+
+def test_forward_noise_is_seeded_and_leaves_the_callers_stream_alone():
+    import torch
+
+    damage = DamageStateModel(noise_scale=0.3, ball_diameter_um=3500.0, jump_rate=0.02)
+    torch.manual_seed(5)
+    before = torch.rand(1)
+    torch.manual_seed(5)
+    a = failure_times(_state(50), damage, _linear_response(), threshold_g=20.0, dt_min=1.0, horizon_min=400, seed=3)
+    assert torch.rand(1) == before
+    b = failure_times(_state(50), damage, _linear_response(), threshold_g=20.0, dt_min=1.0, horizon_min=400, seed=3)
+    np.testing.assert_array_equal(a[0], b[0])
+    assert np.unique(a[0]).size > 5  # each path its own noise
+
+
+# ------------------------------------------------------------------ stacking
+
+
+def test_simplex_grid_and_mixture_proportions():
+    grid = simplex_grid(3, 0.25)
+    assert grid.shape == (15, 3) and np.allclose(grid.sum(axis=1), 1)
+    rng = np.random.default_rng(0)
+    draws = mixture([np.zeros((10, 2)), np.ones((10, 2))], np.array([0.3, 0.7]), 20000, rng)
+    assert draws.shape == (20000, 2) and draws.mean() == pytest.approx(0.7, abs=0.02)
+    with pytest.raises(ConfigError, match="summing to 1"):
+        mixture([np.zeros(3)], np.array([0.5]), 5, rng)
+
+
+def test_stacking_weighs_the_component_that_is_right_on_the_held_out_bearings():
+    rng = np.random.default_rng(1)
+    comps, truths, scales = [], [], []
+    for k in range(4):
+        y = rng.uniform(10, 100, 30)
+        good = y + rng.normal(0, 3, (200, 30))
+        bad = y * 3 + rng.normal(0, 3, (200, 30))
+        comps.append([bad, good])
+        truths.append(y)
+        scales.append(100.0)
+    weights, score = stack_weights(comps, truths, scales)
+    assert weights[1] >= 0.9 and score < 0.1
+
+
+# ------------------------------------------------------------------ conformal
+
+
+def test_conformal_draws_cover_at_the_nominal_rate_where_the_predictive_is_overconfident():
+    """Predictive draws with a log-sd of 0.05 about a median whose error has a log-sd of 0.5:
+    their own 90 % interval covers about 8 %; the conformal one, fitted on 6 held-out bearings,
+    covers about 90 % of new bearings' truths."""
+    rng = np.random.default_rng(2)
+
+    def bearing(n):
+        y = rng.uniform(5, 200, n)
+        centre = y * np.exp(rng.normal(0, 0.5, n))
+        return y, centre * np.exp(rng.normal(0, 0.05, (300, n)))
+
+    held = [bearing(80) for _ in range(6)]
+    cps = fit_conformal([h[0] for h in held], [h[1] for h in held], offset_min=1.0)
+    assert cps.bearings == 6 and cps.n_calibration == 6 * 50
+    y, draws = bearing(400)
+    raw = np.mean([(np.quantile(d, 0.05) <= t <= np.quantile(d, 0.95)) for d, t in zip(draws.T, y)])
+    conf = [cps.draws(d, 200) for d in draws.T]
+    got = np.mean([(np.quantile(c, 0.05) <= t <= np.quantile(c, 0.95)) for c, t in zip(conf, y)])
+    assert raw < 0.3 and 0.83 <= got <= 0.96
+    assert all(np.all(c >= 0) and np.all(np.isfinite(c)) for c in conf)
+
+
+def test_conformal_rejects_mismatched_input():
+    with pytest.raises(ConfigError, match="one draws array per truth"):
+        fit_conformal([np.ones(3)], [], offset_min=1.0)
+    with pytest.raises(ConfigError, match="must be"):
+        fit_conformal([np.ones(3)], [np.ones((5, 4))], offset_min=1.0)
+    with pytest.raises(ConfigError, match="offset_min"):
+        fit_conformal([np.ones(3)], [np.ones((5, 3))], offset_min=0.0)
+
+
+def test_a_sure_and_wrong_held_out_prediction_does_not_blow_up_later_intervals():
+    """One held-out bearing of four predicted 0.01 min with no spread where the truth was 300 min:
+    its scores are bounded by beta, the median sigma. A quarter of the held-out bearings being that
+    wrong rightly stretches the upper tail, but by decades, not by the hundreds of decades that
+    residual / (a floored sigma of 0.05) gave."""
+    rng = np.random.default_rng(3)
+    truths = [rng.uniform(20, 200, 40) for _ in range(3)] + [np.full(10, 300.0)]
+    draws = [t * np.exp(rng.normal(0, 0.6, (200, t.size))) for t in truths[:3]] + [np.full((200, 10), 0.01)]
+    cps = fit_conformal(truths, draws, offset_min=1.0)
+    out = cps.draws(50.0 * np.exp(rng.normal(0, 0.6, 200)), 200)
+    assert cps.beta > 0.3 and np.all(np.isfinite(out)) and out.max() < 1e8
+    assert 50.0 / 3 < np.median(out) < 50.0 * 3

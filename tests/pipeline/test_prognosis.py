@@ -1,0 +1,115 @@
+"""`probrul predict --method physics|life|stack` and the leave-one-bearing-out protocol at every
+snapshot, on simulated lives (those of tests/pipeline/test_predict.py)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from probrul.errors import ConfigError
+from probrul.pipeline.predict import predict_bearing
+from tests.pipeline.test_predict import LIVES, _task, data_dir, junk_after, ref  # noqa: F401  (data_dir is a fixture)
+
+SMALL_CALIBRATION = "\n[calibration]\nparticles = 30\nensemble = 2\n"
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("cache")
+
+
+def _small(tmp_path, data_dir, **kwargs):  # noqa: F811
+    if "Bearing2_2" in kwargs.get("source", ()):
+        kwargs["adaptation"] = ()
+    return _task(tmp_path, data_dir, extra=SMALL_CALIBRATION, **kwargs)
+
+
+@pytest.mark.slow
+def test_physics_prediction_reads_nothing_after_now(data_dir, tmp_path, cache):  # noqa: F811
+    """The calibration of the whole record read at minute 20 is the record's up to 20: junk after
+    it changes no draw."""
+    task = _small(tmp_path, data_dir)
+    first = predict_bearing(task, ref("Bearing1_3"), at_min=20.0, num_samples=60, method="physics", cache_dir=cache,
+                            progress=False)
+    assert first.method == "physics" and first.draws_min.shape == (60,) and np.all(first.draws_min >= 0)
+    assert "simulated paths failed by the criterion" in first.note and first.fpt_min == 8
+
+    altered = junk_after(tmp_path, data_dir, "Bearing1_3", 20)
+    again = predict_bearing(dataclasses.replace(task, data=altered), ref("Bearing1_3"), at_min=20.0, num_samples=60,
+                            method="physics", cache_dir=cache, progress=False)
+    np.testing.assert_array_equal(again.draws_min, first.draws_min)
+
+
+@pytest.mark.slow
+def test_stack_is_weighed_and_made_conformal_on_the_sources(data_dir, tmp_path, cache):  # noqa: F811
+    """Three sources, of which two have an FPT to be held out at."""
+    task = _small(tmp_path, data_dir, source=("Bearing1_1", "Bearing1_2", "Bearing2_2"))
+    p = predict_bearing(task, ref("Bearing1_3"), at_min=20.0, num_samples=60, method="stack", cache_dir=cache,
+                        progress=False)
+    assert p.method == "stack" and np.all(np.isfinite(p.draws_min)) and np.all(p.draws_min >= 0)
+    assert "stack weights physics" in p.note and "conformal on 2 held-out source bearing(s)" in p.note
+    life = predict_bearing(task, ref("Bearing1_3"), at_min=20.0, num_samples=60, method="life", cache_dir=cache,
+                           progress=False)
+    assert life.method == "life" and np.all(life.draws_min >= 0)
+
+
+def test_stacking_needs_three_sources(data_dir, tmp_path, cache):  # noqa: F811
+    task = _small(tmp_path, data_dir)
+    with pytest.raises(ConfigError, match="at least 3 source bearings, got 2"):
+        predict_bearing(task, ref("Bearing1_3"), at_min=20.0, num_samples=20, method="stack", cache_dir=cache,
+                        progress=False)
+
+
+@pytest.mark.slow
+def test_leave_one_bearing_out_at_every_snapshot(data_dir, tmp_path, cache, capsys):  # noqa: F811
+    """Each bearing with an FPT is scored at every calibrated snapshot after it, by physics, life,
+    onset and stack; the white-noise bearing is listed as not scored; the report comes out of the CLI."""
+    from probrul.cli import main
+    from probrul.pipeline.lobo import lobo
+
+    task = _small(tmp_path, data_dir)
+    rows = lobo(task, num_samples=40, cache_dir=cache, progress=False)
+    by_name = {r.bearing: r for r in rows}
+    assert not by_name["pronostia:Bearing2_2"].methods and "never fires" in by_name["pronostia:Bearing2_2"].note
+    for name, (minutes, _) in LIVES.items():
+        r = by_name[f"pronostia:{name}"]
+        assert set(r.methods) == {"physics", "life", "onset", "stack"} and set(r.weights) == {"physics", "life", "onset"}
+        for s in r.methods.values():
+            assert s.now_min.size == pytest.approx(r.end_min - r.fpt_min, abs=1.5)  # a snapshot a minute
+            assert np.all((s.now_min > r.fpt_min) & (s.now_min < r.end_min)) and np.all(s.crps >= 0)
+            np.testing.assert_allclose(s.true_min, r.end_min - s.now_min)
+            assert set(s.checkpoints) == {0.25, 0.5, 0.75} and np.all(s.width[0.5] <= s.width[0.95])
+    out = tmp_path / "lobo.md"
+    assert main(["results", "--protocol", "lobo", str(task.path), "--methods", "life,stack", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "| pronostia:Bearing1_3 |" in text and "**stack**:" in text and "of 3 scored bearings (4 in the root)" in text
+    assert (tmp_path / "lobo-reliability.png").is_file()
+
+
+@pytest.mark.parametrize("n, onset", [(500, 300), (120, 80)])
+def test_the_fpt_found_by_now_is_the_rules_on_the_record_so_far(tmp_path, n, onset):
+    """`onset` reads the FPT of the record up to now only: on a long record (the whole record's
+    baseline) and on a short one (its own, smaller baseline) it equals the rule run on the prefix."""
+    from probrul.bearings import get_bearing
+    from probrul.config import BearingRef, load_task
+    from probrul.data.fpt import detect_fpt
+    from probrul.data.record import BearingRecord, write_npz
+    from probrul.pipeline.prognosis import PredictorPool
+
+    rng = np.random.default_rng(0)
+    h = rng.standard_normal((n, 256)).astype(np.float32)
+    h[onset:, ::37] += 25.0  # impulses: kurtosis far out of the healthy band
+    rec = BearingRecord("PRONOSTIA", "Bearing1_1", 1800.0, 4000.0, 25600.0, np.arange(n) * 10.0, h, h.copy(),
+                        get_bearing("femto"), {})
+    write_npz(rec, tmp_path / "femto" / "Bearing1_1.npz")
+    path = tmp_path / "T.toml"
+    path.write_text(f'[task]\nname = "T"\ndataset = "pronostia"\ndata = "{tmp_path}"\nsource = ["Bearing1_1"]\n'
+                    'test = ["Bearing1_2"]\n')
+    task = load_task(path)
+    ref = BearingRef("pronostia", "Bearing1_1")
+    pool = PredictorPool(task, {ref: tmp_path / "femto" / "Bearing1_1.npz"}, cache_dir=tmp_path, progress=False)
+    for given in range(40, n + 1, 7):
+        now = given * 10.0 / 60.0
+        expected = detect_fpt(rec.head(given), task.fpt.rule).fpt_min if task.fpt.rule.can_judge(given) else None
+        assert pool.fpt_by(ref, now) == expected, given
+    assert pool.fpt_by(ref, n * 10.0 / 60.0) == pytest.approx(onset * 10.0 / 60.0)
