@@ -488,6 +488,9 @@ def test_ctrl_c_keeps_the_checkpoint_and_says_how_to_resume(tmp_path):
         [sys.executable, "-m", "probrul.cli", "calibrate", str(life), "--particles", "40", "--ensemble", "3",
          "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+        # A job started in the background (`cmd &`, nohup) inherits SIGINT ignored, and Python
+        # then installs no KeyboardInterrupt handler: give the child the default, as a terminal would.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         deadline = time.monotonic() + 120
