@@ -113,9 +113,7 @@ class PhysicsPrognosis:
         out = []
         for j, (t, k) in enumerate(zip(nows, index)):
             rows = slice(j * num_samples, (j + 1) * num_samples)
-            age = t - self.times_min[k]
-            rul = physics_rul(failed[rows] - age, how[rows], self.horizon_min)
-            out.append(PhysicsRul(np.maximum(rul.draws_min, 0.0), rul.by_criterion, rul.by_caps, rul.censored,
-                                  rul.horizon_min))
+            age = t - self.times_min[k]  # NaN (not failed) stays NaN: censored at the horizon
+            out.append(physics_rul(np.maximum(failed[rows] - age, 0.0), how[rows], self.horizon_min))
         return out
 
