@@ -90,12 +90,9 @@ def main(argv=None) -> int:
         f"{'met' if update <= 2 else 'missed'} on the paper's rig, {'met' if update_learned <= 2 else 'missed'} on the learned one "
         f"(the learned path costs {update_learned / update:.2f}x the paper's update).",
     ]
-    text = "\n".join(lines)
-    print(text)
-    if args.write:
-        from benchmarks_common import replace_section
+    from benchmarks_common import publish
 
-        replace_section(args.write, "Calibration update", f"python benchmarks/bench_calibration.py --write {args.write}", text)
+    publish("\n".join(lines), args.write, "Calibration update", "bench_calibration.py")
     return 0
 
 

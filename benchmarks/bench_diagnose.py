@@ -55,12 +55,9 @@ def main(argv=None) -> int:
         lines.append(f"| {label} | {base:.0f} s | {full:.0f} s | {full / base:.1f}x | {cause} | <= {goal:.0f} s: "
                      f"{'met' if full <= goal else 'missed'} |")
     lines += ["", f"Load average {os.getloadavg()[0]:.1f} when measured; 2 cores, 100 particles, 2 members."]
-    text = "\n".join(lines)
-    print(text)
-    if args.write:
-        from benchmarks_common import replace_section
+    from benchmarks_common import publish
 
-        replace_section(args.write, "Diagnose", f"python benchmarks/bench_diagnose.py --write {args.write}", text)
+    publish("\n".join(lines), args.write, "Diagnose", "bench_diagnose.py")
     return 0
 
 

@@ -90,13 +90,9 @@ def main(argv=None) -> int:
         f"resident memory per worker {rss} MB.",
         f"Load average {os.getloadavg()[0]:.1f} when measured (the machine is shared; timings may be disturbed).",
     ]
-    text = "\n".join(lines)
-    print(text)
-    if args.write:
-        from benchmarks_common import replace_section
+    from benchmarks_common import publish
 
-        replace_section(args.write, "Many bearings on a Dask cluster", f"python benchmarks/bench_scale.py --write "
-                        f"{args.write}", text)
+    publish("\n".join(lines), args.write, "Many bearings on a Dask cluster", "bench_scale.py")
     return 0
 
 

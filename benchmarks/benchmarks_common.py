@@ -16,3 +16,10 @@ def replace_section(path: str | Path, title: str, command: str, body: str) -> No
         end = old.find("\n## ", start + 1)
         old = old[:start] + (old[end + 1 :] if end >= 0 else "")
     path.write_text(old.rstrip() + "\n\n" + section)
+
+
+def publish(text: str, write: str | None, title: str, script: str) -> None:
+    """Print a benchmark's section and, with ``--write PATH``, put it in PATH under ``## title``."""
+    print(text)
+    if write:
+        replace_section(write, title, f"python benchmarks/{script} --write {write}", text)
