@@ -28,10 +28,10 @@ from probrul.models.likelihood import snapshot_summaries
 
 
 def _update_seconds(likelihood, state, obs) -> float:
-    """Best of three timed updates, after one that compiles or loads the numba cache."""
+    """Best of five timed updates, after one that compiles or loads the numba cache."""
     likelihood(state, obs, 0)
     times = []
-    for t in range(3):
+    for t in range(5):
         t0 = time.perf_counter()
         likelihood(state, obs, t)
         times.append(time.perf_counter() - t0)
@@ -88,7 +88,8 @@ def main(argv=None) -> int:
         "",
         f"Load average {os.getloadavg()[0]:.1f} when measured. Goal: one update <= 2 s on 2 cores (PRONOSTIA snapshots are 10 s apart): "
         f"{'met' if update <= 2 else 'missed'} on the paper's rig, {'met' if update_learned <= 2 else 'missed'} on the learned one "
-        f"(the learned path costs {update_learned / update:.2f}x the paper's update).",
+        f"(the learned path costs {update_learned / update:.2f}x the paper's update). Kernel goal: one update <= 0.3 s: "
+        f"{'met' if update <= 0.3 else 'missed'} ({update:.2f} s).",
     ]
     from benchmarks_common import publish
 

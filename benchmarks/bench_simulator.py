@@ -25,9 +25,10 @@ FS = 25600.0
 CASE = dict(rpm=1800.0, load_n=4000.0, location="outer", stage="spall", width_m=1e-3, depth_m=20e-6)
 N_SAMPLES = 2560
 BATCH = 100
+UPDATE_BATCH = 500  # one calibration update: 100 particles x 5 ensemble members
 
 
-def best_of(fn, repeat=3):
+def best_of(fn, repeat=5):
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -73,6 +74,10 @@ def main(argv=None) -> int:
     ref = dynamics.simulate_batch(geometry, n_samples=N_SAMPLES, settle_s=0.0, substeps=40, **CASE)[0]
     ours = sim()[0]
     err_ours = rel_error(ours, ref)
+    # The batch path takes another loop (ball-major, see dynamics._contact_forces_shared).
+    err_batch = rel_error(dynamics.simulate_batch(
+        geometry, n_samples=N_SAMPLES, settle_s=0.0, **{**CASE, "width_m": np.full(BATCH, CASE["width_m"])}
+    )[0], ref)
 
     # Loosest solve_ivp tolerance whose error is no worse than ours.
     matched = None
@@ -94,6 +99,10 @@ def main(argv=None) -> int:
     batch(1)
     t_batch1 = best_of(lambda: batch(1)) / BATCH
     t_batch = best_of(lambda: batch(None)) / BATCH
+    update_widths = np.linspace(0.2e-3, 2e-3, UPDATE_BATCH)
+    t_update = best_of(lambda: dynamics.simulate_batch(
+        geometry, n_samples=N_SAMPLES, settle_s=0.0, **{**CASE, "width_m": update_widths}
+    )) / UPDATE_BATCH
     threads = numba.get_num_threads()
 
     steps = N_SAMPLES * dynamics.DEFAULT_SUBSTEPS
@@ -106,7 +115,8 @@ def main(argv=None) -> int:
         ("solve_ivp RK45, 1 particle", t_ivp, f"rtol {matched[0]:g}, error {matched[1]:.2e}"),
         ("numba RK4, 1 particle, 1 thread", t_one, f"error {err_ours:.2e}"),
         (f"numba RK4, batch {BATCH}, 1 thread (per particle)", t_batch1, ""),
-        (f"numba RK4, batch {BATCH}, {threads} threads (per particle)", t_batch, ""),
+        (f"numba RK4, batch {BATCH}, {threads} threads (per particle)", t_batch, f"error {err_batch:.2e}"),
+        (f"numba RK4, batch {UPDATE_BATCH} (one calibration update), {threads} threads (per particle)", t_update, ""),
         ("arithmetic floor (per particle)", floor_s, f"{flops / 1e6:.1f} Mflop at {peak:.0f} GFLOP/s"),
     ]
     lines = [
@@ -119,8 +129,9 @@ def main(argv=None) -> int:
         f"Load average {os.getloadavg()[0]:.1f} when measured (other work on the machine slows every row). Machine: {platform.processor() or platform.machine()}, {threads} numba threads, "
         f"numba {numba.__version__}, Python {platform.python_version()}.",
         f"Internal step 1/{int(FS * dynamics.DEFAULT_SUBSTEPS)} s; error = relative L2 against 1/{int(FS * 40)} s.",
-        f"The batch path runs at {t_ivp / t_batch:.0f}x solve_ivp per particle and "
-        f"{floor_s / t_batch * 100:.0f}% of the assumed arithmetic peak.",
+        f"The batch path runs at {t_ivp / t_batch:.0f}x solve_ivp per particle and at "
+        f"{floor_s / t_batch * 100:.0f}% of the floor (batch {BATCH}), {floor_s / t_update * 100:.0f}% (batch {UPDATE_BATCH}); "
+        "goal >= 35%. The floor counts every ball's contact; the kernel skips the balls outside the load zone.",
     ]
     text = "\n".join(lines + [""] + summary)
     print(text)

@@ -19,8 +19,10 @@ def kurtosis(x: np.ndarray) -> np.ndarray:
     """Non-excess kurtosis E[(x - mean)^4] / var^2 over the last axis (3 for a Gaussian)."""
     x = np.asarray(x, dtype=float)
     d = x - x.mean(axis=-1, keepdims=True)
-    var = np.mean(d * d, axis=-1)
-    return np.mean(d**4, axis=-1) / np.where(var > 0, var * var, np.inf)
+    d *= d  # squared deviations in place: d**4 would go through pow, several times slower
+    var = np.mean(d, axis=-1)
+    d *= d
+    return np.mean(d, axis=-1) / np.where(var > 0, var * var, np.inf)
 
 
 def envelope_spectrum(

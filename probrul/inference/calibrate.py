@@ -161,7 +161,9 @@ class SimulatorLikelihood:
         rng = np.random.default_rng([cfg.seed, t])
         if self.rig is None:
             x = x.reshape(n, T, 2, self.n_samples)
-            x += rng.standard_normal(x.shape) * np.asarray(self.noise_g)[None, None, :, None]
+            noise = rng.standard_normal(x.shape)
+            noise *= np.asarray(self.noise_g)[None, None, :, None]
+            x += noise
             return x
         return x.reshape(n, T, 2, self.n_samples) + healthy_background(self.rig.pool_h, self.rig.pool_v, (n, T), rng)
 

@@ -59,7 +59,9 @@ Cage speed: eq. 9 gives the cage's angular speed; ``cage_speed_factor`` (scalar 
 particle) multiplies it, which is how rolling-element slip (factor ``1 - s``) enters
 (``probrul.models.extensions``); a ball defect's ``psi`` is a multiple of the cage angle, so its
 2 x BSF drops by the same factor. With one speed for the batch the ball angles are computed once
-per step and shared; with one per particle they are rotated per particle (about 35 % slower).
+per step and shared, and the contact sum runs ball by ball across the particles, skipping the
+balls that no particle's races can touch (``_contact_forces_shared``); with one speed per particle
+the balls are rotated per particle and every ball is evaluated (about 2.5 times slower).
 
 Numerics: classic RK4 with ``substeps`` internal steps per output sample (step ``1/(fs substeps)``),
 started at the static equilibrium with zero velocity; the first ``settle_s`` seconds are
@@ -98,6 +100,10 @@ MECH_FIELDS = (
 N_STATES = 10  # x_s, y_s, x_p, y_p, y_r and their velocities
 # The state whose derivative (an acceleration) the vertical channel reads, by sensor.
 SENSORS = {"paper": 9, "pedestal": 8}
+# Fast-math flags for loops that vectorise across particles: without reassociation a particle's
+# arithmetic is the same in the vector body as in the scalar remainder, so its numbers do not
+# depend on where the batch puts it.
+_NO_REASSOC = {"nnan", "ninf", "nsz", "arcp", "contract", "afn"}
 DEFAULT_SUBSTEPS = 4  # 1/102400 s at 25.6 kHz: see tests/models/test_dynamics_convergence.py
 
 
@@ -247,9 +253,9 @@ def _contact_forces(trig, u, w, mech, dprof, cb, sb, dcb, dsb, balls, fx, fy):
 
     ``trig`` is (G, 6): G = 1 when every particle's cage turns at one speed, G = n when each
     particle has its own (particle p in row p). With one group the ball rotations (eq. 8) are
-    shared by every particle, so they are computed once into ``balls`` (4, n_b) and the
-    per-particle loop over balls is a short contiguous reduction that vectorises whatever the
-    batch size; with n groups they are rotated inline, per particle.
+    shared by every particle and ``_contact_forces_shared`` does the sum; with n groups they are
+    rotated inline, per particle, and the short loop over the balls is a reduction that
+    vectorises whatever the batch size.
 
     ``dcb, dsb`` (n_b,) are cos/sin of the ball angles (``cb, sb``) as the defect sees them, in
     psi_j = psi_0 + angle_j: times a mask, 1 for a ball the defect acts on and 0 for one it never
@@ -259,49 +265,97 @@ def _contact_forces(trig, u, w, mech, dprof, cb, sb, dcb, dsb, balls, fx, fy):
     dcb, dsb equal cb, sb) runs the same operations as without the mask.
     """
     nb = cb.shape[0]
-    shared = trig.shape[0] == 1
-    if shared:
-        cc, sc, cbase, sbase = trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3]
-        for j in range(nb):
-            balls[0, j] = cc * cb[j] - sc * sb[j]  # cos theta_j
-            balls[1, j] = sc * cb[j] + cc * sb[j]  # sin theta_j
-            balls[2, j] = sbase * dcb[j] + cbase * dsb[j]  # sin psi_j
-            balls[3, j] = cbase * dcb[j] - sbase * dsb[j]  # cos psi_j
-    for p in range(u.shape[0]):
+    n = u.shape[0]
+    if trig.shape[0] == 1:
+        _contact_forces_shared(trig, u, w, mech, dprof, cb, sb, dcb, dsb, balls, fx, fy)
+        return
+    for p in range(n):
         up, wp = u[p], w[p]
         slope, peak, sspan, cspan = dprof[1, p], dprof[2, p], dprof[3, p], dprof[4, p]
-        clearance, stiffness = mech[10, p], mech[9, p]
+        clearance = mech[10, p]
+        cc, sc, cbase, sbase = trig[p, 0], trig[p, 1], trig[p, 2], trig[p, 3]
         sx = 0.0
         sy = 0.0
-        if shared:
-            for j in range(nb):
-                cj = balls[0, j]
-                sj = balls[1, j]
-                s_out = sspan * balls[3, j] - cspan * balls[2, j]  # sin(span - psi)
-                eta = max(min(peak, slope * balls[2, j], slope * s_out), 0.0)
-                delta = max(up * cj + wp * sj - clearance - eta, 0.0)
+        for j in range(nb):
+            cj = cc * cb[j] - sc * sb[j]
+            sj = sc * cb[j] + cc * sb[j]
+            spsi = sbase * dcb[j] + cbase * dsb[j]
+            cpsi = cbase * dcb[j] - sbase * dsb[j]
+            s_out = sspan * cpsi - cspan * spsi
+            eta = max(min(peak, slope * spsi, slope * s_out), 0.0)
+            delta = max(up * cj + wp * sj - clearance - eta, 0.0)
+            f = delta * math.sqrt(delta)
+            sx += f * cj
+            sy += f * sj
+        fx[p] = mech[9, p] * sx
+        fy[p] = mech[9, p] * sy
+
+
+@njit(cache=True, fastmath=_NO_REASSOC, error_model="numpy")
+def _contact_forces_shared(trig, u, w, mech, dprof, cb, sb, dcb, dsb, balls, fx, fy):
+    """``_contact_forces`` when every particle's cage turns at one speed (``trig`` is (1, 6)).
+
+    The ball rotations (eq. 8) are computed once for the batch into ``balls`` (4, n_b). The loop
+    runs over balls outside and particles inside, a contiguous loop over the field-major rows
+    that vectorises across particles. A ball that no particle of the batch can touch (its
+    approach ``u cos theta + w sin theta``, bounded over the batch, short of the smallest
+    clearance) is skipped: its term in eq. 7 is exactly zero, since ``eta >= 0`` only deepens
+    the gap. Only the balls in or near the load zone are evaluated, a third of them at
+    PRONOSTIA's load, and every particle still sums its balls in the same order.
+    """
+    nb = cb.shape[0]
+    n = u.shape[0]
+    cc, sc, cbase, sbase = trig[0, 0], trig[0, 1], trig[0, 2], trig[0, 3]
+    for j in range(nb):
+        balls[0, j] = cc * cb[j] - sc * sb[j]  # cos theta_j
+        balls[1, j] = sc * cb[j] + cc * sb[j]  # sin theta_j
+        balls[2, j] = sbase * dcb[j] + cbase * dsb[j]  # sin psi_j
+        balls[3, j] = cbase * dcb[j] - sbase * dsb[j]  # cos psi_j
+    u_abs = 0.0
+    w_hi = -np.inf
+    w_lo = np.inf
+    gap = np.inf
+    widest = 0
+    for p in range(n):
+        u_abs = max(u_abs, abs(u[p]))
+        w_hi = max(w_hi, w[p])
+        w_lo = min(w_lo, w[p])
+        gap = min(gap, mech[10, p])
+        if dprof[0, p] > dprof[0, widest]:
+            widest = p
+        fx[p] = 0.0
+        fy[p] = 0.0
+    for j in range(nb):
+        cj = balls[0, j]
+        sj = balls[1, j]
+        reach = u_abs * abs(cj) + (w_hi * sj if sj > 0.0 else w_lo * sj)
+        if reach <= gap:
+            continue
+        spsi = balls[2, j]
+        cpsi = balls[3, j]
+        # eta > 0 only for psi in (0, span): a ball outside the widest defect of the batch
+        # sees none (a masked ball has sin psi = 0).
+        if spsi > 0.0 and dprof[3, widest] * cpsi - dprof[4, widest] * spsi > 0.0:
+            for p in range(n):
+                s_out = dprof[3, p] * cpsi - dprof[4, p] * spsi  # sin(span - psi)
+                eta = max(min(dprof[2, p], dprof[1, p] * spsi, dprof[1, p] * s_out), 0.0)
+                delta = max(u[p] * cj + w[p] * sj - mech[10, p] - eta, 0.0)
                 f = delta * math.sqrt(delta)
-                sx += f * cj
-                sy += f * sj
+                fx[p] += f * cj
+                fy[p] += f * sj
         else:
-            cc, sc, cbase, sbase = trig[p, 0], trig[p, 1], trig[p, 2], trig[p, 3]
-            for j in range(nb):
-                cj = cc * cb[j] - sc * sb[j]
-                sj = sc * cb[j] + cc * sb[j]
-                spsi = sbase * dcb[j] + cbase * dsb[j]
-                cpsi = cbase * dcb[j] - sbase * dsb[j]
-                s_out = sspan * cpsi - cspan * spsi
-                eta = max(min(peak, slope * spsi, slope * s_out), 0.0)
-                delta = max(up * cj + wp * sj - clearance - eta, 0.0)
+            for p in range(n):
+                delta = max(u[p] * cj + w[p] * sj - mech[10, p], 0.0)
                 f = delta * math.sqrt(delta)
-                sx += f * cj
-                sy += f * sj
-        fx[p] = stiffness * sx
-        fy[p] = stiffness * sy
+                fx[p] += f * cj
+                fy[p] += f * sj
+    for p in range(n):
+        fx[p] *= mech[9, p]
+        fy[p] *= mech[9, p]
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
-def _rhs(trig, y, dy, mech, load, ref, dprof, omega_s, cb, sb, dcb, dsb, balls, u, w, fx, fy):
+@njit(cache=True, fastmath=_NO_REASSOC, error_model="numpy")
+def _rhs(trig, y, dy, mech, inv_mass, load, ref, dprof, omega_s, cb, sb, dcb, dsb, balls, u, w, fx, fy):
     """Eq. 6 for n particles: y, dy are (10, n); ref (2, n) is the shaft spring's rest position.
 
     balls (4, n_b) and u, w, fx, fy (n,) are work buffers: the integration loop allocates
@@ -312,31 +366,30 @@ def _rhs(trig, y, dy, mech, load, ref, dprof, omega_s, cb, sb, dcb, dsb, balls, 
         u[p] = y[0, p] - y[2, p]
         w[p] = y[1, p] - y[3, p]
     _contact_forces(trig, u, w, mech, dprof, cb, sb, dcb, dsb, balls, fx, fy)
-    ce = trig[0, 4]
-    se = trig[0, 5]
+    # Unbalance force m_s e omega_s^2 (cos, sin of the shaft angle), divided by m_s.
+    ce = trig[0, 4] * omega_s * omega_s
+    se = trig[0, 5] * omega_s * omega_s
+    # One loop per equation: each reads few rows, so LLVM vectorises it across particles (one
+    # loop over all ten rows needs more runtime alias checks than it will emit, and runs scalar).
+    for i in range(5):
+        for p in range(n):
+            dy[i, p] = y[5 + i, p]
     for p in range(n):
-        ms = mech[0, p]
-        mp = mech[1, p]
-        mr = mech[2, p]
-        ks = mech[3, p]
-        kp = mech[4, p]
-        kr = mech[5, p]
-        cs = mech[6, p]
-        cp = mech[7, p]
-        cr = mech[8, p]
-        unbalance = mech[11, p] * ms * omega_s * omega_s
-        xs, ys, xp, yp, yr = y[0, p], y[1, p], y[2, p], y[3, p], y[4, p]
-        vxs, vys, vxp, vyp, vyr = y[5, p], y[6, p], y[7, p], y[8, p], y[9, p]
-        dy[0, p] = vxs
-        dy[1, p] = vys
-        dy[2, p] = vxp
-        dy[3, p] = vyp
-        dy[4, p] = vyr
-        dy[5, p] = (-cs * vxs - ks * (xs - ref[0, p]) - fx[p] + unbalance * ce) / ms
-        dy[6, p] = (-cs * vys - ks * (ys - ref[1, p]) - fy[p] + load[p] + ms * GRAVITY + unbalance * se) / ms
-        dy[7, p] = (-cp * vxp - kp * xp + fx[p]) / mp
-        dy[8, p] = (-(cp + cr) * vyp - (kp + kr) * yp + kr * yr + cr * vyr + mp * GRAVITY + fy[p]) / mp
-        dy[9, p] = (-cr * (vyr - vyp) - kr * (yr - yp)) / mr
+        dy[5, p] = (-mech[6, p] * y[5, p] - mech[3, p] * (y[0, p] - ref[0, p]) - fx[p]) * inv_mass[0, p] + mech[11, p] * ce
+    for p in range(n):
+        dy[6, p] = (-mech[6, p] * y[6, p] - mech[3, p] * (y[1, p] - ref[1, p]) - fy[p] + load[p]) * inv_mass[0, p] + (
+            GRAVITY + mech[11, p] * se
+        )
+    for p in range(n):
+        dy[7, p] = (-mech[7, p] * y[7, p] - mech[4, p] * y[2, p] + fx[p]) * inv_mass[1, p]
+    for p in range(n):
+        # Pedestal: its spring and damper, the contact force, and the resonator's reaction.
+        dy[8, p] = (
+            -mech[7, p] * y[8, p] - mech[4, p] * y[3, p] + fy[p]
+            + mech[8, p] * (y[9, p] - y[8, p]) + mech[5, p] * (y[4, p] - y[3, p])
+        ) * inv_mass[1, p] + GRAVITY
+    for p in range(n):
+        dy[9, p] = (-mech[8, p] * (y[9, p] - y[8, p]) - mech[5, p] * (y[4, p] - y[3, p])) * inv_mass[2, p]
 
 
 @njit(cache=True)
@@ -383,7 +436,7 @@ def _static_equilibrium(mech_p, load_p, dprof_p, omega_s, omega_c, gain_d, omega
     return u[0], w[0], False
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+@njit(cache=True, fastmath=_NO_REASSOC, error_model="numpy")
 def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, gain_d, omega_d, phase0, cb, sb, dcb, dsb, h, substeps, n_settle, v_state, out):
     """RK4 over one chunk of particles; writes accelerations in g to out (n, 2, n_samples).
 
@@ -402,6 +455,7 @@ def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, gain_d, omega_
     fy = np.empty(n)
     n_groups = omega_c.shape[0]
     balls = np.empty((4, cb.shape[0]))
+    inv_mass = 1.0 / mech[:3]
     # Flat views make each RK4 combination one contiguous loop over all states and particles.
     yf, k1f, k2f, k3f, k4f, tmpf = y.ravel(), k1.ravel(), k2.ravel(), k3.ravel(), k4.ravel(), tmp.ravel()
     m = yf.shape[0]
@@ -419,7 +473,7 @@ def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, gain_d, omega_
             _group_angles(step * h, omega_s, omega_c, gain_d, omega_d, phase0, trig_now)
         _rotate(trig_now, rot, trig_half)
         _rotate(trig_half, rot, trig_next)
-        _rhs(trig_now, y, k1, mech, load, ref, dprof, omega_s, cb, sb, dcb, dsb, balls, u, w, fx, fy)
+        _rhs(trig_now, y, k1, mech, inv_mass, load, ref, dprof, omega_s, cb, sb, dcb, dsb, balls, u, w, fx, fy)
         sample = step // substeps - n_settle
         if sample >= 0 and step % substeps == 0:
             for p in range(n):
@@ -427,13 +481,13 @@ def _integrate_chunk(y, mech, load, ref, dprof, omega_s, omega_c, gain_d, omega_
                 out[p, 1, sample] = k1[v_state, p] / GRAVITY
         for i in range(m):
             tmpf[i] = yf[i] + 0.5 * h * k1f[i]
-        _rhs(trig_half, tmp, k2, mech, load, ref, dprof, omega_s, cb, sb, dcb, dsb, balls, u, w, fx, fy)
+        _rhs(trig_half, tmp, k2, mech, inv_mass, load, ref, dprof, omega_s, cb, sb, dcb, dsb, balls, u, w, fx, fy)
         for i in range(m):
             tmpf[i] = yf[i] + 0.5 * h * k2f[i]
-        _rhs(trig_half, tmp, k3, mech, load, ref, dprof, omega_s, cb, sb, dcb, dsb, balls, u, w, fx, fy)
+        _rhs(trig_half, tmp, k3, mech, inv_mass, load, ref, dprof, omega_s, cb, sb, dcb, dsb, balls, u, w, fx, fy)
         for i in range(m):
             tmpf[i] = yf[i] + h * k3f[i]
-        _rhs(trig_next, tmp, k4, mech, load, ref, dprof, omega_s, cb, sb, dcb, dsb, balls, u, w, fx, fy)
+        _rhs(trig_next, tmp, k4, mech, inv_mass, load, ref, dprof, omega_s, cb, sb, dcb, dsb, balls, u, w, fx, fy)
         for i in range(m):
             yf[i] += h / 6.0 * (k1f[i] + 2.0 * k2f[i] + 2.0 * k3f[i] + k4f[i])
         trig_now[:, :] = trig_next
@@ -745,12 +799,13 @@ def rhs_single(prep: _Prepared):
     bufs = [np.empty(1) for _ in range(4)]
     trig = np.empty((1, 6))
     balls = np.empty((4, prep.cb.shape[0]))
+    inv_mass = 1.0 / mech[:3]
     omega_c = prep.omega[1] if prep.omega_cage is None else float(prep.omega_cage[0])
 
     def f(t, y):
         dy = np.empty((N_STATES, 1))
         _angles(t, prep.omega[0], omega_c, prep.omega[2], prep.omega[3], prep.phase0, trig[0])
-        _rhs(trig, y.reshape(N_STATES, 1), dy, mech, load, ref, dprof, prep.omega[0], prep.cb, prep.sb,
+        _rhs(trig, y.reshape(N_STATES, 1), dy, mech, inv_mass, load, ref, dprof, prep.omega[0], prep.cb, prep.sb,
              prep.dcb, prep.dsb, balls, *bufs)
         return dy[:, 0]
 

@@ -189,6 +189,45 @@ def test_finite_over_prior_range():
             assert np.max(np.abs(x)) < 500.0
 
 
+@pytest.mark.parametrize("location", ["outer", "inner", "ball"])
+def test_batch_contact_sum_equals_every_ball_evaluated(location):
+    """The batch path skips balls out of the load zone and the defect's span; evaluating every
+    ball of every particle (the per-particle path, one cage-speed row each) gives the same forces."""
+    geometry = get_bearing("femto")
+    n = 64
+    rng = np.random.default_rng(0)
+    width = rng.uniform(50e-6, 1.3e-3, n)
+    prep = dynamics._prepare(geometry, rpm=1800.0, load_n=4000.0, location=location, stage=rng.integers(0, 2, n) == 1,
+                             width_m=width, depth_m=rng.uniform(1e-6, 40e-6, n), mech_overrides=None, load_share=1.0,
+                             defect_angle_rad=None)
+    # Relative displacements around the loaded state, wide enough to bring several balls in and out.
+    u = prep.y0[0] - prep.y0[2] + rng.normal(0, 20e-6, n)
+    w = prep.y0[1] - prep.y0[3] + rng.normal(0, 40e-6, n)
+    for t in np.linspace(0.0, 0.05, 40):
+        trig = np.empty((1, 6))
+        dynamics._angles(t, *prep.omega[:2], *prep.omega[2:], prep.phase0, trig[0])
+        forces = []
+        for rows in (trig, np.repeat(trig, n, axis=0)):
+            fx, fy = np.empty(n), np.empty(n)
+            dynamics._contact_forces(rows, u, w, prep.mech, prep.dprof, prep.cb, prep.sb, prep.dcb, prep.dsb,
+                                     np.empty((4, geometry.n_balls)), fx, fy)
+            forces.append(np.stack([fx, fy]))
+        np.testing.assert_allclose(forces[0], forces[1], rtol=1e-12, atol=1e-9)
+        assert np.any(forces[0] != 0)
+
+
+def test_a_particle_does_not_depend_on_its_batch():
+    """Which balls the batch path skips depends on the batch; a particle's numbers must not."""
+    geometry = get_bearing("femto")
+    widths = np.linspace(100e-6, 1.3e-3, 13)
+    kw = dict(rpm=1800, load_n=4000, location="outer", stage="spall", depth_m=20e-6, n_samples=256)
+    # The default defect angle centres the batch's widest defect; fix it as a batch in parts must.
+    kw["defect_angle_rad"] = dynamics.default_defect_angle(geometry, "outer", "spall", widths, 20e-6)
+    whole = simulate_batch(geometry, width_m=widths, **kw)
+    for rows in (slice(5, 6), slice(3, 11), slice(0, 2), slice(12, 13)):
+        np.testing.assert_array_equal(simulate_batch(geometry, width_m=widths[rows], **kw), whole[rows])
+
+
 @pytest.mark.parametrize(
     "kwargs,match",
     [
