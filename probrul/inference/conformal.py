@@ -21,6 +21,10 @@ positive. Why sigma: it lets the interval widen where the underlying predictive 
 sigma gets ``beta``, the median sigma of the calibration set, added (the smoothing of crepes'
 ``DifficultyEstimator``): a held-out prediction that was sure of itself and wrong would otherwise
 give a score of residual / (a tiny sigma), which every later interval would be stretched by.
+A new prediction's sigma is clipped to the range the calibration set spans: the scaling is
+calibrated only over the spreads it saw, and a predictive far wider than any held-out one (a
+mixture that is unsure of everything, early in a life) would otherwise multiply the extreme
+scores into upper bounds of 1e14 min.
 """
 
 from __future__ import annotations
@@ -45,6 +49,8 @@ class ConformalRul:
         offset_min: c (min), keeps log(RUL + c) finite at RUL = 0 (one snapshot interval).
         n_calibration: residuals it was fitted on; bearings: how many bearings they came from.
         beta: added to every sigma (log units; module docstring).
+        sigma_range: (smallest, largest) sigma of the calibration set, to which a new
+            prediction's sigma is clipped (log units; module docstring).
     """
 
     cps: object
@@ -52,12 +58,14 @@ class ConformalRul:
     n_calibration: int
     bearings: int
     beta: float = 0.0
+    sigma_range: tuple[float, float] = (SIGMA_FLOOR, np.inf)
 
     def draws(self, draws_min: np.ndarray, num_samples: int | None = None) -> np.ndarray:
         """(num_samples,) quantile draws (min) of the conformal distribution about ``draws_min``."""
         draws_min = np.asarray(draws_min, dtype=float)
         n = num_samples or draws_min.size
         z_hat, sigma = _location_scale(draws_min, self.offset_min)
+        sigma = float(np.clip(sigma, *self.sigma_range))
         # Percentiles beyond what n_calibration residuals resolve would be infinite: the extreme
         # draws take the extreme residual instead.
         edge = 100.0 / (self.n_calibration + 1)
@@ -102,7 +110,7 @@ def fit_conformal(truths_min: Sequence[np.ndarray], draws_min: Sequence[np.ndarr
     beta = float(np.median(sigmas))
     cps = ConformalPredictiveSystem().fit(np.asarray(residuals), sigmas=np.asarray(sigmas) + beta)
     used = sum(1 for y in truths_min if np.size(y))
-    return ConformalRul(cps, float(offset_min), len(residuals), used, beta)
+    return ConformalRul(cps, float(offset_min), len(residuals), used, beta, (float(np.min(sigmas)), float(np.max(sigmas))))
 
 
 def evenly_spaced(n: int, k: int) -> np.ndarray:

@@ -162,3 +162,25 @@ def test_a_sure_and_wrong_held_out_prediction_does_not_blow_up_later_intervals()
     out = cps.draws(50.0 * np.exp(rng.normal(0, 0.6, 200)), 200)
     assert cps.beta > 0.3 and np.all(np.isfinite(out)) and out.max() < 1e8
     assert 50.0 / 3 < np.median(out) < 50.0 * 3
+
+
+def test_a_predictive_wider_than_any_held_out_one_is_scaled_as_the_widest():
+    """Normalised scores are calibrated over the spreads of the held-out predictions only: a new
+    predictive with a log-sd of 4 (held-out ones 0.2-0.6, each as wrong as it is wide) gets the
+    interval of the widest held-out spread, not scores times 4, which put the upper bound decades
+    beyond any life."""
+    from scipy.stats import norm
+
+    rng = np.random.default_rng(4)
+    truths = [rng.uniform(20, 200, 40) for _ in range(4)]
+    spreads = [0.2, 0.3, 0.5, 0.6]
+    draws = [(t * np.exp(rng.normal(0, s, t.size))) * np.exp(rng.normal(0, s, (200, t.size)))
+             for t, s in zip(truths, spreads)]
+    cps = fit_conformal(truths, draws, offset_min=1.0)
+    lo, hi = cps.sigma_range
+    assert 0.15 < lo < 0.25 and 0.5 < hi < 0.7
+    base = norm.ppf((np.arange(400) + 0.5) / 400)  # median 0: both predictives share their centre
+    wide = cps.draws(50.0 * np.exp(4.0 * base), 200)
+    widest = cps.draws(50.0 * np.exp(hi * base / np.std(base)), 200)
+    np.testing.assert_allclose(np.quantile(wide, [0.05, 0.5, 0.95]), np.quantile(widest, [0.05, 0.5, 0.95]), rtol=0.02)
+    assert 50.0 * 1.5 < np.quantile(wide, 0.95) < 50.0 * 10
