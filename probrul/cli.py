@@ -264,6 +264,19 @@ def _add_task_overrides(p: argparse.ArgumentParser) -> None:
     add_config_flags(p, NetworkConfig, NETWORK_FIELDS, NETWORK_HELP, show_default=False)
 
 
+def _add_job_args(job) -> None:
+    """--scheduler, --workers, --timeout-s, --retries: the executor's options (``_job_options``)."""
+    job.add_argument("--scheduler", default="local", metavar="local|serial|ADDRESS",
+                     help="local: a Dask cluster of this machine's cores (default); serial: one after the other in "
+                     "this process; tcp://HOST:PORT: a running `dask scheduler`")
+    job.add_argument("--workers", type=int, default=None, help="worker processes of --scheduler local "
+                     "(default one per core)")
+    job.add_argument("--timeout-s", type=finite_float, default=None,
+                     help="a bearing still running after this long is reported failed (default none)")
+    job.add_argument("--retries", type=int, default=None, help="reruns of a bearing whose worker died, "
+                     "killed or out of memory (default 2; a running scheduler keeps its own allowed-failures)")
+
+
 def _sub(sub, name: str, help: str, epilog: str | None, handler) -> argparse.ArgumentParser:
     p = sub.add_parser(name, help=help, epilog=epilog, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.set_defaults(handler=handler)
@@ -335,22 +348,14 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--task", nargs="+", default=None, metavar="TASK.toml",
                      help="instead of PATH and --out: every bearing of the tasks, with their [calibration], into the "
                      "cache `probrul fit` reads ($PROBRUL_CACHE)")
-    job = cal.add_argument_group("several bearings or --task: the executor (probrul.pipeline.executor)")
-    job.add_argument("--scheduler", default="local", metavar="local|serial|ADDRESS",
-                     help="local: a Dask cluster of this machine's cores (default); serial: one after the other in "
-                     "this process; tcp://HOST:PORT: a running `dask scheduler`")
-    job.add_argument("--workers", type=int, default=None, help="worker processes of --scheduler local "
-                     "(default one per core)")
-    job.add_argument("--timeout-s", type=finite_float, default=None,
-                     help="a bearing still running after this long is reported failed (default none)")
-    job.add_argument("--retries", type=int, default=None, help="reruns of a bearing whose worker died, "
-                     "killed or out of memory (default 2; a running scheduler keeps its own allowed-failures)")
+    _add_job_args(cal.add_argument_group("several bearings or --task: the executor (probrul.pipeline.executor)"))
 
     diag = _sub(sub, "diagnose", "model criticism: predictive checks of the base model and a search over extensions",
                 EPILOG_DIAGNOSE, _cmd_diagnose)
-    _add_data_args(diag, json_flag=False)
+    _add_data_args(diag, json_flag=False, many=True)
     diag.add_argument("--out", default="out/diagnose", metavar="DIR", help="report folder (default out/diagnose)")
-    diag.add_argument("--json", default=None, metavar="FILE", help="JSON result (default DIR/<bearing>.json)")
+    diag.add_argument("--json", default=None, metavar="FILE", help="JSON result of one bearing (default "
+                      "DIR/<bearing>.json, which is where several bearings' go)")
     criticism = CriticismConfig()
     add_config_flags(diag, CalibrationConfig, DIAGNOSE_FIELDS, CALIBRATION_HELP, defaults=criticism.calibration)
     add_config_flags(diag, CriticismConfig, ("replicates", "alpha", "max_steps"), {
@@ -358,6 +363,7 @@ def build_parser() -> argparse.ArgumentParser:
         "max_steps": "forward selection keeps at most this many extensions"})
     diag.add_argument("--extensions", default=None, help="comma-separated candidates (default all: "
                       f"{','.join(criticism.extensions)})")
+    _add_job_args(diag.add_argument_group("several bearings: the executor (probrul.pipeline.executor)"))
 
     rep = _sub(sub, "calibration-report", "measured vs calibrated-simulation RMS of calibration netCDFs (Figs. 8-9)",
                "example:\n  probrul calibration-report out/calibration/Bearing1_*.nc --out reports/calibration/README.md",
@@ -615,14 +621,14 @@ def _job_options(args: argparse.Namespace) -> dict:
     return options if args.retries is None else {**options, "retries": args.retries}
 
 
-def _job_done(summary, rows: list[dict], as_json: bool) -> int:
-    """Print the rows of the calibrations there, the job's summary on stderr; 2 if a unit failed."""
+def _job_done(summary, rows: list[dict], as_json: bool, command: str = "calibrate") -> int:
+    """Print the rows of the units' outputs there, the job's summary on stderr; 2 if a unit failed."""
     if as_json:
         print(json.dumps(rows, indent=2))
     else:
         _print_rows(rows, False)
     failed = f": {', '.join(summary.failed)}" if summary.failed else ""
-    print(f"probrul calibrate: {summary.line()}{failed}", file=sys.stderr)
+    print(f"probrul {command}: {summary.line()}{failed}", file=sys.stderr)
     return 2 if summary.failed else 0
 
 
@@ -782,7 +788,8 @@ def _cmd_phm2012(args: argparse.Namespace) -> int:
 
 
 def _cmd_diagnose(args: argparse.Namespace) -> int:
-    from probrul.pipeline.diagnose import diagnose_bearing
+    from probrul.data.readers import bearing_targets
+    from probrul.pipeline.diagnose import diagnose_bearing, diagnose_bearings, diagnosis_row
 
     criticism = CriticismConfig(calibration=criticism_calibration(**given_fields(args, DIAGNOSE_FIELDS)),
                                 **given_fields(args, ("replicates", "alpha", "max_steps")))
@@ -790,19 +797,19 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
         extensions = tuple(e.strip() for e in args.extensions.split(",") if e.strip())
         criticism = dataclasses.replace(criticism, extensions=extensions)
     command = "probrul diagnose " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["diagnose"] else "probrul diagnose ..."
-    result, report, json_path = diagnose_bearing(_data_path(args), criticism, args.out, command=command,
-                                                 json_path=args.json, **_condition(args))
-    gain = result.to_json()["gain"] or {}
-    row = {
-        "bearing": result.bearing,
-        "cause": result.cause,
-        "misfits": len(result.misfits),
-        "delta_elpd": gain.get("delta_elpd"),
-        "se": gain.get("se"),
-        "report": str(report),
-        "json": str(json_path),
-    }
-    _print_rows([row], False)
+    condition = _condition(args)
+    targets = bearing_targets(args.path or [args.data_flag], layout=condition.get("layout"),
+                              geometry=condition.get("geometry"))
+    if len(targets) > 1:
+        if args.json is not None:
+            raise ConfigError(f"--json {args.json}: {len(targets)} bearings ({targets[0][0]}, {targets[1][0]}, ...) "
+                              f"get a JSON each, in {args.out}/<bearing>.json; drop --json, or pass one bearing")
+        summary, rows = diagnose_bearings(targets, criticism, args.out, command=command, read=condition,
+                                          **_job_options(args))
+        return _job_done(summary, rows, False, "diagnose")
+    result, report, json_path = diagnose_bearing(targets[0][1], criticism, args.out, command=command,
+                                                 json_path=args.json, **condition)
+    _print_rows([diagnosis_row(result.to_json(), report, json_path)], False)
     return 0
 
 

@@ -29,6 +29,9 @@ import ast
 import hashlib
 import json
 import os
+import sys
+import time
+import uuid
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -45,6 +48,7 @@ from probrul.inference.calibrate import calibrate, calibration_inference_data, s
 from probrul.inference.calibration_fit import CalibrationFit, calibration_fit
 from probrul.inference.posterior import describe_flags, load_netcdf, save_netcdf
 from probrul.pipeline.executor import JobSummary, Unit, run_units
+from probrul.pipeline.locks import lock_path, release, try_lock
 from probrul.pipeline.paths import default_cache_dir, shipped_path
 from probrul.pipeline.simulate import check_memory
 from probrul.reports._common import check_output_dir, check_output_file
@@ -226,21 +230,58 @@ def cached_calibration(
 ) -> CalibrationRun:
     """The calibration of ``record`` over its whole life, read from ``cache_dir`` or made into it.
 
+    A calibration missing from the cache is made under the lock of its file (as the executor's
+    units are), so a ``probrul fit`` beside a ``probrul calibrate --task`` of the same bearings, or
+    two fits, never compute one calibration twice: whoever finds it locked waits for it and reads it.
+
     Raises:
         CalibrationError: a cached file whose snapshots are not those of ``record`` at the cadence.
     """
     path = calibration_path(cache_dir, name or record.bearing, calibration_key(config, priors, data_path, record=record))
     if not path.is_file():
-        return run_calibration(record, config, path, priors=priors, progress=progress)
+        made = _calibrate_under_lock(record, config, path, priors=priors, progress=progress)
+        if made is not None:
+            return made
     idata = load_netcdf(path)
     got = np.asarray(idata.constant_data["snapshot_index"].values)
-    expected = select_snapshots(record, config.cadence_s)
+    expected = select_snapshots(record, config.cadence_s, config.max_snapshots)
     if not np.array_equal(got, expected):
         raise CalibrationError(
             f"{path}: cached calibration has {got.size} snapshots, {record.bearing} at {config.cadence_s:g} s has "
             f"{expected.size}; delete the file to recalibrate"
         )
     return CalibrationRun(idata, path, True)
+
+
+LOCK_POLL_S = 2.0
+
+
+def _calibrate_under_lock(record: BearingRecord, config: CalibrationConfig, path: Path, *, priors,
+                          progress: bool) -> CalibrationRun | None:
+    """Calibrate into ``path`` holding its lock; None when another process made it meanwhile.
+
+    A live holder is waited for (one line says who, and which lock file to remove if that process
+    is gone on another host); a stale lock is broken (``probrul.pipeline.locks``).
+    """
+    job = f"fit-{uuid.uuid4().hex[:12]}"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    told = False
+    while True:
+        holder = try_lock(path, job)
+        if holder is None:
+            try:
+                if path.is_file():
+                    return None
+                return run_calibration(record, config, path, priors=priors, progress=progress)
+            finally:
+                release(path, job)
+        if path.is_file():
+            return None
+        if not told:
+            print(f"{record.bearing}: waiting for its calibration, which {holder.describe()} is making "
+                  f"(if that process is gone, remove {lock_path(path)})", file=sys.stderr)
+            told = True
+        time.sleep(LOCK_POLL_S)
 
 
 def calibration_fits(

@@ -6,11 +6,14 @@
         forward selection: fit_model(kept + each extension) ──gain──> keep the best that qualifies
         ──probrul.reports.criticism──> DIR/<bearing>.md, DIR/<bearing>/*.png, the JSON
 
+    several bearings ──diagnose_bearings──> DIR/<bearing>.json each, units of probrul.pipeline.executor
+
 The checks, the gains and the decision rule are ``probrul.inference.criticism``'s.
 """
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -19,6 +22,7 @@ from probrul.data.record import BearingRecord
 from probrul.errors import ConfigError
 from probrul.inference.criticism import CriticismConfig, Diagnosis, ModelFit, best_step, decide, fit_model, gain
 from probrul.models.extensions import get_variant
+from probrul.pipeline.executor import JobSummary, Unit, run_units
 from probrul.reports._common import check_output_dir, check_output_file
 from probrul.reports.criticism import write_diagnosis, write_json
 
@@ -96,3 +100,37 @@ def diagnose_bearing(
     report = write_diagnosis(result, record, out_dir, command=command)
     json_out = write_json(result, json_path or out_dir / f"{result.bearing}.json")
     return result, report, json_out
+
+
+def diagnose_bearings(
+    targets: list[tuple[str, os.PathLike]], config: CriticismConfig, out_dir: str | os.PathLike, *, command: str,
+    read: dict | None = None, **job,
+) -> tuple[JobSummary, list[dict]]:
+    """``probrul diagnose`` of several bearings: ``(bearing id, path)`` each, its report into
+    ``out_dir`` and its JSON, written last, into ``out_dir/<bearing>.json``: a unit of
+    :func:`probrul.pipeline.executor.run_units` (``job``: its options). A bearing whose JSON exists
+    is skipped, so a rerun finishes an interrupted job.
+
+    ``read``: ``load_bearing``'s keywords (rpm, load_n, window, layout, geometry).
+    Returns the job's summary and :func:`diagnosis_row` of every JSON there at the end.
+    """
+    out_dir = check_output_dir(out_dir)
+    units = [Unit(name, diagnose_unit, (Path(path), config, command, dict(read or {})), out_dir / f"{name}.json")
+             for name, path in targets]
+    summary = run_units(units, desc="diagnose", **job)
+    results = [(json.loads(u.out.read_text()), u.out) for u in units if u.out.is_file()]
+    rows = [diagnosis_row(r, out_dir / f"{r['bearing']}.md", path) for r, path in results]
+    return summary, rows
+
+
+def diagnose_unit(path: Path, config: CriticismConfig, command: str, read: dict, out: Path) -> None:
+    """One bearing of :func:`diagnose_bearings` (an executor unit, run where a worker is)."""
+    diagnose_bearing(path, config, out.parent, command=command, json_path=out, progress=False, **read)
+
+
+def diagnosis_row(result: dict, report: Path, json_path: Path) -> dict:
+    """The line ``probrul diagnose`` prints for one bearing, from its JSON (``Diagnosis.to_json``)."""
+    gain = result["gain"] or {}
+    return {"bearing": result["bearing"], "cause": result["cause"], "misfits": len(result["misfits"]),
+            "delta_elpd": gain.get("delta_elpd"), "se": gain.get("se"), "report": str(report),
+            "json": str(json_path)}

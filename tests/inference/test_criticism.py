@@ -237,6 +237,31 @@ def test_cli_simulate_effect_then_diagnose(tmp_path, capsys):
     assert name in capsys.readouterr().out
 
 
+@pytest.mark.slow
+def test_cli_diagnose_several_bearings_as_executor_units(tmp_path, capsys):
+    """A folder of bearings: one unit each (report, figures, JSON last); a rerun skips them."""
+    data = tmp_path / "data"
+    for k in (1, 2):
+        assert main(["simulate", "--life", "--defect", "outer", "--minutes", "12", "--initial-width-um", "150",
+                     "--initial-depth-um", "13", "--seed", str(k), "--out", str(data / f"Bearing9_{k}.npz")]) == 0
+    out = tmp_path / "diag"
+    argv = ["diagnose", str(data), "--particles", "6", "--ensemble", "2", "--max-snapshots", "12", "--extensions",
+            "slip", "--replicates", "100", "--noise-g", "0.4", "0.4", "--out", str(out), "--scheduler", "serial"]
+    capsys.readouterr()
+    assert main(argv) == 0
+    printed, err = capsys.readouterr()
+    assert "2 done" in err
+    names = sorted(p.stem for p in out.glob("*.json"))  # the records' own ids (a simulated life's)
+    assert len(names) == 2
+    for name in names:
+        result = json.loads((out / f"{name}.json").read_text())
+        assert result["bearing"] == name and result["cause"] in CAUSES
+        assert (out / f"{name}.md").is_file() and name in printed
+    assert main(argv) == 0 and "0 done, 2 skipped" in capsys.readouterr().err
+    assert main([*argv, "--json", str(tmp_path / "one.json")]) == 2
+    assert "get a JSON each" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(
     "argv,match",
     [

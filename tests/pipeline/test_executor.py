@@ -310,3 +310,51 @@ def test_a_unit_past_its_timeout_on_the_cluster_fails_and_its_worker_restarts(cl
     with Client(cluster) as client:
         threads = client.run(lambda: [t.name for t in threading.enumerate()])
     assert len(threads) == 2 and not any("probrul-unit-sleeps" in names for names in threads.values())
+
+
+def _hold_lock(out, job="another-job"):
+    """Write ``out``'s lock as a live process of another job would (this test's own pid)."""
+    lock_path(out).parent.mkdir(parents=True, exist_ok=True)
+    lock_path(out).write_text(json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "time": time.time(),
+                                          "job": job}))
+
+
+def test_fit_waits_for_a_calibration_another_process_is_making_and_reads_it(bearings, serial, tmp_path, monkeypatch,
+                                                                            capsys):
+    """fit's cache path honours the executor's lock: it waits while the lock's holder lives, then
+    reads what the holder wrote instead of calibrating the bearing a second time."""
+    path = bearings / "femto" / "Bearing1_1.npz"
+    record = story.load_bearing(path)
+    out = story.calibration_path(tmp_path, "Bearing1_1", story.calibration_key(TINY, None, path, record=record))
+    _hold_lock(out)
+    monkeypatch.setattr(story, "LOCK_POLL_S", 0.05)
+
+    def no_calibration(*args, **kwargs):
+        raise AssertionError("calibrated a bearing whose calibration another process was making")
+
+    monkeypatch.setattr(story, "run_calibration", no_calibration)
+
+    def the_holder_finishes():
+        time.sleep(0.5)
+        with atomic_path(out) as tmp:
+            tmp.write_bytes((serial / "Bearing1_1.nc").read_bytes())
+        lock_path(out).unlink()
+
+    holder = threading.Thread(target=the_holder_finishes)
+    holder.start()
+    run = story.cached_calibration(record, path, TINY, cache_dir=tmp_path, progress=False)
+    holder.join()
+    assert run.cached and run.path == out
+    assert "waiting for its calibration" in capsys.readouterr().err
+
+
+def test_fit_breaks_a_stale_lock_and_calibrates(bearings, tmp_path):
+    path = bearings / "femto" / "Bearing1_2.npz"
+    record = story.load_bearing(path)
+    out = story.calibration_path(tmp_path, "Bearing1_2", story.calibration_key(TINY, None, path, record=record))
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    lock_path(out).parent.mkdir(parents=True, exist_ok=True)
+    lock_path(out).write_text(json.dumps({"pid": int(dead.stdout), "host": socket.gethostname(),
+                                          "time": time.time() - 60, "job": "a-job-whose-process-died"}))
+    run = story.cached_calibration(record, path, TINY, cache_dir=tmp_path, progress=False)
+    assert not run.cached and out.is_file() and not lock_path(out).exists()
