@@ -111,9 +111,10 @@ none yet, the RUL comes from the source bearings' lives (ISO 281-scaled Weibull)
 late-costs=K (a late prediction costs K times an early one: the 1/(1+K) quantile).
 --method physics runs the bearing's calibrated damage posterior forward (eq. 14) until the simulated
 vibration crosses the rig's failure criterion (its calibration is made into the cache if missing);
-life is the life given survival at any time; onset the sources' lives after FPT given survival since
-the bearing's FPT; stack mixes the three with weights chosen on the source bearings held out in turn
-and makes the result conformal on them (crepes).
+trend extends the log vibration peak since the bearing's FPT as a line, with a prior from the
+sources' post-FPT records, to the criterion; life is the life given survival at any time; onset the
+sources' lives after FPT given survival since the bearing's FPT; stack mixes the four with weights
+chosen on the source bearings held out in turn and makes the result conformal on them (crepes).
 """
 
 EPILOG_PHM2012 = """examples:
@@ -272,8 +273,8 @@ def _add_job_args(job) -> None:
     job.add_argument("--workers", type=int, default=None, help="worker processes of --scheduler local "
                      "(default one per core)")
     job.add_argument("--timeout-s", type=finite_float, default=None,
-                     help="a bearing still running after this long is reported failed (default none)")
-    job.add_argument("--retries", type=int, default=None, help="reruns of a bearing whose worker died, "
+                     help="a unit (a bearing, a fit) still running after this long is reported failed (default none)")
+    job.add_argument("--retries", type=int, default=None, help="reruns of a unit whose worker died, "
                      "killed or out of memory (default 2; a running scheduler keeps its own allowed-failures)")
 
 
@@ -392,11 +393,12 @@ def build_parser() -> argparse.ArgumentParser:
                      help="tasks: the task files' own splits (default); lobo: every bearing of the first task's data "
                      "root predicted from all the others at every calibrated snapshot after its FPT "
                      "(reports/lobo.md)")
-    res.add_argument("--methods", default="physics,life,onset,stack",
-                     help="lobo: comma-separated predictors among physics, life, onset, stack and bddn (bddn at "
-                     "25/50/75 %% of the post-FPT life only: a training each) (default physics,life,onset,stack)")
+    res.add_argument("--methods", default="physics,trend,life,onset,stack",
+                     help="lobo: comma-separated predictors among physics, trend, life, onset, stack and bddn (bddn at "
+                     "25/50/75 %% of the post-FPT life only: a training each) (default physics,trend,life,onset,stack)")
     res.add_argument("--out", default=None, help="the markdown table (default reports/results.md, or reports/lobo.md)")
     res.add_argument("--no-fit", action="store_true", help="only tabulate the fits already in RUNS")
+    _add_job_args(res.add_argument_group("the fits (--protocol tasks): the executor (probrul.pipeline.executor)"))
 
     pred = _sub(sub, "predict", "RUL now of a bearing in service, from its record up to --at", EPILOG_PREDICT,
                 _cmd_predict)
@@ -405,7 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
     pred.add_argument("--at", type=finite_float, default=None, metavar="MINUTES",
                       help="now, in minutes from the record's first snapshot (default: the record's end)")
     pred.add_argument("--loss", default="symmetric", help="symmetric, phm2012 or late-costs=K (default symmetric)")
-    pred.add_argument("--method", default="bddn", choices=["bddn", "physics", "life", "onset", "stack"],
+    pred.add_argument("--method", default="bddn", choices=["bddn", "physics", "trend", "life", "onset", "stack"],
                       help="bddn: the task's network (default); physics, life or stack: no training (see below)")
     pred.add_argument("--out", default=None, help="output folder (default out/predict/<bearing>)")
     _add_task_overrides(pred)
@@ -418,7 +420,7 @@ def build_parser() -> argparse.ArgumentParser:
                      "or else the probrul checkout)")
     _add_task_overrides(phm)
     phm.add_argument("--out", default="reports/phm2012.md", help="the markdown table")
-    phm.add_argument("--method", default="bddn", choices=["bddn", "physics", "life", "onset", "stack"],
+    phm.add_argument("--method", default="bddn", choices=["bddn", "physics", "trend", "life", "onset", "stack"],
                      help="as for predict; physics, life and stack learn from every learning bearing (default bddn)")
     phm.add_argument("--json", action="store_true", help="print the predictions as JSON")
     return parser
@@ -707,7 +709,7 @@ def _cmd_results(args: argparse.Namespace) -> int:
             "--out", args.out, *_network_override_argv(args)]
     network = given_fields(args, NETWORK_FIELDS)
     cells, path = results(args.tasks, variants, args.seeds, args.runs, args.out, command=command_line(argv, "results"),
-                          fit=not args.no_fit, **network)
+                          fit=not args.no_fit, **network, **_job_options(args))
     print(f"{len(cells)} fit(s) tabulated in {path}")
     return 0
 

@@ -1,21 +1,24 @@
 """Predictors that need no training per prediction, for ``probrul predict --method`` and the
-leave-one-bearing-out protocol: physics RUL, life given survival (since the start or since the
-FPT), and their stack.
+leave-one-bearing-out protocol: physics RUL, the vibration peak's trend, life given survival
+(since the start or since the FPT), and their stack.
 
 ::
 
     physics  the bearing's calibration run forward (probrul.pipeline.physics)
+    trend    the log peak since the bearing's FPT found so far, a line with a prior from the
+             training bearings' post-FPT records, to the rig's failure criterion
+             (probrul.inference.trend); life where no FPT is found yet
     life     the training bearings' whole lives, ISO 281 + Weibull, given survival to now
              (probrul.inference.life)
     onset    the training bearings' lives after their FPT, ISO 281 + Weibull, given survival
              since the bearing's FPT found in its record so far; life where none is found yet
-    stack    a mixture of physics, life and onset, weights chosen on held-out source bearings
-             (probrul.inference.stacking), then a conformal distribution calibrated on the
-             same held-out bearings (probrul.inference.conformal)
+    stack    a mixture of physics, trend, life and onset, weights chosen on held-out source
+             bearings (probrul.inference.stacking), then a conformal distribution calibrated on
+             the same held-out bearings (probrul.inference.conformal)
 
 Held out, for a target bearing b and its sources S: each source k in S is predicted at its
 post-FPT snapshots (at most ``PER_BEARING``, evenly spaced) as b is, by physics (k's own
-calibration, which no other bearing enters) and by life and onset from S minus k. Its FPT and end of life
+calibration, which no other bearing enters) and by trend, life and onset from S minus k. Its FPT and end of life
 are known (it is labelled); b's are never read. The same held-out predictions choose the stack's
 weights and fit its conformal distribution, so both see only the sources.
 """
@@ -33,13 +36,14 @@ from probrul.data.fpt import detect_fpt
 from probrul.errors import ConfigError
 from probrul.inference.calibrate import select_snapshots
 from probrul.inference.conformal import PER_BEARING, ConformalRul, evenly_spaced, fit_conformal
-from probrul.inference.life import LifeModel, LifeModelError, fit_life_model
-from probrul.inference.stacking import mixture, stack_weights
+from probrul.inference.life import LifeModel, LifeModelError, equivalent_life, fit_life_model
 from probrul.inference.physics_rul import PhysicsRul
-from probrul.pipeline.physics import PhysicsPrognosis
+from probrul.inference.stacking import mixture, stack_weights
+from probrul.inference.trend import TrendError, TrendPrior, fit_trend_prior, log_peak, trend_rul
+from probrul.pipeline.physics import HORIZON_MIN, PhysicsPrognosis, failure_threshold_g
 
-METHODS = ("physics", "life", "onset", "stack")
-COMPONENTS = ("physics", "life", "onset")
+METHODS = ("physics", "trend", "life", "onset", "stack")
+COMPONENTS = ("physics", "trend", "life", "onset")
 
 
 @dataclass(frozen=True)
@@ -93,6 +97,8 @@ class PredictorPool:
         self._physics_runs: dict = {}
         self._held_out: dict = {}
         self._life_models: dict = {}
+        self._peaks: dict[BearingRef, tuple[np.ndarray, np.ndarray, float | None]] = {}
+        self._trend_priors: dict = {}
 
     def facts(self, ref: BearingRef) -> BearingFacts:
         if ref not in self._facts:
@@ -188,9 +194,61 @@ class PredictorPool:
                 out[:, j] = model.rul_draws(60.0 * (now - fpt), me.rpm, me.load_n, self.num_samples, rng) / 60.0
         return out
 
+    def peaks(self, ref: BearingRef) -> tuple[np.ndarray, np.ndarray, float | None]:
+        """``ref``'s snapshot end times (min), their log peaks (log g), and its rig's criterion (log g, or None)."""
+        if ref not in self._peaks:
+            record = self.task.load_record(self.paths[ref])
+            ends = np.asarray(record.t_s, dtype=float) / 60.0 + record.snapshot_interval_s / 60.0
+            threshold = failure_threshold_g(self.task, record)
+            self._peaks[ref] = (ends, log_peak(record.h, record.v), None if threshold is None else float(np.log(threshold)))
+        return self._peaks[ref]
+
+    def trend_prior(self, target: BearingRef, sources: tuple[BearingRef, ...]) -> tuple[TrendPrior, float]:
+        """The line prior of the sources' post-FPT peaks in ``target``'s time (ISO 281), and the
+        criterion (log g): the rig's, else the sources' median log peak at their end."""
+        key = (target, frozenset(sources))
+        if key not in self._trend_priors:
+            me = self.facts(target)
+            taus, ys, ends = [], [], []
+            for f in map(self.facts, sources):
+                if f.fpt_min is None:
+                    continue
+                t, y, _ = self.peaks(f.ref)
+                post = t - f.snapshot_min >= f.fpt_min - 1e-9
+                scale = float(equivalent_life(1.0, f.rpm, f.load_n, rpm_ref=me.rpm, load_ref_n=me.load_n))
+                taus.append((t[post] - f.snapshot_min - f.fpt_min) * scale)
+                ys.append(y[post])
+                ends.append(y[-1])
+            threshold = self.peaks(target)[2]
+            prior = fit_trend_prior(taus, ys)
+            self._trend_priors[key] = (prior, float(np.median(ends)) if threshold is None else threshold)
+        return self._trend_priors[key]
+
+    def trend(self, ref: BearingRef, nows: np.ndarray, sources: tuple[BearingRef, ...]) -> np.ndarray:
+        """(num_samples, n) RUL draws (min): the peak's trend since ``ref``'s FPT found so far; the
+        life given survival where none is found yet, or where the sources make no trend prior."""
+        out = self.life(ref, nows, sources)
+        try:
+            prior, threshold = self.trend_prior(ref, sources)
+        except TrendError:
+            return out
+        ends, y, _ = self.peaks(ref)
+        snapshot = self.facts(ref).snapshot_min
+        rng = np.random.default_rng([self.task.seed, 8])
+        for j, now in enumerate(nows):
+            fpt = self.fpt_by(ref, float(now))
+            if fpt is None:
+                continue
+            seen = (ends <= now + 1e-9) & (ends - snapshot >= fpt - 1e-9)
+            tau = ends[seen] - snapshot - fpt
+            out[:, j] = trend_rul(tau, y[seen], float(now) - fpt, prior, log_threshold_g=threshold,
+                                  num_samples=self.num_samples, rng=rng, horizon_min=HORIZON_MIN)
+        return out
+
     def components(self, ref: BearingRef, nows: np.ndarray, sources: tuple[BearingRef, ...]) -> list[np.ndarray]:
         """Draws of each of :data:`COMPONENTS` at ``nows``."""
-        return [self.physics(ref, nows), self.life(ref, nows, sources), self.onset(ref, nows, sources)]
+        return [self.physics(ref, nows), self.trend(ref, nows, sources), self.life(ref, nows, sources),
+                self.onset(ref, nows, sources)]
 
     def held_out(self, sources: tuple[BearingRef, ...]):
         """Per source with an FPT: (components at its post-FPT snapshots, truths, post-FPT life)."""
@@ -237,6 +295,8 @@ class PredictorPool:
         """(num_samples, n) draws (min) of ``method`` (one of :data:`METHODS`)."""
         if method == "physics":
             return self.physics(ref, nows)
+        if method == "trend":
+            return self.trend(ref, nows, sources)
         if method == "life":
             return self.life(ref, nows, sources)
         if method == "onset":

@@ -54,7 +54,7 @@ def _markdown(rows, methods, command, template, levels, figure) -> str:
         f"Settings: {template.path} (seed {template.seed}; calibrations at a {cal.cadence_s:g} s cadence, "
         f"{cal.particles} particles, rig {cal.rig!r}; bddn: variant {template.variant.name}, {net.iterations} "
         f"iterations). Each bearing is predicted from all the others, reading its record only up to the time of "
-        "the prediction. physics, life and stack are scored at every calibrated snapshot after the bearing's FPT, "
+        "the prediction. physics, trend, life, onset and stack are scored at every calibrated snapshot after the bearing's FPT, "
         "bddn at 25, 50 and 75 % of its post-FPT life (a training each). The bearing's FPT and end of life "
         "(hindsight) place the times and score them. CRPS and widths are on the normalised scale (RUL over the "
         "bearing's post-FPT life). The trivial predictors are the constant 0.5 and the mean-life rule (the "
@@ -62,10 +62,12 @@ def _markdown(rows, methods, command, template, levels, figure) -> str:
         "the bearing's life, and it is exact at the 50 % checkpoint by construction.",
         "",
         "Methods: **physics**, the bearing's damage posterior run forward by eq. 14 until the simulated peak "
-        "crosses the rig's criterion or the damage reaches its caps. **life**, the other bearings' lives "
+        "crosses the rig's criterion or the damage reaches its caps. **trend**, the log vibration peak since this "
+        "bearing's FPT (found so far) extended as a line, with a prior from the other bearings' post-FPT records, "
+        "to the rig's criterion (life before an FPT). **life**, the other bearings' lives "
         "(ISO 281 + Weibull) given survival to now. **onset**, the other bearings' lives after their FPT given "
         "survival since this bearing's FPT (found in its record so far; life before it). **stack**, a mixture "
-        "of the three with weights chosen on the "
+        "of the four with weights chosen on the "
         "other bearings held out in turn, made conformal on the same held-out bearings (crepes). **bddn**, the "
         "network of `probrul predict`.",
         "",

@@ -184,3 +184,50 @@ def test_a_predictive_wider_than_any_held_out_one_is_scaled_as_the_widest():
     widest = cps.draws(50.0 * np.exp(hi * base / np.std(base)), 200)
     np.testing.assert_allclose(np.quantile(wide, [0.05, 0.5, 0.95]), np.quantile(widest, [0.05, 0.5, 0.95]), rtol=0.02)
     assert 50.0 * 1.5 < np.quantile(wide, 0.95) < 50.0 * 10
+
+
+# ------------------------------------------------------------------ trend
+
+
+def _ar1(rng, n, sd, rho):
+    e = np.empty(n)
+    e[0] = rng.normal(0, sd)
+    for i in range(1, n):
+        e[i] = rho * e[i - 1] + rng.normal(0, sd * np.sqrt(1 - rho**2))
+    return e
+
+
+def test_trend_rul_finds_the_crossing_of_a_growing_peak():
+    """Log peaks on lines of slope 0.01-0.02 per min with AR(1) noise: the prior from five such
+    sources and 60 min of a new one put the crossing of log 20 g near the line's own."""
+    from probrul.inference.trend import fit_trend_prior, trend_rul
+
+    rng = np.random.default_rng(5)
+    taus, ys = [], []
+    for b in (0.010, 0.013, 0.016, 0.018, 0.020):
+        tau = np.arange(0.0, (np.log(20) - 0.0) / b, 1.0)
+        taus.append(tau)
+        ys.append(0.0 + b * tau + _ar1(rng, tau.size, 0.15, 0.8))
+    prior = fit_trend_prior(taus, ys)
+    assert prior.sources == 5 and 0.012 < prior.mean[1] < 0.018
+    assert prior.noise_sd > 0.15 * 2  # inflated for the autocorrelation: sqrt(1.8 / 0.2) = 3
+    b_true = 0.015
+    tau = np.arange(0.0, 60.0, 1.0)
+    y = b_true * tau + _ar1(rng, tau.size, 0.15, 0.8)
+    draws = trend_rul(tau, y, 60.0, prior, log_threshold_g=np.log(20), num_samples=4000, rng=rng,
+                      horizon_min=3000.0)
+    truth = np.log(20) / b_true - 60.0
+    lo, med, hi = np.quantile(draws, [0.05, 0.5, 0.95])
+    assert lo < truth < hi and abs(med - truth) < 0.35 * truth
+    assert np.all(draws >= 0) and np.all(draws <= 3000.0)
+
+
+def test_trend_rul_censors_a_flat_peak_at_the_horizon_and_needs_two_sources():
+    from probrul.inference.trend import TrendError, TrendPrior, fit_trend_prior, trend_rul
+
+    prior = TrendPrior(np.array([0.0, -0.01]), np.diag([1e-4, 1e-8]), 0.1, 3)  # sure the peak falls
+    draws = trend_rul(np.arange(10.0), np.zeros(10), 10.0, prior, log_threshold_g=np.log(20), num_samples=100,
+                      rng=np.random.default_rng(0), horizon_min=500.0)
+    np.testing.assert_array_equal(draws, 500.0)
+    with pytest.raises(TrendError, match="two source bearings"):
+        fit_trend_prior([np.arange(10.0), np.arange(2.0)], [np.zeros(10), np.zeros(2)])

@@ -12,7 +12,7 @@ import torch
 from probrul.cli import main
 from probrul.config import load_task
 from probrul.data.record import write_npz
-from probrul.errors import ConfigError
+from probrul.errors import ConfigError, ProbrulError
 from probrul.pipeline import calibrate as calibrate_story
 from probrul.pipeline.fit import fit_task
 from probrul.pipeline.simulate import simulate_life
@@ -236,15 +236,22 @@ def test_results_grid_fits_resumes_and_tabulates(data_dir, tmp_path, capsys, mon
 
     task = task_file(tmp_path, data_dir, variant="V1")
     runs, out = tmp_path / "runs", tmp_path / "results.md"
-    argv = ["results", str(task), "--variants", "V1", "--seeds", "0", "1", "--runs", str(runs), "--out", str(out)]
+    argv = ["results", str(task), "--variants", "V1", "--seeds", "0", "1", "--runs", str(runs), "--out", str(out),
+            "--scheduler", "serial"]
     assert main(argv) == 0
     first = {p: p.stat().st_mtime_ns for p in runs.glob("T/V1/seed*/metrics.json")}
     assert len(first) == 2
+    table = out.stat().st_mtime_ns
 
     def no_fit(*args, **kwargs):
-        raise AssertionError("a cell with its metrics.json was fitted again")
+        raise ProbrulError("a cell with its metrics.json was fitted again")
 
     monkeypatch.setattr(grid, "fit_task", no_fit)
+    # A third seed must be fitted and fails: named, the other cells kept, the table left as it was.
+    assert main([*argv[:5], "0", "1", "2", *argv[7:]]) == 2
+    err = capsys.readouterr().err
+    assert "T V1 seed 2" in err and "fitted again" in err and "the table is not written" in err
+    assert out.stat().st_mtime_ns == table and not (runs / "T" / "V1" / "seed2" / "metrics.json").exists()
     assert main(argv) == 0
     assert {p: p.stat().st_mtime_ns for p in runs.glob("T/V1/seed*/metrics.json")} == first
     seeds = [json.loads(p.read_text())["metrics"]["rmse"] for p in sorted(first)]

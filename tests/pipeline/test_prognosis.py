@@ -40,6 +40,20 @@ def test_physics_prediction_reads_nothing_after_now(data_dir, tmp_path, cache): 
     np.testing.assert_array_equal(again.draws_min, first.draws_min)
 
 
+def test_trend_prediction_reads_nothing_after_now(data_dir, tmp_path, cache):  # noqa: F811
+    """The trend reads the peaks since the FPT found by minute 20, and only those."""
+    task = _small(tmp_path, data_dir)
+    kw = dict(at_min=20.0, num_samples=60, method="trend", cache_dir=cache, progress=False)
+    first = predict_bearing(task, ref("Bearing1_3"), **kw)
+    assert first.method == "trend" and first.fpt_min == 8 and first.note is None
+    assert np.all(first.draws_min >= 0) and np.all(np.isfinite(first.draws_min))
+    life = predict_bearing(task, ref("Bearing1_3"), **{**kw, "method": "life"})
+    assert not np.array_equal(first.draws_min, life.draws_min)
+    altered = junk_after(tmp_path, data_dir, "Bearing1_3", 20)
+    again = predict_bearing(dataclasses.replace(task, data=altered), ref("Bearing1_3"), **kw)
+    np.testing.assert_array_equal(again.draws_min, first.draws_min)
+
+
 @pytest.mark.slow
 def test_stack_is_weighed_and_made_conformal_on_the_sources(data_dir, tmp_path, cache):  # noqa: F811
     """Three sources, of which two have an FPT to be held out at."""
@@ -73,7 +87,8 @@ def test_leave_one_bearing_out_at_every_snapshot(data_dir, tmp_path, cache, caps
     assert not by_name["pronostia:Bearing2_2"].methods and "never fires" in by_name["pronostia:Bearing2_2"].note
     for name, (minutes, _) in LIVES.items():
         r = by_name[f"pronostia:{name}"]
-        assert set(r.methods) == {"physics", "life", "onset", "stack"} and set(r.weights) == {"physics", "life", "onset"}
+        assert set(r.methods) == {"physics", "trend", "life", "onset", "stack"}
+        assert set(r.weights) == {"physics", "trend", "life", "onset"}
         for s in r.methods.values():
             assert s.now_min.size == pytest.approx(r.end_min - r.fpt_min, abs=1.5)  # a snapshot a minute
             assert np.all((s.now_min > r.fpt_min) & (s.now_min < r.end_min)) and np.all(s.crps >= 0)
