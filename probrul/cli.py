@@ -166,7 +166,8 @@ CALIBRATION_HELP = {
 }
 NETWORK_HELP = {
     "iterations": "override [network] iterations",
-    "interval": "override [network] interval: posterior, or held_out_source (widened by held-out source error)",
+    "interval": "override [network] interval: posterior, held_out_source (widened by held-out source error) or "
+                "conformal (a conformal distribution on the held-out sources, crepes)",
     "elapsed_input": "set [network] elapsed_input: the regressor also sees the time since FPT",
 }
 

@@ -10,6 +10,10 @@
         at the percentiles 100 (i + 1/2) / n, i < n (clipped to those the residuals resolve)
         ──exp, - c──> n quantile draws (min)
 
+The unit is the caller's: minutes for the stack (``probrul.pipeline.prognosis``), the normalised RUL
+for the network's ``[network] interval = "conformal"`` (``probrul.pipeline.fit``); "min" in the
+names below reads as that unit.
+
 Why bearings, not snapshots: the snapshots of one bearing are a time series with one life, so
 they are far from exchangeable with each other; bearings are closer to it (each an independent
 run to failure). Taking the same number of snapshots from each held-out bearing makes the
@@ -21,7 +25,12 @@ positive. Why sigma: it lets the interval widen where the underlying predictive 
 sigma gets ``beta``, the median sigma of the calibration set, added (the smoothing of crepes'
 ``DifficultyEstimator``): a held-out prediction that was sure of itself and wrong would otherwise
 give a score of residual / (a tiny sigma), which every later interval would be stretched by.
-A new prediction's sigma is clipped to the range the calibration set spans: the scaling is
+Normalising helps only where the spread predicts the error: when the held-out residuals' size is
+not positively rank-correlated with their sigmas (Spearman), the scores are the residuals
+themselves (sigma 1 for every prediction). Held-out bearings that a component predicted sure and
+wrong (a Weibull given survival far past the others' lives concentrates a small RUL) would
+otherwise make the largest scores, which the widest new predictive multiplies: with four held-out
+PRONOSTIA bearings, upper bounds of 1e14 min. A new prediction's sigma is clipped to the range the calibration set spans: the scaling is
 calibrated only over the spreads it saw, and a predictive far wider than any held-out one (a
 mixture that is unsure of everything, early in a life) would otherwise multiply the extreme
 scores into upper bounds of 1e14 min.
@@ -33,6 +42,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.stats import spearmanr
 
 from probrul.errors import ConfigError
 
@@ -51,6 +61,7 @@ class ConformalRul:
         beta: added to every sigma (log units; module docstring).
         sigma_range: (smallest, largest) sigma of the calibration set, to which a new
             prediction's sigma is clipped (log units; module docstring).
+        normalised: whether scores are residual / (sigma + beta), or the residuals themselves.
     """
 
     cps: object
@@ -59,18 +70,19 @@ class ConformalRul:
     bearings: int
     beta: float = 0.0
     sigma_range: tuple[float, float] = (SIGMA_FLOOR, np.inf)
+    normalised: bool = True
 
     def draws(self, draws_min: np.ndarray, num_samples: int | None = None) -> np.ndarray:
         """(num_samples,) quantile draws (min) of the conformal distribution about ``draws_min``."""
         draws_min = np.asarray(draws_min, dtype=float)
         n = num_samples or draws_min.size
         z_hat, sigma = _location_scale(draws_min, self.offset_min)
-        sigma = float(np.clip(sigma, *self.sigma_range))
+        sigma = float(np.clip(sigma, *self.sigma_range)) + self.beta if self.normalised else 1.0
         # Percentiles beyond what n_calibration residuals resolve would be infinite: the extreme
         # draws take the extreme residual instead.
         edge = 100.0 / (self.n_calibration + 1)
         percentiles = np.clip(100.0 * (np.arange(n) + 0.5) / n, edge, 100.0 - edge)
-        z = self.cps.predict(np.array([z_hat]), sigmas=np.array([sigma + self.beta]), higher_percentiles=percentiles,
+        z = self.cps.predict(np.array([z_hat]), sigmas=np.array([sigma]), higher_percentiles=percentiles,
                              y_min=float(np.log(self.offset_min)), seed=0)
         return np.maximum(np.exp(np.asarray(z, dtype=float).ravel()) - self.offset_min, 0.0)
 
@@ -107,10 +119,14 @@ def fit_conformal(truths_min: Sequence[np.ndarray], draws_min: Sequence[np.ndarr
             sigmas.append(sigma)
     if not residuals:
         raise ConfigError("fit_conformal: no scored snapshot in any held-out bearing")
+    residuals, sigmas = np.asarray(residuals), np.asarray(sigmas)
     beta = float(np.median(sigmas))
-    cps = ConformalPredictiveSystem().fit(np.asarray(residuals), sigmas=np.asarray(sigmas) + beta)
+    normalised = bool(np.ptp(sigmas) > 0 and spearmanr(np.abs(residuals), sigmas).statistic > 0)
+    scale = sigmas + beta if normalised else np.ones_like(sigmas)
+    cps = ConformalPredictiveSystem().fit(residuals, sigmas=scale)
     used = sum(1 for y in truths_min if np.size(y))
-    return ConformalRul(cps, float(offset_min), len(residuals), used, beta, (float(np.min(sigmas)), float(np.max(sigmas))))
+    return ConformalRul(cps, float(offset_min), len(residuals), used, beta,
+                        (float(np.min(sigmas)), float(np.max(sigmas))), normalised)
 
 
 def evenly_spaced(n: int, k: int) -> np.ndarray:

@@ -18,7 +18,9 @@
     test bearing ──200 posterior predictive draws──> mean, 90 % central interval, metrics
         beside two trivial predictors: 0.5, and the mean-life rule
         ([network] interval = "held_out_source": draws widened by the error on each source
-         bearing held out in turn: held_out_source_interval, probrul.inference.intervals)
+         bearing held out in turn: held_out_source_interval, probrul.inference.intervals;
+         "conformal": the same held-out predictions calibrate a conformal predictive distribution,
+         probrul.inference.conformal)
     out/<task>/predictions.nc, metrics.json, rul.png (atomic writes, probrul.reports.fit)
 
 Decisions the paper leaves open (probrul's; docs/tasks.md repeats them):
@@ -73,6 +75,7 @@ from probrul.inference.augment import (
     simulate_states,
 )
 from probrul.inference.calibrate import select_snapshots
+from probrul.inference.conformal import fit_conformal
 from probrul.inference.intervals import shift_noise_sd, widen
 from probrul.inference.mmd import physics_weights
 from probrul.inference.train import SourceRegion, fit_bddn
@@ -87,6 +90,8 @@ from probrul.reports.fit import write_fit_figure, write_metrics, write_predictio
 NUM_SAMPLES = 200  # posterior predictive draws of the test bearing
 LEVEL = 0.9  # central interval reported and scored by PICP
 CONSTANT_RUL = 0.5  # the constant trivial predictor
+# c of the conformal interval's log(RUL + c), on the normalised scale: 1 % of a post-FPT life
+CONFORMAL_OFFSET = 0.01
 MIN_ADAPTATION = 2  # snapshots after FPT an adaptation bearing needs (labels are not needed)
 # a test FPT after this fraction of the life leaves too little to predict (issue 4, reports/fpt.md)
 LATE_FPT_FRACTION = 0.9
@@ -438,9 +443,17 @@ def predict_test_bearing(
     clock.lap("prediction")
     if task.network.interval == "posterior":
         return samples, {"method": "posterior"}, samples
-    interval = held_out_source_interval(prepared, task, num_samples=num_samples, progress=progress,
-                                        score_test=score_test)
+    interval, truths, draws = held_out_source_interval(prepared, task, num_samples=num_samples, progress=progress,
+                                                       score_test=score_test)
     clock.lap("interval calibration")
+    if task.network.interval == "conformal":
+        if not truths:
+            return samples, {**interval, "method": "conformal"}, samples
+        cps = fit_conformal(truths, draws, offset_min=CONFORMAL_OFFSET)
+        made = np.stack([cps.draws(samples[:, j], samples.shape[0]) for j in range(samples.shape[1])], axis=1)
+        record = {"method": "conformal", "held_out": interval["held_out"], "n_calibration": cps.n_calibration,
+                  "offset": CONFORMAL_OFFSET, "beta": cps.beta, "sigma_range": list(cps.sigma_range)}
+        return np.clip(made, 0.0, 1.0).astype(samples.dtype), record, samples
     return widen(samples, interval["noise_sd"], np.random.default_rng([task.seed, 2])), interval, samples
 
 
@@ -671,7 +684,7 @@ def _scores(truth: np.ndarray, samples: np.ndarray) -> dict:
 
 def held_out_source_interval(
     prepared: PreparedTask, task: Task, *, num_samples: int, progress: bool = True, score_test: bool = False
-) -> dict:
+) -> tuple[dict, list[np.ndarray], list[np.ndarray]]:
     """Hold out each source bearing of ``prepared`` in turn and return the shift noise
     (``[network] interval = "held_out_source"``; the method is told in ``probrul.inference.intervals``).
 
@@ -686,12 +699,15 @@ def held_out_source_interval(
     Returns:
         {"method": "held_out_source", "noise_sd": float, "held_out": [{"bearing", "rmse",
         "predictive_sd"[, "test_rmse_without"]}, ...]}; with fewer than two kept source bearings
-        nothing can be held out: "noise_sd" is 0.0 and "warning" says why.
+        nothing can be held out: "noise_sd" is 0.0 and "warning" says why. Then, per held-out
+        bearing, its normalised RUL (n_k,) and its predictive draws (num_samples, n_k), for the
+        conformal interval.
     """
     sources = prepared.sources
     if len(sources) < 2:
         return {"method": "held_out_source", "noise_sd": 0.0, "held_out": [],
-                "warning": f"{len(sources)} kept source bearing(s): none can be held out; intervals are the posterior's"}
+                "warning": f"{len(sources)} kept source bearing(s): none can be held out; intervals are the "
+                "posterior's"}, [], []
     truths, draws, rows = [], [], []
     for k, life in enumerate(sources):
         rest, held = prepared.without_source(k, task.network)
@@ -706,4 +722,4 @@ def held_out_source_interval(
         if score_test:
             t = fitted.predict(*rest.test_inputs, num_samples=num_samples, seed=task.seed)
             rows[-1]["test_rmse_without"] = rmse(rest.test.rul, t.mean(axis=0))
-    return {"method": "held_out_source", "noise_sd": shift_noise_sd(truths, draws), "held_out": rows}
+    return {"method": "held_out_source", "noise_sd": shift_noise_sd(truths, draws), "held_out": rows}, truths, draws

@@ -60,5 +60,6 @@ def test_one_source_bearing_cannot_be_held_out():
     from probrul.pipeline.fit import held_out_source_interval
 
     prepared = SimpleNamespace(regions=[object()], sources=[object()], weights=None)
-    out = held_out_source_interval(prepared, task=None, num_samples=10)
+    out, truths, draws = held_out_source_interval(prepared, task=None, num_samples=10)
+    assert truths == [] and draws == []
     assert out["noise_sd"] == 0.0 and out["held_out"] == [] and "none can be held out" in out["warning"]

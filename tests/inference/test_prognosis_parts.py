@@ -231,3 +231,22 @@ def test_trend_rul_censors_a_flat_peak_at_the_horizon_and_needs_two_sources():
     np.testing.assert_array_equal(draws, 500.0)
     with pytest.raises(TrendError, match="two source bearings"):
         fit_trend_prior([np.arange(10.0), np.arange(2.0)], [np.zeros(10), np.zeros(2)])
+
+
+def test_a_spread_that_does_not_predict_the_error_is_not_used_to_scale():
+    """Held-out bearings predicted sure and wrong, and unsure and nearly right: the residuals'
+    size falls with the spread, so the scores are the residuals themselves and a new prediction's
+    interval does not grow with its own spread."""
+    from scipy.stats import norm
+
+    rng = np.random.default_rng(6)
+    truths = [rng.uniform(50, 200, 30) for _ in range(4)]
+    draws = [t * np.exp(3.0 + rng.normal(0, 0.05, (200, t.size))) for t in truths[:2]]  # sure, 20x too long
+    draws += [t * np.exp(rng.normal(0, 0.2, t.size)) * np.exp(rng.normal(0, 1.5, (200, t.size))) for t in truths[2:]]
+    cps = fit_conformal(truths, draws, offset_min=1.0)
+    assert not cps.normalised
+    base = norm.ppf((np.arange(400) + 0.5) / 400)
+    narrow, wide = (cps.draws(50.0 * np.exp(s * base), 200) for s in (0.3, 1.4))
+    np.testing.assert_allclose(np.quantile(narrow, [0.05, 0.5, 0.95]), np.quantile(wide, [0.05, 0.5, 0.95]),
+                               rtol=0.02)
+    assert np.quantile(wide, 0.95) < 50.0 * 30

@@ -217,6 +217,15 @@ def test_held_out_source_interval_trains_without_each_source_and_widens(data_dir
     assert m["metrics"]["mean_interval_width"] > plain.metrics["metrics"]["mean_interval_width"]
     assert m["metrics"]["mean_interval_width"] > interval["posterior_metrics"]["mean_interval_width"]
     assert "interval calibration" in m["timings_s"]
+    # --interval conformal: the same held-out predictions calibrate a conformal distribution instead
+    assert main(["fit", str(path), "--out", str(tmp_path / "conf"), "--interval", "conformal", "--json"]) == 0
+    capsys.readouterr()
+    c = json.loads((tmp_path / "conf" / "metrics.json").read_text())
+    assert c["interval"]["method"] == "conformal" and c["interval"]["n_calibration"] == 21 + 23
+    assert [r["bearing"] for r in c["interval"]["held_out"]] == [r["bearing"] for r in interval["held_out"]]
+    assert c["metrics"]["mean_interval_width"] != c["interval"]["posterior_metrics"]["mean_interval_width"]
+    draws = az.from_netcdf(tmp_path / "conf" / "predictions.nc").posterior_predictive["rul"].values
+    assert np.all((draws >= 0) & (draws <= 1))
 
 
 def test_missing_data_exits_2_and_writes_nothing(tmp_path, capsys):
