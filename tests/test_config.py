@@ -131,7 +131,7 @@ def test_extended_model_takes_its_own_priors(tmp_path):
         ("[variant]\nname = \"V1\"\nsnr_db = 10\n", r"snr_db applies only to variants V4, V6"),
         ("[variant]\nname = \"V5\"\nbias = 2.0\n", r"bias must be in \(-1, 1\)"),
         ("[network]\nn_features = 40\n", r"n_features must be in 1..32"),
-        ("[network]\ninterval = \"conformal\"\n", r"\[network\] interval must be one of 'posterior', 'held_out_source'"),
+        ("[network]\ninterval = \"split\"\n", r"\[network\] interval must be one of 'posterior', 'held_out_source', 'conformal'"),
         ("[network]\nelapsed_input = \"yes\"\n", r"\[network\] elapsed_input must be true or false, was str 'yes'"),
         ("[task.x]\n", r"unknown key 'x' in \[task\]"),
     ],

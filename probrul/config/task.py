@@ -120,9 +120,10 @@ _NOT_TASK_CALIBRATION = {
 }
 
 
-#: [network] interval: the BDDN's posterior predictive, or that widened by held-out source error
-#: (probrul.inference.intervals)
-INTERVAL_METHODS = ("posterior", "held_out_source")
+#: [network] interval: the BDDN's posterior predictive, that widened by held-out source error
+#: (probrul.inference.intervals), or a conformal distribution on the same held-out predictions
+#: (probrul.inference.conformal)
+INTERVAL_METHODS = ("posterior", "held_out_source", "conformal")
 
 
 @dataclass(frozen=True)
@@ -138,9 +139,11 @@ class NetworkConfig:
         image_size: CWT image side in pixels (80).
         seq_len: snapshots per GRU window L, the current one and L - 1 before it (not in the
             paper; 8 snapshots are 8 min at the 60 s cadence).
-        interval: "posterior" (the paper's: the BDDN's posterior predictive) or
+        interval: "posterior" (the paper's: the BDDN's posterior predictive),
             "held_out_source" (widened by the error on held-out source bearings,
-            ``probrul.inference.intervals``; one extra training per source bearing).
+            ``probrul.inference.intervals``; one extra training per source bearing) or
+            "conformal" (a conformal predictive distribution fitted on the same held-out
+            predictions, ``probrul.inference.conformal``).
         elapsed_input: also give the RUL regressor the time since FPT, in units of the mean
             source life after FPT (not in the paper; it bypasses the feature extractor and the
             discriminators, ``probrul.models.bddn``).
