@@ -29,8 +29,8 @@ _CHILD = """
 import json, resource, sys, time
 import torch
 torch.set_num_threads({threads})
-from probrul.config import load_task
-from probrul.pipeline.fit import fit_task, override_task
+from probrul.config import load_task, override_task
+from probrul.pipeline.fit import fit_task
 t0 = time.perf_counter()
 task = override_task(load_task({task!r}), variant={variant!r})
 result = fit_task(task, {out!r}, cache_dir={cache!r}, progress=False)
