@@ -232,6 +232,9 @@ CALIBRATE_FIELDS = ("cadence_s", "particles", "ensemble", "seed", "summary_set",
                     "ess_threshold", "max_snapshots", "model", "rig")
 DIAGNOSE_FIELDS = ("particles", "ensemble", "cadence_s", "max_snapshots", "seed", "noise_g", "rig")
 NETWORK_FIELDS = ("iterations", "interval", "elapsed_input")
+# --method of predict and phm2012: the network, or probrul.pipeline.prognosis.METHODS (not imported
+# here, to keep the parser's start light)
+PREDICT_METHODS = ("bddn", "physics", "trend", "life", "onset", "stack")
 
 
 def _add_data_args(p: argparse.ArgumentParser, *, json_flag: bool = True, many: bool = False) -> None:
@@ -408,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     pred.add_argument("--at", type=finite_float, default=None, metavar="MINUTES",
                       help="now, in minutes from the record's first snapshot (default: the record's end)")
     pred.add_argument("--loss", default="symmetric", help="symmetric, phm2012 or late-costs=K (default symmetric)")
-    pred.add_argument("--method", default="bddn", choices=["bddn", "physics", "trend", "life", "onset", "stack"],
+    pred.add_argument("--method", default="bddn", choices=PREDICT_METHODS,
                       help="bddn: the task's network (default); physics, life or stack: no training (see below)")
     pred.add_argument("--out", default=None, help="output folder (default out/predict/<bearing>)")
     _add_task_overrides(pred)
@@ -421,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
                      "or else the probrul checkout)")
     _add_task_overrides(phm)
     phm.add_argument("--out", default="reports/phm2012.md", help="the markdown table")
-    phm.add_argument("--method", default="bddn", choices=["bddn", "physics", "trend", "life", "onset", "stack"],
+    phm.add_argument("--method", default="bddn", choices=PREDICT_METHODS,
                      help="as for predict; physics, life and stack learn from every learning bearing (default bddn)")
     phm.add_argument("--json", action="store_true", help="print the predictions as JSON")
     return parser

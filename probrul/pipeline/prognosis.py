@@ -120,6 +120,10 @@ class PredictorPool:
             idx = select_snapshots(record, self.task.calibration.cadence_s)
             self._facts[ref] = BearingFacts(ref, self.paths[ref], float(record.rpm), float(record.load_n),
                                             float(record.life_min), fpt, dt_min, t_min[idx], known, exact)
+            # The trend's inputs come from the same read of the record.
+            threshold = failure_threshold_g(self.task, record)
+            self._peaks[ref] = (t_min + dt_min, log_peak(record.h, record.v),
+                                None if threshold is None else float(np.log(threshold)))
         return self._facts[ref]
 
     def fpt_by(self, ref: BearingRef, now: float) -> float | None:
@@ -196,11 +200,7 @@ class PredictorPool:
 
     def peaks(self, ref: BearingRef) -> tuple[np.ndarray, np.ndarray, float | None]:
         """``ref``'s snapshot end times (min), their log peaks (log g), and its rig's criterion (log g, or None)."""
-        if ref not in self._peaks:
-            record = self.task.load_record(self.paths[ref])
-            ends = np.asarray(record.t_s, dtype=float) / 60.0 + record.snapshot_interval_s / 60.0
-            threshold = failure_threshold_g(self.task, record)
-            self._peaks[ref] = (ends, log_peak(record.h, record.v), None if threshold is None else float(np.log(threshold)))
+        self.facts(ref)
         return self._peaks[ref]
 
     def trend_prior(self, target: BearingRef, sources: tuple[BearingRef, ...]) -> tuple[TrendPrior, float]:
