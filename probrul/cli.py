@@ -162,6 +162,8 @@ CALIBRATION_HELP = {
     "model": "base, or an extension: slip, inner_race, extra_resonance, growth_change, dormant_onset, "
              "shaft_modulation, or extensions joined by +",
     "rig": "paper (the paper's resonator and white noise) or learned (the rig learned from the healthy start)",
+    "response": "5dof (the 5-DOF model at each particle's defect) or linear (learned rig only: the record's "
+                "reference spall scaled by the defect area; diagnose's default)",
     "noise_g": "known measurement noise std (g), horizontal and vertical; default: RMS of the baseline snapshots",
 }
 NETWORK_HELP = {
@@ -229,8 +231,8 @@ def _shown(value) -> str:
 
 
 CALIBRATE_FIELDS = ("cadence_s", "particles", "ensemble", "seed", "summary_set", "likelihood", "location",
-                    "ess_threshold", "max_snapshots", "model", "rig")
-DIAGNOSE_FIELDS = ("particles", "ensemble", "cadence_s", "max_snapshots", "seed", "noise_g", "rig")
+                    "ess_threshold", "max_snapshots", "model", "rig", "response")
+DIAGNOSE_FIELDS = ("particles", "ensemble", "cadence_s", "max_snapshots", "seed", "noise_g", "rig", "response")
 NETWORK_FIELDS = ("iterations", "interval", "elapsed_input")
 # --method of predict and phm2012: the network, or probrul.pipeline.prognosis.METHODS (not imported
 # here, to keep the parser's start light)

@@ -17,6 +17,7 @@ LIKELIHOODS = ("summaries", "correlation")
 MODEL_VARIANCES = ("particle", "pooled")
 SUMMARY_SD_METHODS = ("std", "robust")
 RIGS = ("paper", "learned")
+RESPONSES = ("5dof", "linear")
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,9 @@ class CalibrationConfig:
     ``rig``: "paper" simulates the paper's rig (its resonator, white noise of eq. 15); "learned"
     carries the defect response through the rig learned from the record's healthy start and
     adds measured healthy snapshots as the background (``probrul.models.rig``).
+    ``response``: "5dof" runs the 5-DOF model at each particle's defect; "linear" (learned rig
+    only) scales the response of the rig's reference spall by the particle's defect area
+    relative to it (``probrul.inference.calibrate``).
     """
 
     cadence_s: float = 60.0
@@ -62,6 +66,7 @@ class CalibrationConfig:
     site_walk: float = 0.0
     warmup_temper: float = 1.0
     rig: str = "paper"
+    response: str = "5dof"
 
     def __post_init__(self):
         if self.cadence_s <= 0:
@@ -88,6 +93,10 @@ class CalibrationConfig:
             summary_names(self.record_set)
         if self.rig not in RIGS:
             raise ConfigError(f"rig must be one of {RIGS}, was {self.rig!r}")
+        if self.response not in RESPONSES:
+            raise ConfigError(f"response must be one of {RESPONSES}, was {self.response!r}")
+        if self.response == "linear" and self.rig != "learned":
+            raise ConfigError('response = "linear" scales the defect response alone, which needs rig = "learned"')
         if not 0 < self.warmup_temper <= 1:
             raise ConfigError(f"warmup_temper must lie in (0, 1], was {self.warmup_temper!r}")
         if self.noise_g is not None and not (

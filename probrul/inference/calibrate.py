@@ -26,6 +26,15 @@ regularized like the rates; ``site_walk`` lets them walk (``ExtendedDamageModel`
 the first snapshot, rising to 1 at the last baseline one): the first snapshots then narrow the
 cloud gradually instead of collapsing it onto a few ancestors before the data carry the static
 parameters of an extension; snapshots after the baseline, which criticism scores, are untouched.
+``response = "linear"`` (a learned rig only): every particle's defect response is that of the
+rig's reference spall (``probrul.inference.rig``: ``REFERENCE_SPALL_UM`` deep, as wide as the
+record's defect waveform asks, the excitation its defect path was identified against), less its
+defect-free twin, times the particle's defect area
+``width x depth`` over the reference's. The defect stays a crack and grows at the crack rates
+(``DamageStateModel(stage_switch=False)``): the stage would change nothing but the rates, by
+spall rates the data never saw before the switch. It trades the 5-DOF's size dependence of the waveform for a monotone amplitude (see
+``probrul.inference.criticism``), and a variant without per-particle kinematics simulates the
+reference once per ensemble member instead of once per particle.
 ``noise_g`` gives the measurement noise when it is known (a simulated record's, a sensor's
 datasheet) instead of reading it from a baseline that may already carry defect signal.
 ``record_set`` keeps every particle's and member's summaries of that set at every snapshot, as
@@ -36,7 +45,7 @@ the filter saw them before weighting (the one-step-ahead predictive that
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +55,7 @@ from probrul.bearings import damage_caps_um
 from probrul.config.calibration import CalibrationConfig
 from probrul.data.record import BearingRecord
 from probrul.errors import ConfigError, DataError
-from probrul.inference.rig import learn_rig
+from probrul.inference.rig import PATH_LEAD_SAMPLES, REFERENCE_SPALL_UM, learn_rig, path_for_race
 from probrul.inference.smc import FilterResult, StepSummary, run_filter
 from probrul.models.damage import SPALL, DamageStateModel, ObservedDamageModel
 from probrul.models.dynamics import simulate_batch
@@ -110,6 +119,9 @@ class SimulatorLikelihood:
     def __init__(self, record: BearingRecord, config: CalibrationConfig, noise_g, summary_sd, raw_v=None, rig=None):
         self.record = record
         self.config = config
+        race = get_variant(config.model).race(config.location)
+        if rig is not None and race != "outer":
+            rig = replace(rig, path=path_for_race(record, rig.path, race))
         self.variant = get_variant(config.model) if rig is None else get_variant(config.model).on_rig(rig.path)
         self.recorded: list[np.ndarray] = []
         self.noise_g = noise_g
@@ -119,14 +131,20 @@ class SimulatorLikelihood:
         )
         self.raw_v = raw_v
         self.n_samples = record.h.shape[1]
+        # A learned path runs from rest, and a 5-DOF response that starts mid-swing is a step to
+        # it: a path that lifts 8 kHz by four decades rings at that step (13 times the band's
+        # energy, on an independent case). The run is longer by PATH_LEAD_SAMPLES, which the
+        # path's output then drops.
+        self.n_run = self.n_samples + (PATH_LEAD_SAMPLES if rig is not None else 0)
         self.seconds = []
         self.rig = rig
+        self._response = None
         if rig is not None:
             # The defect-free twin of each ensemble member: the 5-DOF's own healthy vibration,
             # which the measured background already holds, is subtracted from every run.
             self.reference = simulate_batch(
                 record.geometry, rpm=record.rpm, load_n=record.load_n, location="none",
-                n_samples=self.n_samples, fs_hz=record.fs_hz, sensor="pedestal",
+                n_samples=self.n_run, fs_hz=record.fs_hz, sensor="pedestal",
                 mech_overrides=self.members,
             )
 
@@ -141,6 +159,13 @@ class SimulatorLikelihood:
         rows = {site: np.repeat(state[site].detach().numpy().astype(float), T)
                 for site in (*self.variant.sites, *self.variant.state_sites)}
         learned = {} if self.rig is None else {"sensor": "pedestal", "reference": self.reference}
+        if cfg.response == "linear":
+            ref_w, ref_d = self.reference_spall_um
+            learned["gain"] = np.repeat(width * depth / (ref_w * ref_d * 1e-12), T)
+            width, depth = np.full(n, ref_w * 1e-6), np.full(n, ref_d * 1e-6)
+            spall = np.ones(n, dtype=bool)
+            if not self.variant.kinematic:
+                learned["response"] = self._reference_response()
         x = self.variant.simulate(
             self.record.geometry,
             rows,
@@ -152,7 +177,7 @@ class SimulatorLikelihood:
             stage=np.repeat(spall, T),
             width_m=np.repeat(width, T),
             depth_m=np.repeat(depth, T),
-            n_samples=self.n_samples,
+            n_samples=self.n_run,
             mech_overrides={k: np.tile(v, n) for k, v in self.members.items()},
             **learned,
         )
@@ -165,7 +190,31 @@ class SimulatorLikelihood:
             noise *= np.asarray(self.noise_g)[None, None, :, None]
             x += noise
             return x
+        x = x[..., self.n_run - self.n_samples:]
         return x.reshape(n, T, 2, self.n_samples) + healthy_background(self.rig.pool_h, self.rig.pool_v, (n, T), rng)
+
+    @property
+    def reference_spall_um(self) -> tuple[float, float]:
+        """(width, depth) um of the linear response's reference spall: the width the learned rig
+        matched to the record's defect waveform, else ``REFERENCE_SPALL_UM``'s."""
+        width = getattr(self.rig.path, "defect_width_um", None) if self.rig is not None else None
+        return (REFERENCE_SPALL_UM[0] if width is None else width, REFERENCE_SPALL_UM[1])
+
+    def _reference_response(self) -> np.ndarray:
+        """(T, 2, n_samples) the reference spall's response less the defect-free twin, per
+        member: the same for every particle and snapshot of a variant without per-row
+        kinematics, so it is simulated once."""
+        if self._response is None:
+            ref_w, ref_d = (u * 1e-6 for u in self.reference_spall_um)
+            T = self.config.ensemble
+            x = simulate_batch(
+                self.record.geometry, rpm=self.record.rpm, load_n=self.record.load_n,
+                location=self.variant.race(self.config.location), n_samples=self.n_run,
+                fs_hz=self.record.fs_hz, sensor="pedestal", stage="spall",
+                width_m=np.full(T, ref_w), depth_m=np.full(T, ref_d), mech_overrides=self.members,
+            )
+            self._response = x - self.reference
+        return self._response
 
     def __call__(self, state, observed, t):
         start = time.perf_counter()
@@ -207,6 +256,7 @@ def damage_model_kwargs(config: CalibrationConfig, geometry) -> dict:
         max_width_um=max_width_um,
         max_depth_um=max_depth_um,
         ball_diameter_um=geometry.ball_diameter * 1e6,
+        stage_switch=config.response != "linear",
     )
 
 

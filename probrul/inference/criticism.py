@@ -42,7 +42,11 @@ predictive would be four times wider than the RMS noise, and a base model laggin
 growth change by 10 % would pass every check. Replicated data sets also carry one persistent
 bias per summary, N(0, ``bias_sd``^2) (5 %): a calibrated simulator keeps a model-form error
 that does not average out over snapshots, and without it a mean check would flag a 2 % bias
-in a band energy after 25 snapshots.
+in a band energy after 25 snapshots. The band energies take ``band_bias_sd`` (0.2) instead:
+a real background is not stationary, and over the first hour of the healthy part of the shared
+PRONOSTIA bearings the mean log band energy drifts by a median 0.20 from that of its first ten
+snapshots (RMS 0.06, kurtosis 0.03, envelope ratios 0.07: near the 5 % they keep); a learned rig draws its background from those
+first snapshots (``tests/independent/background_drift.py``, ``reports/background-drift.md``).
 
 Multiple testing: Benjamini-Hochberg at ``alpha`` (false discovery rate) over the checks of
 one model. A check that fails after it is a misfit.
@@ -58,7 +62,17 @@ for the data-informed prior of its scored pass (the AIC charge; true gains are h
 The rig. The base model is judged on its learned rig (``rig = "learned"``, the default of
 :func:`criticism_calibration`): the structural modes, noise floor and shaft lines of the
 record's own healthy start (``probrul.models.rig``), the defect response carried through that
-path over measured healthy snapshots. On the paper's rig every check a real rig's spectrum
+path over measured healthy snapshots. That response is linear (``response = "linear"``): the
+rig's reference spall, whose excitation the defect path was identified against, scaled by the
+particle's defect area relative to it. The 5-DOF response to a defect is not monotone in its
+size (a crack's dip is capped by its width; a wide spall rings less than a narrow deep one), so
+under eq. 14 a growing defect first gets louder and then quieter; particles that grow fast die
+while the defect is still invisible and no particle follows the later rise (on an independent
+null of 60 snapshots the 5-DOF base ended at the healthy RMS where the data had risen 3.4-fold,
+ESS 1). Scaled, a larger defect is always a louder one, the rates may walk (``rate_walk``
+0.05), the defect keeps one growth law (no crack-to-spall rate jump, whose spall rates the data
+never saw before it), and the base tracks the growth; the 5-DOF runs once per ensemble member instead of once
+per particle (a variant that changes the kinematics, ``slip``, still runs per particle). On the paper's rig every check a real rig's spectrum
 touches fails before any defect is weighed; ``rig = "paper"`` keeps it, for data the paper's rig
 made (probrul's own simulations).
 
@@ -110,6 +124,11 @@ def criticism_calibration(**overrides) -> CalibrationConfig:
     summary set, the pooled eq. 16 variance, the robust noise sd and recorded predictions."""
     settings = dict(
         rig="learned",
+        response="linear",
+        # The linear response makes a particle cheap, and a defect invisible for half the record
+        # needs many: on two clear independent nulls whose growth 100 particles lost (13-14
+        # checks failing), 300 followed it and failed none.
+        particles=300,
         ensemble=2,  # members here are noise draws of one model (ensemble_spread 0), not eq. 16's T
         summary_set=LIKELIHOOD_SET,
         record_set=CHECK_SET,
@@ -119,13 +138,19 @@ def criticism_calibration(**overrides) -> CalibrationConfig:
         summary_sd_floor=0.2,
         likelihood_dof=None,
         jump_rate=0.0,
-        rate_walk=0.0,
+        # The rates must be able to move: 100 particles cannot cover the prior's rates finely
+        # enough for a defect that is invisible for half the record, and the linear response
+        # (one reference spall, scaled) makes a walked rate safe, since a larger defect is
+        # always a louder one.
+        rate_walk=0.05,
         min_log_sd=0.0,
         site_walk=0.03,
         warmup_temper=0.1,
         shrinkage=0.95,
     )
     settings.update(overrides)
+    if "response" not in overrides and settings["rig"] != "learned":
+        settings["response"] = "5dof"  # the paper's rig has no defect-free reference to scale against
     return CalibrationConfig(**settings)
 
 
@@ -140,6 +165,7 @@ class CriticismConfig:
         replicates: replicated data sets per model.
         check_floor: sd floor of the checks' predictive (log units; orders x 0.1).
         bias_sd: sd of the persistent bias of each replicate (log units; orders x 0.1).
+        band_bias_sd: the same for the band energies ``bandlog_*`` (log units).
         gain_se: an extension must gain more than ``gain_se`` standard errors of ELPD.
         always_fit_extensions: fit the extensions even when the base model has no misfit
             (their gains go into the report); False skips them, the cause is then ``none``.
@@ -154,6 +180,7 @@ class CriticismConfig:
     replicates: int = 4000
     check_floor: float = 0.05
     bias_sd: float = 0.05
+    band_bias_sd: float = 0.2
     gain_se: float = 2.0
     always_fit_extensions: bool = True
     max_steps: int = 2
@@ -340,7 +367,8 @@ def fit_model(record: BearingRecord, model: str, config: CriticismConfig, *, pro
     cal = calibrate(record, cal_config, priors=priors, progress=progress)
     rng = np.random.default_rng([cal_config.seed, 7])
     pred = predictive(
-        cal, record, replicates=config.replicates, rng=rng, check_floor=config.check_floor, bias_sd=config.bias_sd
+        cal, record, replicates=config.replicates, rng=rng, check_floor=config.check_floor, bias_sd=config.bias_sd,
+        band_bias_sd=config.band_bias_sd,
     )
     checks = run_checks(pred, alpha=config.alpha)
     skip = cal_config.baseline_snapshots
@@ -356,12 +384,14 @@ def predictive(
     rng: np.random.Generator,
     check_floor: float | None = None,
     bias_sd: float = 0.05,
+    band_bias_sd: float | None = None,
 ) -> Predictive:
     """The one-step-ahead predictive of the check summaries (module docstring).
 
     ``check_floor`` (default: the calibration's sd floor) floors the robust baseline sd of the
     checked summaries; ``bias_sd`` is the sd of each replicate's persistent bias (both in log
-    units, scaled for orders by ``summary_floors``).
+    units, scaled for orders by ``summary_floors``), ``band_bias_sd`` (default ``bias_sd``) that
+    of the band energies.
     """
     if "recorded" not in cal.extra:
         raise ConfigError("the calibration kept no predictions; calibrate with record_set set")
@@ -395,7 +425,10 @@ def predictive(
         pick = rng.choice(n, size=replicates, p=weights[t] / weights[t].sum())
         eps = rng.standard_normal(shape) if dof is None else rng.standard_t(dof, size=shape)
         draws[:, j] = means[t, pick] + np.sqrt(var[t]) * eps
-    draws += summary_floors(names, bias_sd) * rng.standard_normal((replicates, 1, sims.shape[-1]))
+    bias = summary_floors(names, bias_sd)
+    if band_bias_sd is not None:
+        bias = np.where([n.startswith("bandlog_") for n in names], band_bias_sd, bias)
+    draws += bias * rng.standard_normal((replicates, 1, sims.shape[-1]))
     return Predictive(
         names=names,
         times_min=cal.result.times_min[scored],

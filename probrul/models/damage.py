@@ -130,6 +130,10 @@ class DamageStateModel:
             grow, and a healthy stretch leaves the particles no way to know the defect's size.
         jump_width_um, jump_depth_um: (low, high) bounds of the jump increments (um).
         max_width_um, max_depth_um: sizes at which growth stops (a failed race); default none.
+        stage_switch: False keeps every defect a crack, growing at the crack rates throughout
+            (for a likelihood in which the stage changes nothing but the rates, such as the
+            linear response of ``probrul.inference.calibrate``: there the switch is only a
+            rate jump that the spall rates, unseen until then, make arbitrary).
 
     Raises:
         ConfigError: unknown site, bad prior, prior with negative support or wrong shape,
@@ -149,6 +153,7 @@ class DamageStateModel:
         jump_depth_um: tuple[float, float] = (1.0, 50.0),
         max_width_um: float = float("inf"),
         max_depth_um: float = float("inf"),
+        stage_switch: bool = True,
     ) -> None:
         if ball_diameter_um is None:
             ball_diameter_um = round(get_bearing("femto").ball_diameter * 1e6, 6)
@@ -172,6 +177,7 @@ class DamageStateModel:
         for name, bounds in (("width_um", jump_width_um), ("depth_um", jump_depth_um)):
             self._jumps[name] = prior_from_spec(f"jump_{name}", {"dist": "LogUniform", "low": bounds[0], "high": bounds[1]})
         self.noise_scale = float(noise_scale)
+        self.stage_switch = bool(stage_switch)
         self.reference_um = float(reference_um)
         self.ball_diameter_um = float(ball_diameter_um)
         self._priors = resolve_priors(default_priors(), priors, nonnegative=True)
@@ -270,8 +276,11 @@ class DamageStateModel:
         }
 
     def stage_of(self, width_um: torch.Tensor, depth_um: torch.Tensor) -> torch.Tensor:
-        """Switch rule without history: SPALL where ``width >= L_switch(depth)``, else CRACK."""
+        """Switch rule without history: SPALL where ``width >= L_switch(depth)``, else CRACK
+        (always CRACK without ``stage_switch``)."""
         reached = width_um >= crack_to_spall_width_um(depth_um, self.ball_diameter_um)
+        if not self.stage_switch:
+            reached = torch.zeros_like(reached)
         return reached.to(torch.int64)
 
     def init_particles(self, num_particles: int) -> dict[str, torch.Tensor]:

@@ -455,8 +455,15 @@ class ModelVariant:
         path = LearnedPath(rig=rig) if rig.defect_taps is None else LearnedPath(rig=rig, sites=(), walked=(), regularized=())
         return ModelVariant(self.name, (*self.effects, path), self.description)
 
+    @property
+    def kinematic(self) -> bool:
+        """Whether an effect changes the fault kinematics per row (``cage_speed_factor``), so
+        that one defect's response cannot stand for every particle's."""
+        return any(type(e).cage_speed_factor is not Effect.cage_speed_factor for e in self.effects)
+
     def simulate(self, geometry, state: Mapping, *, location: str, rng: np.random.Generator, fs_hz: float,
-                 reference: np.ndarray | None = None, **simulate_kwargs) -> np.ndarray:
+                 reference: np.ndarray | None = None, gain: np.ndarray | None = None,
+                 response: np.ndarray | None = None, **simulate_kwargs) -> np.ndarray:
         """(N, 2, n_samples) noise-free snapshots in g through this variant: ``simulate_batch`` on
         the variant's race and cage speed, then its sensor path.
 
@@ -467,13 +474,26 @@ class ModelVariant:
             reference: (T, 2, n_samples) defect-free runs to subtract before the sensor path,
                 which then carries the defect response alone (``probrul.models.rig``); row i
                 of the batch has reference i mod T (rows run particle-major, T members each).
+            gain: (N,) factors on the defect response (needs ``reference``): the linear
+                response of ``probrul.inference.calibrate`` (``response = "linear"``).
+            response: (T, 2, n_samples) a defect response already simulated and less its
+                reference (a non-:attr:`kinematic` variant's, the same for every particle),
+                which then replaces the 5-DOF run; row i takes response i mod T.
             simulate_kwargs: ``simulate_batch``'s damage state, operating point, sampling, sensor.
         """
-        factor = self.cage_speed_factor(state, rng) if self.sites else None
-        x = simulate_batch(geometry, location=self.race(location), fs_hz=fs_hz, cage_speed_factor=factor,
-                           **simulate_kwargs)
-        if reference is not None:
-            x = (x.reshape(-1, *reference.shape) - reference).reshape(x.shape)
+        if response is not None:
+            rows = len(gain) if gain is not None else len(next(iter(state.values())))
+            x = np.tile(response, (rows // len(response), 1, 1))
+        else:
+            factor = self.cage_speed_factor(state, rng) if self.sites else None
+            x = simulate_batch(geometry, location=self.race(location), fs_hz=fs_hz, cage_speed_factor=factor,
+                               **simulate_kwargs)
+            if reference is not None:
+                x = (x.reshape(-1, *reference.shape) - reference).reshape(x.shape)
+        if gain is not None:
+            if reference is None and response is None:
+                raise SimulationError("a gain on the defect response needs the defect-free reference runs")
+            x *= np.asarray(gain, dtype=x.dtype)[:, None, None]
         return self.postprocess(x, state, fs_hz, simulate_kwargs.get("rpm")) if self.effects else x
 
 

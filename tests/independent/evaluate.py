@@ -81,7 +81,7 @@ def write_report(rows: list[dict], out: Path, *, command: str, config) -> None:
     lines = [
         "# diagnose on independent cases",
         "",
-        f"Regenerate: `python -m tests.independent.evaluate {command}` (about 35 min on 2 cores)",
+        f"Regenerate: `python -m tests.independent.evaluate {command}` (about 40 min on 2 cores)",
         "",
         f"Cases: `tests/independent/generator.py` (impulse trains through modes probrul is not told, on real healthy "
         f"PRONOSTIA snapshots; not probrul's simulator). diagnose: rig `{config.calibration.rig}`, "

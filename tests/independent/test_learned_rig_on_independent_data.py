@@ -28,3 +28,19 @@ def test_learned_rig_fits_independent_nulls_better_than_the_papers(data_root, tm
     g = gain(fits["paper"], fits["learned"])
     assert g["delta_elpd"] > 2 * g["se"] > 0, (seed, g["delta_elpd"], g["se"])
     assert len(fits["learned"].failing) < len(fits["paper"].failing), (seed, fits["learned"].failing)
+
+
+@pytest.mark.slow
+def test_the_base_model_follows_a_clear_independent_null(data_root, tmp_path):
+    """A clear outer-race null (the defect grows 80-fold out of the noise): the base model's
+    linear response on the learned rig follows the RMS to the end and passes at least 90 % of
+    the checks. The 5-DOF response at each particle's defect did not (27 of 31 failing, the
+    simulated RMS flat at the healthy level, on the null of ``reports/criticism-independent.md``)."""
+    seed = int(np.random.default_rng([MASTER_SEED, 2]).integers(1000))
+    case = write_case(tmp_path, f"null_{seed}", effect="none", magnitude="clear", seed=seed, data_root=data_root)
+    fit = fit_model(load_bearing(case.path), "base", CriticismConfig(replicates=1000), progress=False)
+    assert len(fit.failing) <= 0.1 * len(fit.checks), (seed, fit.failing)
+    cal = fit.calibration
+    j = cal.summary_names.index("log_rms_v")
+    simulated = np.exp(cal.result.log_weights[-1]) @ cal.result.predicted[-1, :, j]
+    assert abs(simulated - cal.observed[-1, j]) < 0.25, (seed, simulated, cal.observed[-1, j])

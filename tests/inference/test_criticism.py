@@ -21,12 +21,14 @@ from probrul.inference.criticism import (
     Predictive,
     benjamini_hochberg,
     criticism_calibration,
+    predictive,
     best_step,
     decide,
     run_checks,
 )
 from probrul.pipeline.diagnose import diagnose
 from probrul.pipeline.simulate import simulate_life
+from probrul.data.record import write_npz
 
 MASTER_SEED = 20261213
 SCENARIO = dict(
@@ -134,6 +136,21 @@ def test_calibration_options_criticism_relies_on(tmp_path):
                        (dict(warmup_temper=0.0), "warmup_temper"), (dict(model_variance="x"), "model_variance")):
         with pytest.raises(ConfigError, match=match):
             CalibrationConfig(**bad)
+
+
+def test_band_energies_carry_the_drift_of_a_real_background():
+    """``band_bias_sd`` widens the replicated band energies, and only them."""
+    life = simulate_life(minutes=14, fixed=SCENARIO["fixed"], seed=1)
+    cal = calibrate(life, criticism_calibration(particles=6, ensemble=2, max_snapshots=14, noise_g=(0.4, 0.4),
+                                                rig="paper"), progress=False)
+    spread = {}
+    for band_bias in (None, 0.2):
+        pred = predictive(cal, life, replicates=2000, rng=np.random.default_rng(0), band_bias_sd=band_bias)
+        spread[band_bias] = pred.draws.mean(axis=1).std(axis=0)  # of each replicate's mean over snapshots
+    bands = np.array([n.startswith("bandlog_") for n in pred.names])
+    assert np.all(spread[0.2][bands] > 1.5 * spread[None][bands])
+    np.testing.assert_allclose(spread[0.2][~bands], spread[None][~bands], rtol=1e-12)
+    assert CriticismConfig().band_bias_sd == 0.2
 
 
 # --------------------------------------------------------------------------- hidden effects
@@ -280,6 +297,15 @@ def test_cli_bad_effect_exits_2(tmp_path, capsys, argv, match):
 def test_cli_diagnose_missing_data_exits_2(tmp_path, capsys):
     assert main(["diagnose", str(tmp_path / "nope.npz"), "--out", str(tmp_path / "d")]) == 2
     assert "nope.npz" in capsys.readouterr().err
+
+
+def test_cli_diagnose_linear_response_on_the_papers_rig_exits_2(tmp_path, capsys):
+    life = simulate_life(minutes=12, fixed=SCENARIO["fixed"], seed=1)
+    path = write_npz(life, tmp_path / "life.npz")
+    out = tmp_path / "d"
+    assert main(["diagnose", str(path), "--out", str(out), "--rig", "paper", "--response", "linear"]) == 2
+    assert 'needs rig = "learned"' in capsys.readouterr().err
+    assert not out.exists() or not any(out.iterdir())
 
 
 def test_simulate_help_documents_every_effect(capsys):

@@ -226,3 +226,13 @@ def test_jumps_add_to_width_and_depth_together():
     assert np.all(dd[jumped] > 0.9) and np.all(dw[jumped] < 2100)
     with pytest.raises(ConfigError, match="jump_rate"):
         DamageStateModel(jump_rate=-0.1)
+
+
+def test_without_the_stage_switch_a_defect_stays_a_crack():
+    model = DamageStateModel(priors=SWITCHING, noise_scale=1e-9, stage_switch=False)
+    traj = model.sample_trajectory(TIMES, seed=3)
+    assert (traj["stage"] == CRACK).all()
+    switching = DamageStateModel(priors=SWITCHING).sample_trajectory(TIMES, seed=3)
+    assert switching["stage"][-1] == SPALL  # the same prior draw would have spalled
+    relative = np.diff(traj["width_um"]) / traj["width_um"][:-1] / np.diff(TIMES)
+    np.testing.assert_allclose(relative, traj["width_rate"][CRACK] / model.reference_um, rtol=1e-6)

@@ -8,14 +8,16 @@ from scipy.signal import iirpeak, lfilter
 from probrul.bearings import get_bearing
 from probrul.data.record import BearingRecord
 from probrul.errors import DataError
-from probrul.inference.rig import healthy_start, learn_rig
+from probrul.inference.rig import PATH_LEAD_SAMPLES, REFERENCE_WIDTHS_UM, healthy_start, learn_rig, reference_excitation
 from probrul.models.rig import (
     defect_path_taps,
     LearnedRig,
     healthy_background,
+    healthy_psd,
     identify_rig,
     model_psd,
     path_response,
+    refined_defect_path_taps,
     transmit,
 )
 
@@ -141,13 +143,18 @@ def test_learned_rig_identifies_the_defect_path_only_when_the_record_shows_one()
     grown = h.copy()
     b, a = iirpeak(6000.0, 25.0, fs=FS)
     grown[20:] += 3 * lfilter(b, a, rng.standard_normal((20, N)), axis=-1)
-    rig = learn_rig(_record(grown, grown.copy()), until_s=100.0)
+    record = _record(grown, grown.copy())
+    rig = learn_rig(record, until_s=100.0)
     assert rig.path.defect_taps is not None
-    y = transmit(np.eye(1, N, 50), rig.path)
-    spec = np.abs(np.fft.rfft(y[0, 1])) ** 2
-    f = np.fft.rfftfreq(N, 1 / FS)
+    # Gaussian noise added: the least impulsive of the candidate spalls, the widest
+    assert rig.path.defect_width_um == max(REFERENCE_WIDTHS_UM)
+    excitation = reference_excitation(record, rig.path.defect_width_um, n_samples=N + PATH_LEAD_SAMPLES)
+    y = transmit(excitation, rig.path)[..., PATH_LEAD_SAMPLES:]
+    f, spec = healthy_psd(y[:, 1], FS)
     assert abs(f[np.argmax(spec)] - 6000) < 200
-    assert LearnedRig.from_dataset(rig.path.to_dataset()).defect_taps.shape == rig.path.defect_taps.shape
+    back = LearnedRig.from_dataset(rig.path.to_dataset())
+    assert back.defect_taps.shape == rig.path.defect_taps.shape
+    assert back.defect_width_um == rig.path.defect_width_um
 
 
 @pytest.mark.needs_data
@@ -163,3 +170,54 @@ def test_real_healthy_spectra_are_reproduced_by_the_learned_path(data_root):
         err_db = np.abs(10 * np.log10(model_psd(rig)[:, band] / rig.psd[:, band]))
         assert np.all(np.median(err_db, axis=1) < 4.0), (bearing, np.median(err_db, axis=1))
         assert all(rig.n_modes(c) >= 1 for c in range(2))
+
+
+def test_refined_defect_path_reproduces_the_excess_band_by_band():
+    """A ball-pass line spectrum falling five decades over the band, and an excess peaking at
+    8 kHz where the excitation is weakest: the one-pass path misses the excess's 800 Hz band
+    energies, the refined one meets them."""
+    from scipy.signal import butter
+
+    t = np.arange(N)
+    impacts = (t % 152 == 0).astype(float)  # 168 Hz
+    b, a = butter(3, 1500.0, fs=FS)
+    excitation = lfilter(b, a, impacts)[None]
+    freqs, ex_psd = healthy_psd(excitation, FS)
+    excess = np.stack([1e-7 + 1e-4 * np.exp(-0.5 * ((freqs - f0) / 400) ** 2) for f0 in (8000.0, 5000.0)])
+
+    def worst_band(taps):
+        y = np.stack([np.convolve(excitation[0], k)[:N] for k in taps])
+        edges = np.linspace(0, FS / 2, 17)
+        ratio = [healthy_psd(y[c][None], FS)[1][m].sum() / excess[c][m].sum()
+                 for c in range(2) for m in ((freqs >= lo) & (freqs < hi) for lo, hi in zip(edges[:-1], edges[1:]))]
+        return np.max(np.abs(np.log(ratio)))
+
+    plain = worst_band(defect_path_taps(excess, ex_psd))
+    refined = worst_band(refined_defect_path_taps(excess, excitation, FS))
+    assert refined < 0.15 and plain > 0.3, (refined, plain)
+
+
+def test_defect_kurtosis_sees_through_the_background():
+    """Cumulants add: sparse impacts (kurtosis about 40) under Gaussian noise of the same variance
+    are recovered from the mixture; a defect under half the variance gives no estimate."""
+    from probrul.inference.rig import defect_kurtosis
+
+    rng = np.random.default_rng(3)
+    healthy = rng.standard_normal((20, N))
+    d = rng.standard_normal((20, N)) * (rng.random((20, N)) < 0.025)
+    d *= np.sqrt(2.0) / d.std()
+    truth = np.log(np.mean(d**4) / np.mean(d**2) ** 2)
+    assert abs(defect_kurtosis(rng.standard_normal((20, N)) + d, healthy) - truth) < 0.15
+    assert defect_kurtosis(rng.standard_normal((20, N)) + 0.5 * d, healthy) is None
+
+
+def test_an_impulsive_defect_gets_a_narrow_reference_spall():
+    rng = np.random.default_rng(10)
+    h = _healthy(40, rng)
+    impacts = np.zeros((20, N))
+    impacts[:, ::152] = 1.0  # a 168 Hz impact train, each ringing a well damped 6 kHz mode
+    b, a = iirpeak(6000.0, 3.0, fs=FS)  # log kurtosis 3.9; a Q of 25 rings into the next impact (1.9)
+    grown = h.copy()
+    grown[20:] += 4 * lfilter(b, a, impacts, axis=-1)
+    rig = learn_rig(_record(grown, grown.copy()), until_s=100.0)
+    assert rig.path.defect_width_um < 300
