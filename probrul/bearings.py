@@ -153,6 +153,32 @@ def fault_frequencies(bearing: BearingGeometry, rpm: float) -> FaultFrequencies:
     )
 
 
+# Search windows of a fault family's fundamental, relative to its kinematic rate: rolling
+# elements run up to ~2-3 % below it (slip) and never faster (0.5 % covers an estimate's scatter).
+FAMILY_SLIP = 0.03
+FAMILY_FAST = 0.005
+
+
+def fault_families(bearing: BearingGeometry, rpm: float) -> dict[str, tuple[float, float, float]]:
+    """Kinematic fundamental and search window (f0, low, high), Hz, of each fault family whose
+    defect strikes at a rate: ``bpfo`` (outer race), ``bpfi`` (inner race), ``ball`` (2 BSF, a
+    ball defect strikes both races once per spin). A window spans ``FAMILY_SLIP`` below to
+    ``FAMILY_FAST`` above f0 and stops halfway to another family's f0 (BPFI and 2 BSF lie 3 %
+    apart on the shared bearings), so the windows never overlap, nor do their harmonics'."""
+    ff = fault_frequencies(bearing, rpm)
+    rates = {"bpfo": ff.bpfo, "bpfi": ff.bpfi, "ball": 2.0 * ff.bsf}
+    out = {}
+    for name, f in rates.items():
+        lo, hi = f * (1 - FAMILY_SLIP), f * (1 + FAMILY_FAST)
+        for other, g in rates.items():
+            if other != name and g > f:
+                hi = min(hi, 0.5 * (f + g))
+            elif other != name and g < f:
+                lo = max(lo, 0.5 * (f + g))
+        out[name] = (f, lo, hi)
+    return out
+
+
 def damage_caps_um(bearing: BearingGeometry, location: str = "outer") -> tuple[float, float]:
     """(width, depth) in um at which a defect has failed and growth stops. The calibration grows
     damage to these caps and the biased variants V5/V6 keep it within them.

@@ -142,10 +142,12 @@ EPILOG_DIAGNOSE = """examples:
   probrul diagnose out/hidden.npz --out out/diagnose --max-snapshots 35 --particles 50 --noise-g 0.4 0.4
   probrul diagnose Bearing1_1 --out reports/criticism --json reports/criticism/Bearing1_1.json
 
-Calibrates the base model and each extension (slip, inner_race, extra_resonance, growth_change)
-on the same summaries, runs the predictive checks (Benjamini-Hochberg) and names the cause:
-the extension with the largest held-out log predictive gain (> 2 SE) that fails no check,
-`none` (no misfit) or `unexplained`. Writes DIR/<bearing>.md, DIR/<bearing>/*.png and the JSON.
+Calibrates the base model and each extension (slip, inner_race, ball, extra_resonance,
+growth_change, dormant_onset, shaft_modulation) on the same summaries, runs the predictive checks
+(Benjamini-Hochberg) and selects forward: a step removes a misfit, breaks no check and gains
+> 2 SE of held-out log predictive density (or removes every misfit within 2 SE); the one that
+leaves the fewest misfits, then the largest gain. The cause is the first step kept if the
+selected model passes 90 % of the checks, `none` (no misfit) or `unexplained`. Writes DIR/<bearing>.md, DIR/<bearing>/*.png and the JSON.
 """
 
 
@@ -232,6 +234,7 @@ def _shown(value) -> str:
 
 CALIBRATE_FIELDS = ("cadence_s", "particles", "ensemble", "seed", "summary_set", "likelihood", "location",
                     "ess_threshold", "max_snapshots", "model", "rig", "response")
+CRITICISM_FIELDS = ("replicates", "alpha", "max_steps", "line_replicates")
 DIAGNOSE_FIELDS = ("particles", "ensemble", "cadence_s", "max_snapshots", "seed", "noise_g", "rig", "response")
 NETWORK_FIELDS = ("iterations", "interval", "elapsed_input")
 # --method of predict and phm2012: the network, or probrul.pipeline.prognosis.METHODS (not imported
@@ -365,9 +368,10 @@ def build_parser() -> argparse.ArgumentParser:
                       "DIR/<bearing>.json, which is where several bearings' go)")
     criticism = CriticismConfig()
     add_config_flags(diag, CalibrationConfig, DIAGNOSE_FIELDS, CALIBRATION_HELP, defaults=criticism.calibration)
-    add_config_flags(diag, CriticismConfig, ("replicates", "alpha", "max_steps"), {
+    add_config_flags(diag, CriticismConfig, CRITICISM_FIELDS, {
         "replicates": "replicated data sets per model", "alpha": "Benjamini-Hochberg false discovery rate",
-        "max_steps": "forward selection keeps at most this many extensions"})
+        "max_steps": "forward selection keeps at most this many extensions",
+        "line_replicates": "replicated records of the fault-line checks line:* (0 leaves them out)"})
     diag.add_argument("--extensions", default=None, help="comma-separated candidates (default all: "
                       f"{','.join(criticism.extensions)})")
     _add_job_args(diag.add_argument_group("several bearings: the executor (probrul.pipeline.executor)"))
@@ -800,7 +804,7 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     from probrul.pipeline.diagnose import diagnose_bearing, diagnose_bearings, diagnosis_row
 
     criticism = CriticismConfig(calibration=criticism_calibration(**given_fields(args, DIAGNOSE_FIELDS)),
-                                **given_fields(args, ("replicates", "alpha", "max_steps")))
+                                **given_fields(args, CRITICISM_FIELDS))
     if args.extensions is not None:
         extensions = tuple(e.strip() for e in args.extensions.split(",") if e.strip())
         criticism = dataclasses.replace(criticism, extensions=extensions)

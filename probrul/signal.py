@@ -68,3 +68,70 @@ def peak_frequency(freqs: np.ndarray, spec: np.ndarray, near_hz: float, rel_wind
         shift = 0.5 * (a - c) / denom if denom != 0 else 0.0
         return float(freqs[k] + shift * (freqs[1] - freqs[0]))
     return float(freqs[k])
+
+
+def impulsive_band(x: np.ndarray, fs_hz: float, *, width_share: float = 0.125) -> tuple[float, float]:
+    """(low, high) Hz: of the half-overlapping bands ``width_share`` of Nyquist wide, the one
+    where ``x`` (n, n_samples), band-passed, has the largest mean kurtosis: where impacts ring
+    (one level of Antoni's kurtogram, MSSP 21(1), 2007). A fixed band misses a rig whose
+    defect rings elsewhere (the paper's rig rings near 1.5 kHz, the shared bearings higher)."""
+    x = np.asarray(x, dtype=float)
+    n = x.shape[-1]
+    f = np.fft.rfftfreq(n, 1.0 / fs_hz)
+    spectrum = np.fft.rfft(x - x.mean(axis=-1, keepdims=True), axis=-1)
+    width = width_share * fs_hz / 2
+    best = (-np.inf, (0.0, width))
+    for lo in np.arange(0.0, fs_hz / 2 - width + 1e-9, width / 2):
+        y = np.fft.irfft(np.where((f >= lo) & (f < lo + width), spectrum, 0.0), n=n, axis=-1)
+        score = float(np.mean(np.log(kurtosis(y))))
+        if score > best[0]:
+            best = (score, (float(lo), float(lo + width)))
+    return best[1]
+
+
+def squared_envelope_spectrum(
+    x: np.ndarray, fs_hz: float, *, band_hz: tuple[float, float], pad: int = 16, max_hz: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Squared envelope spectrum (SES) of x, normalised so that Gaussian vibration gives about 1.
+
+    The analytic signal of the band ``band_hz`` (an FFT brick wall), its squared magnitude e(t),
+    then ``|FFT(Hann (e - mean e))|^2 / sum Hann^2 / mean(e)^2`` zero-padded ``pad`` times
+    (Randall & Antoni, MSSP 25(2), 2011). The normalisation removes the level, so a louder
+    background leaves it in place and only impulsiveness at a rate (a line) stands out.
+
+    Args:
+        x: (..., n) signal.
+        max_hz: keep the frequencies up to this (the fault lines' range), None keeps all.
+
+    Returns:
+        (freqs (m,) Hz, SES (..., m), dimensionless).
+    """
+    x = np.asarray(x, dtype=float)
+    n = x.shape[-1]
+    f = np.fft.fftfreq(n, 1.0 / fs_hz)
+    keep = (f >= band_hz[0]) & (f <= band_hz[1])
+    analytic = np.fft.ifft(np.where(keep, 2.0 * np.fft.fft(x, axis=-1), 0.0), axis=-1)
+    e = analytic.real**2 + analytic.imag**2
+    mean = e.mean(axis=-1, keepdims=True)
+    w = np.hanning(n)
+    freqs = np.fft.rfftfreq(pad * n, 1.0 / fs_hz)
+    m = freqs.size if max_hz is None else int(np.searchsorted(freqs, max_hz, side="right"))
+    spec = np.fft.rfft(w * (e - mean), n=pad * n, axis=-1)[..., :m]
+    ses = (spec.real**2 + spec.imag**2) / np.sum(w * w) / np.maximum(mean, 1e-300) ** 2
+    return freqs[:m], ses
+
+
+def harmonic_comb(freqs: np.ndarray, ratio: np.ndarray, f0_hz: np.ndarray, max_hz: float) -> np.ndarray:
+    """Mean of ``ratio`` (..., m) over the first H harmonics k f0 of each candidate fundamental
+    ``f0_hz`` (G,), H the most that keep every candidate's within ``max_hz``: a comb resolves a
+    fundamental far finer than one line's bin. The same H for all candidates, or the comb would
+    favour those that drop a weak top harmonic (a bias of 0.5 % of BPFO, seen on an
+    independent case).
+
+    Returns (..., G). Each harmonic reads the nearest frequency bin (``freqs`` evenly spaced).
+    """
+    df = freqs[1] - freqs[0]
+    f0 = np.asarray(f0_hz, dtype=float)
+    k = np.arange(1, max(1, int(max_hz // f0.max())) + 1)
+    idx = np.clip(np.rint(f0[:, None] * k[None, :] / df).astype(int), 0, freqs.size - 1)  # (G, H)
+    return ratio[..., idx].mean(axis=-1)

@@ -36,6 +36,7 @@ def test_diagnose_flags_state_the_criticism_defaults():
         shown = "none" if value is None else value
         assert f"(default {shown})" in _option(sub, field).help
     assert f"(default {CriticismConfig().replicates})" in _option(sub, "replicates").help
+    assert f"(default {CriticismConfig().line_replicates})" in _option(sub, "line_replicates").help
 
 
 def test_given_flags_build_the_config():

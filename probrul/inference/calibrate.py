@@ -33,8 +33,9 @@ defect-free twin, times the particle's defect area
 ``width x depth`` over the reference's. The defect stays a crack and grows at the crack rates
 (``DamageStateModel(stage_switch=False)``): the stage would change nothing but the rates, by
 spall rates the data never saw before the switch. It trades the 5-DOF's size dependence of the waveform for a monotone amplitude (see
-``probrul.inference.criticism``), and a variant without per-particle kinematics simulates the
-reference once per ensemble member instead of once per particle.
+``probrul.inference.criticism``), and simulates the reference once per ensemble member instead of
+once per particle; a variant that changes the kinematics (``slip``) plays it at each particle's
+cage speed (``probrul.models.extensions.time_scaled``).
 ``noise_g`` gives the measurement noise when it is known (a simulated record's, a sensor's
 datasheet) instead of reading it from a baseline that may already carry defect signal.
 ``record_set`` keeps every particle's and member's summaries of that set at every snapshot, as
@@ -164,8 +165,7 @@ class SimulatorLikelihood:
             learned["gain"] = np.repeat(width * depth / (ref_w * ref_d * 1e-12), T)
             width, depth = np.full(n, ref_w * 1e-6), np.full(n, ref_d * 1e-6)
             spall = np.ones(n, dtype=bool)
-            if not self.variant.kinematic:
-                learned["response"] = self._reference_response()
+            learned["response"] = self._reference_response()
         x = self.variant.simulate(
             self.record.geometry,
             rows,
@@ -202,8 +202,8 @@ class SimulatorLikelihood:
 
     def _reference_response(self) -> np.ndarray:
         """(T, 2, n_samples) the reference spall's response less the defect-free twin, per
-        member: the same for every particle and snapshot of a variant without per-row
-        kinematics, so it is simulated once."""
+        member: the same for every particle and snapshot (a slipping variant plays it faster or
+        slower), so it is simulated once."""
         if self._response is None:
             ref_w, ref_d = (u * 1e-6 for u in self.reference_spall_um)
             T = self.config.ensemble

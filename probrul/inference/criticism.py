@@ -33,20 +33,17 @@ with the (1 + count) / (1 + R) correction), over the snapshots after the noise b
 - ``resid:dispersion`` and ``resid:tail``: mean square of all standardised residuals of the
   likelihood summaries and the share beyond 3 (the residual distribution); one-sided, upper
   tail, for the same reason: residuals smaller than predicted are caution, not misfit.
-
-Noise of the checks. The filter's likelihood floors each summary's sd at 0.2 (log units), wide
-for the filter's sake: a sharper likelihood collapses 50 particles onto a few ancestors. The
-checks need no such care, so their predictive floors the robust baseline sd at ``check_floor``
-(0.05) instead, over the simulator's own noise spread gamma^2: with the filter's floor the
-predictive would be four times wider than the RMS noise, and a base model lagging behind a
-growth change by 10 % would pass every check. Replicated data sets also carry one persistent
-bias per summary, N(0, ``bias_sd``^2) (5 %): a calibrated simulator keeps a model-form error
-that does not average out over snapshots, and without it a mean check would flag a 2 % bias
-in a band energy after 25 snapshots. The band energies take ``band_bias_sd`` (0.2) instead:
-a real background is not stationary, and over the first hour of the healthy part of the shared
-PRONOSTIA bearings the mean log band energy drifts by a median 0.20 from that of its first ten
-snapshots (RMS 0.06, kurtosis 0.03, envelope ratios 0.07: near the 5 % they keep); a learned rig draws its background from those
-first snapshots (``tests/independent/background_drift.py``, ``reports/background-drift.md``).
+- ``line:bpfo_order``, ``line:bpfi_over_bpfo``, ``line:ball_over_bpfo``: the record-level fault
+  lines of ``probrul.inference.fault_lines``, the comb fundamental of the outer-race family over
+  the kinematic BPFO and how far the inner-race and ball families stand out of the outer race's
+  in the late life's squared envelope spectrum (one-sided, upper: a family standing out less
+  than predicted is the model's own outer race). One snapshot's 10 Hz bins cannot place a line
+  to the 1 % a slip moves it, nor lift a weak inner-race or ball line out of one peak's noise;
+  the late life averaged through a comb can. Replicated records are simulated through the
+  calibration's own likelihood (``line_replicates``, 100) and read as Gaussian, with a
+  persistent model-form bias in quadrature: ``line_order_bias_sd`` (0.1 %: the fault orders rest
+  on nominal geometry, and a 0.6 % error in the ball-to-pitch diameter ratio moves the BPFO
+  order of the shared bearings by 0.1 %) and ``line_bias_sd`` (0.2 in log, as the band energies).
 
 Multiple testing: Benjamini-Hochberg at ``alpha`` (false discovery rate) over the checks of
 one model. A check that fails after it is a misfit.
@@ -56,8 +53,9 @@ log predictive density of snapshot t given the past: their sum over the scored s
 the prequential ELPD, and every candidate scores the same summaries with the same noise. The
 gain of an extension is ``delta = sum_t (inc_ext,t - inc_base,t)`` with standard error
 ``sqrt(n) sd_t(inc_ext,t - inc_base,t)`` (as ArviZ ``compare`` does for pointwise ELPD). An
-extension whose sites a first pass located (``fit_model``) is charged one nat per such site
-for the data-informed prior of its scored pass (the AIC charge; true gains are hundreds).
+extension whose sites the data located (a first pass, or the record's own lines for a slip:
+``fit_model``) is charged one nat per such site for the data-informed prior of its scored pass
+(the AIC charge; true gains are hundreds).
 
 The rig. The base model is judged on its learned rig (``rig = "learned"``, the default of
 :func:`criticism_calibration`): the structural modes, noise floor and shaft lines of the
@@ -72,15 +70,21 @@ null of 60 snapshots the 5-DOF base ended at the healthy RMS where the data had 
 ESS 1). Scaled, a larger defect is always a louder one, the rates may walk (``rate_walk``
 0.05), the defect keeps one growth law (no crack-to-spall rate jump, whose spall rates the data
 never saw before it), and the base tracks the growth; the 5-DOF runs once per ensemble member instead of once
-per particle (a variant that changes the kinematics, ``slip``, still runs per particle). On the paper's rig every check a real rig's spectrum
+per particle (a variant that changes the kinematics, ``slip``, plays that run at each particle's
+cage speed). On the paper's rig every check a real rig's spectrum
 touches fails before any defect is weighed; ``rig = "paper"`` keeps it, for data the paper's rig
 made (probrul's own simulations).
 
 Decision: forward selection (``probrul.pipeline.diagnose.diagnose``). Round k fits every
 remaining extension on top of the steps kept so far (combined variants, ``"slip+growth_change"``)
-and keeps the best that :func:`qualifies`: an ELPD gain over the model it extends of more than
-``gain_se`` (2) standard errors, at least one misfit of that model removed, and no passing check
-broken. A misfit is removed when its check passes, or when its discrepancy
+and keeps the best that :func:`qualifies`: at least one misfit of the model it extends removed, no
+passing check broken, and an ELPD gain over that model of more than ``gain_se`` (2) standard
+errors, or, for a step that removes every misfit, no ELPD loss beyond ``gain_se`` standard
+errors. The best is the one that leaves the fewest misfits, then the largest gain. The second
+way in is for what the summaries cannot see: a 1.5 % slip moves no snapshot's envelope peak by
+a 10 Hz bin, so the slip model scores like the base (on an independent case, -107 +- 75 nats)
+while it alone passes ``line:bpfo_order`` (a growth change gained 307 +- 129 by tracking the
+kurtosis better and left the slipped line where it was). A misfit is removed when its check passes, or when its discrepancy
 |T_obs - median T_rep| / sd T_rep shrank at least ``REDUCTION`` (4)-fold: an extension that moves
 a band energy from 40 replicated sds off to 3 has explained it up to the precision of its own
 filter, and the strict form would let the filter's Monte Carlo error (a resonance a few Hz off,
@@ -99,10 +103,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
+from scipy.stats import norm
 
 from probrul.data.record import BearingRecord
 from probrul.errors import ConfigError
 from probrul.inference.calibrate import Calibration, CalibrationConfig, SimulatorLikelihood, calibrate
+from probrul.inference.fault_lines import LINE_NAMES, ONE_SIDED_LINES, LineReplicates, located_slip, record_lines
 from probrul.models.extensions import EXTENSIONS, get_variant
 from probrul.models.priors import prior_bounds
 from probrul.models.likelihood import robust_summary_sd, snapshot_summaries, summary_floors, summary_names
@@ -151,6 +157,10 @@ def criticism_calibration(**overrides) -> CalibrationConfig:
     settings.update(overrides)
     if "response" not in overrides and settings["rig"] != "learned":
         settings["response"] = "5dof"  # the paper's rig has no defect-free reference to scale against
+    if "rate_walk" not in overrides and settings["response"] != "linear":
+        # Under the 5-DOF response a walked rate is not safe (a faster-grown defect can be a
+        # quieter one), and a walk absorbs a change of growth rate that the checks should see.
+        settings["rate_walk"] = 0.0
     return CalibrationConfig(**settings)
 
 
@@ -166,6 +176,10 @@ class CriticismConfig:
         check_floor: sd floor of the checks' predictive (log units; orders x 0.1).
         bias_sd: sd of the persistent bias of each replicate (log units; orders x 0.1).
         band_bias_sd: the same for the band energies ``bandlog_*`` (log units).
+        line_replicates: replicated records of the fault-line checks ``line:*``
+            (``probrul.inference.fault_lines``); 0 leaves those checks out.
+        line_bias_sd: persistent model-form bias of the log line contrasts ``line:*_over_bpfo``.
+        line_order_bias_sd: the same for the comb's BPFO fundamental ``line:bpfo_order`` (relative).
         gain_se: an extension must gain more than ``gain_se`` standard errors of ELPD.
         always_fit_extensions: fit the extensions even when the base model has no misfit
             (their gains go into the report); False skips them, the cause is then ``none``.
@@ -181,6 +195,9 @@ class CriticismConfig:
     check_floor: float = 0.05
     bias_sd: float = 0.05
     band_bias_sd: float = 0.2
+    line_replicates: int = 100
+    line_bias_sd: float = 0.2
+    line_order_bias_sd: float = 0.001
     gain_se: float = 2.0
     always_fit_extensions: bool = True
     max_steps: int = 2
@@ -204,6 +221,8 @@ class CriticismConfig:
             raise ConfigError(f"alpha must lie in (0, 1), was {self.alpha!r}")
         if self.replicates < 100:
             raise ConfigError(f"replicates must be >= 100, was {self.replicates!r}")
+        if not (self.line_replicates == 0 or self.line_replicates >= 20):
+            raise ConfigError(f"line_replicates must be 0 (no line checks) or >= 20, was {self.line_replicates!r}")
         if not 0 <= self.adequacy <= 1:
             raise ConfigError(f"adequacy must lie in [0, 1], was {self.adequacy!r}")
         if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
@@ -260,6 +279,7 @@ class ModelFit:
     checks: tuple[Check, ...]
     elpd_pointwise: np.ndarray
     estimate: dict
+    informed: tuple[str, ...] = ()  # sites whose prior the data located (charged a nat each)
 
     @property
     def failing(self) -> tuple[str, ...]:
@@ -309,8 +329,10 @@ class Diagnosis:
             "gain": _issue_gain(kept_step["gain"]) if kept_step else None,
             "base_model": "base",
             "extended_model": "+".join(self.kept) if self.kept else None,
-            "selection": (f"forward, a step kept above {self.config.gain_se:g} SE of ELPD that removes a misfit and "
-                          f"breaks no check; a cause named if the selected model passes {self.config.adequacy:g} of the checks"),
+            "selection": (f"forward, a step kept that removes a misfit, breaks no check and gains above "
+                          f"{self.config.gain_se:g} SE of ELPD (or removes every misfit within {self.config.gain_se:g} SE); "
+                          f"the fewest misfits left, then the largest gain; a cause named if the selected model passes "
+                          f"{self.config.adequacy:g} of the checks"),
             "steps": [
                 {k: v for k, v in step.items() if k != "gain"} | {"gain": _issue_gain(step["gain"])} for step in self.steps
             ],
@@ -345,15 +367,35 @@ def fit_model(record: BearingRecord, model: str, config: CriticismConfig, *, pro
     ``search_spread`` x its log-sd, at least 2 x ``min_search_sd``), cut to the variant's own
     prior range. Its ELPD is then that of an empirical-Bayes prior, and the gain is charged one
     nat per searched site (see ``gain``).
+
+    A variant with ``slip_ratio`` takes its prior from the record's own lines where they show it
+    (``probrul.inference.fault_lines.located_slip``: the outer-race comb 0.05 % fine, where one
+    snapshot's envelope peak moves by a 10 Hz bin): LogUniform within 3 ``line_order_bias_sd``
+    of it (at least half of it), charged one nat like a searched site, and not walked where it is
+    the variant's only walked site: the lines hold it, and one snapshot's envelope peak in a
+    measured healthy background cannot (walked, a located 1.45 % slip drifted to 0.9 % over an
+    independent case). Where no outer-race line stands out, or it sits at or above BPFO, the
+    variant keeps its own prior.
     """
     cal_config = replace(config.calibration, model=model)
     priors = None
-    searched = get_variant(model).searched
+    variant = get_variant(model)
+    searched = variant.searched
+    informed = list(searched)
+    if "slip_ratio" in variant.sites and (slip := located_slip(record)) is not None:
+        lo, hi = prior_bounds(variant.priors((0.0, 1.0))["slip_ratio"])
+        half = 3.0 * config.line_order_bias_sd
+        low, high = max(slip - half, 0.5 * slip, lo, 1e-5), min(slip + half, hi)
+        if low < high:
+            priors = {"slip_ratio": {"dist": "LogUniform", "low": float(low), "high": float(high)}}
+            informed.append("slip_ratio")
+            if variant.walked == ("slip_ratio",):
+                cal_config = replace(cal_config, site_walk=0.0)
     if searched:
         first = calibrate(record, replace(cal_config, site_walk=config.search_walk), progress=progress)
         r = first.result
         w = r.weights[-1]
-        priors = {}
+        priors = dict(priors or {})
         support = get_variant(model).priors((0.0, 1.0))
         for site in searched:
             z = np.log(r.particles[site][-1])
@@ -370,10 +412,13 @@ def fit_model(record: BearingRecord, model: str, config: CriticismConfig, *, pro
         cal, record, replicates=config.replicates, rng=rng, check_floor=config.check_floor, bias_sd=config.bias_sd,
         band_bias_sd=config.band_bias_sd,
     )
-    checks = run_checks(pred, alpha=config.alpha)
+    lines = None
+    if config.line_replicates:
+        lines = record_lines(cal, record, replicates=config.line_replicates, rng=rng)
+    checks = run_checks(pred, alpha=config.alpha, lines=lines, line_bias=line_bias(config))
     skip = cal_config.baseline_snapshots
-    fit = ModelFit(model, cal, pred, checks, cal.result.log_evidence_increments[skip:], estimate_of(cal))
-    return fit
+    return ModelFit(model, cal, pred, checks, cal.result.log_evidence_increments[skip:], estimate_of(cal),
+                    informed=tuple(informed))
 
 
 def predictive(
@@ -439,8 +484,17 @@ def predictive(
     )
 
 
-def run_checks(pred: Predictive, *, alpha: float) -> tuple[Check, ...]:
-    """Every check of the module docstring on ``pred``, Benjamini-Hochberg adjusted."""
+def line_bias(config: CriticismConfig) -> dict[str, float]:
+    """Persistent bias sd of each fault-line check (``probrul.inference.fault_lines``)."""
+    return {n: config.line_order_bias_sd if n == "line:bpfo_order" else config.line_bias_sd for n in LINE_NAMES}
+
+
+def run_checks(
+    pred: Predictive, *, alpha: float, lines: LineReplicates | None = None, line_bias: dict | None = None,
+) -> tuple[Check, ...]:
+    """Every check of the module docstring on ``pred`` and, given ``lines``, the fault-line
+    checks (Gaussian with the replicates' mean and sd and ``line_bias`` in quadrature),
+    Benjamini-Hochberg adjusted together."""
     stats = _statistics(pred)
     checks = []
     for name, fn in stats.items():
@@ -454,8 +508,23 @@ def run_checks(pred: Predictive, *, alpha: float) -> tuple[Check, ...]:
         spread = float(np.std(rep))
         gap = abs(obs - float(np.median(rep))) / spread if spread > 0 else (0.0 if obs == np.median(rep) else np.inf)
         checks.append(Check(name, obs, band, float(p), discrepancy=float(gap)))
+    if lines is not None:
+        checks.extend(_line_checks(lines, line_bias or {}))
     adjusted = benjamini_hochberg(np.array([c.p_value for c in checks]))
     return tuple(replace(c, p_adjusted=float(q), failed=bool(q < alpha)) for c, q in zip(checks, adjusted))
+
+
+def _line_checks(lines: LineReplicates, bias: dict) -> list[Check]:
+    out = []
+    for j, name in enumerate(lines.names):
+        obs, rep = float(lines.observed[j]), lines.draws[:, j]
+        rep = rep[np.isfinite(rep)]
+        centre, spread = float(np.mean(rep)), float(np.sqrt(np.var(rep, ddof=1) + bias.get(name, 0.0) ** 2))
+        z = (obs - centre) / spread if spread > 0 else (0.0 if obs == centre else np.inf)
+        band = (centre - 1.6449 * spread, centre + 1.6449 * spread)
+        p = norm.sf(z) if name in ONE_SIDED_LINES else min(1.0, 2 * norm.sf(abs(z)))
+        out.append(Check(name, obs, band, float(p), discrepancy=float(abs(z))))
+    return out
 
 
 def benjamini_hochberg(p: np.ndarray) -> np.ndarray:
@@ -471,17 +540,23 @@ def benjamini_hochberg(p: np.ndarray) -> np.ndarray:
 
 
 def qualifies(g: dict, *, gain_se: float) -> bool:
-    """A step is kept when its ELPD gain exceeds ``gain_se`` standard errors, it removes at
-    least one misfit of the model it extends (passing or reduced) and breaks no passing check."""
+    """A step may be kept when it removes at least one misfit of the model it extends (passing
+    or reduced), breaks no passing check, and either gains more than ``gain_se`` standard errors
+    of ELPD or removes every misfit while losing no more than ``gain_se`` of them (module
+    docstring: the summaries' ELPD cannot see where a line sits, the line checks can)."""
     removed = g["checks_fixed"] or g["checks_reduced"]
-    return bool(removed) and not g["checks_broken"] and g["delta_elpd"] > max(gain_se * g["se"], 0.0)
+    if not removed or g["checks_broken"]:
+        return False
+    if g["delta_elpd"] > max(gain_se * g["se"], 0.0):
+        return True
+    return not g["checks_unresolved"] and g["delta_elpd"] > -gain_se * g["se"]
 
 
 def best_step(gains: dict[str, dict], *, gain_se: float) -> str | None:
-    """The extension of one forward-selection round to keep: the largest gain among those that
-    :func:`qualifies`, or None."""
+    """The extension of one forward-selection round to keep: among those that :func:`qualifies`,
+    the one that leaves the fewest misfits, then the largest gain; or None."""
     kept = [name for name, g in gains.items() if qualifies(g, gain_se=gain_se)]
-    return max(kept, key=lambda name: gains[name]["delta_elpd"]) if kept else None
+    return max(kept, key=lambda name: (-len(gains[name]["checks_unresolved"]), gains[name]["delta_elpd"])) if kept else None
 
 
 def decide(base_failing, kept: list[str], *, selected_failing=(), n_checks: int = 1, adequacy: float = 0.0) -> str:
@@ -539,8 +614,8 @@ def hinge_fit(times_min: np.ndarray, width_um: np.ndarray, *, first: int = 0) ->
 
 
 def gain(base: ModelFit, fit: ModelFit) -> dict:
-    """ELPD gain of ``fit`` over ``base`` (the model it extends), less one nat per site that the
-    two-pass search fitted and ``base`` does not have."""
+    """ELPD gain of ``fit`` over ``base`` (the model it extends), less one nat per site whose
+    prior the data located (the two-pass search, the located slip) and ``base`` does not have."""
     diff = fit.elpd_pointwise - base.elpd_pointwise
     se = float(np.sqrt(diff.size) * diff.std(ddof=1)) if diff.size > 1 else float("nan")
     base_failing = set(base.failing)
@@ -549,7 +624,7 @@ def gain(base: ModelFit, fit: ModelFit) -> dict:
     still = sorted(base_failing & set(fit.failing))
     reduced = [n for n in still if after[n].discrepancy <= before[n] / REDUCTION]
     return {
-        "delta_elpd": float(diff.sum()) - len(set(get_variant(fit.model).searched) - set(get_variant(base.model).searched)),
+        "delta_elpd": float(diff.sum()) - len(set(fit.informed) - set(base.informed)),
         "se": se,
         "checks_fixed": sorted(base_failing - set(fit.failing)),
         "checks_reduced": reduced,

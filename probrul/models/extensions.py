@@ -477,13 +477,16 @@ class ModelVariant:
             gain: (N,) factors on the defect response (needs ``reference``): the linear
                 response of ``probrul.inference.calibrate`` (``response = "linear"``).
             response: (T, 2, n_samples) a defect response already simulated and less its
-                reference (a non-:attr:`kinematic` variant's, the same for every particle),
-                which then replaces the 5-DOF run; row i takes response i mod T.
+                reference, which then replaces the 5-DOF run; row i takes response i mod T. A
+                :attr:`kinematic` variant scales each row's time by its cage speed factor
+                (:func:`time_scaled`): the impacts come at the slipped rate, in the same waveform.
             simulate_kwargs: ``simulate_batch``'s damage state, operating point, sampling, sensor.
         """
         if response is not None:
             rows = len(gain) if gain is not None else len(next(iter(state.values())))
             x = np.tile(response, (rows // len(response), 1, 1))
+            if self.kinematic:
+                x = time_scaled(x, self.cage_speed_factor(state, rng))
         else:
             factor = self.cage_speed_factor(state, rng) if self.sites else None
             x = simulate_batch(geometry, location=self.race(location), fs_hz=fs_hz, cage_speed_factor=factor,
@@ -799,6 +802,23 @@ def parse_effects(items: Sequence[str]) -> EffectSpec:
 
 
 # --------------------------------------------------------------------------- resonance filter
+
+
+def time_scaled(x: np.ndarray, factor: np.ndarray) -> np.ndarray:
+    """(N, ..., n) rows of ``x`` (N, ..., n) played at ``factor`` (N,) times their speed:
+    ``y_i(t) = x_i(factor_i t)``, linearly interpolated, so every rate in row i (the defect's
+    impacts) is scaled by factor_i. A slip of 1-2 % also scales the 5-DOF excitation's own
+    resonance by as much, well inside a mode's half-power band; past the end of a row (a factor
+    above 1) it wraps around, as a steady train does."""
+    x = np.asarray(x)
+    n = x.shape[-1]
+    t = np.arange(n, dtype=float)
+    factor = np.broadcast_to(np.asarray(factor, dtype=float), (x.shape[0],))
+    out = np.empty_like(x)
+    for i, f in enumerate(factor):
+        rows = x[i].reshape(-1, n)
+        out[i] = np.stack([np.interp(t * f, t, r, period=n) for r in rows]).reshape(x[i].shape)
+    return out
 
 
 def base_excited_response(x: np.ndarray, f_hz, zeta, fs_hz: float) -> np.ndarray:

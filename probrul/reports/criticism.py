@@ -121,9 +121,10 @@ def _markdown(d: Diagnosis, other: ModelFit | None, command: str, figures: dict[
         f"{cfg.alpha:g}. The gain of an extension is its held-out log predictive density summed over the "
         "scored snapshots (log p(y_t | y_<t), the filter's log-evidence increments) minus the base model's, "
         "with standard error sqrt(n) sd of the per-snapshot differences. Forward selection: each round fits "
-        "every remaining extension on top of the steps kept so far and keeps the one with the largest gain "
-        f"above {cfg.gain_se:g} standard errors that removes a misfit (its check passes, or its discrepancy "
-        f"shrinks at least {REDUCTION:g}-fold) and fails no check the model it extends passed; at most "
+        "every remaining extension on top of the steps kept so far and keeps, among those that remove a misfit "
+        f"(its check passes, or its discrepancy shrinks at least {REDUCTION:g}-fold), fail no check the model "
+        f"it extends passed and gain above {cfg.gain_se:g} standard errors (or remove every misfit and lose no "
+        f"more than {cfg.gain_se:g}), the one that leaves the fewest misfits, then the largest gain; at most "
         f"{cfg.max_steps} steps. The cause is the first kept step if the selected model passes at least "
         f"{100 * cfg.adequacy:g} % of the checks; `none` when the base model fails no check, `unexplained` "
         "otherwise.",

@@ -51,7 +51,8 @@ def main(argv=None) -> int:
     command = " ".join(sys.argv[1:] if argv is None else argv)
     if args.from_json:
         rows = json.loads(Path(args.from_json).read_text())
-        write_report(rows, Path(args.out), command=command.replace(f"--from-json {args.from_json}", "").strip(), config=config)
+        write_report(rows, Path(args.out), command=" ".join(command.replace(f"--from-json {args.from_json}", "").split()),
+                     config=config)
         return 0
     cases = standard_cases(args.work, seeds=tuple(args.seeds), magnitudes=tuple(args.magnitudes))
     if args.effects:
@@ -81,7 +82,7 @@ def write_report(rows: list[dict], out: Path, *, command: str, config) -> None:
     lines = [
         "# diagnose on independent cases",
         "",
-        f"Regenerate: `python -m tests.independent.evaluate {command}` (about 40 min on 2 cores)",
+        f"Regenerate: `python -m tests.independent.evaluate {command}` (about 25 min on 2 cores)",
         "",
         f"Cases: `tests/independent/generator.py` (impulse trains through modes probrul is not told, on real healthy "
         f"PRONOSTIA snapshots; not probrul's simulator). diagnose: rig `{config.calibration.rig}`, "

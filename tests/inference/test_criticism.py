@@ -76,9 +76,9 @@ def test_checks_are_calibrated_and_find_a_shift():
     assert not lo <= shifted["mean:log_rms_v"].observed <= hi
 
 
-def _g(delta, se=5.0, fixed=("mean:x",), reduced=(), broken=()):
+def _g(delta, se=5.0, fixed=("mean:x",), reduced=(), broken=(), unresolved=()):
     return {"delta_elpd": delta, "se": se, "checks_fixed": list(fixed), "checks_reduced": list(reduced),
-            "checks_broken": list(broken)}
+            "checks_broken": list(broken), "checks_unresolved": list(unresolved)}
 
 
 @pytest.mark.parametrize(
@@ -86,11 +86,17 @@ def _g(delta, se=5.0, fixed=("mean:x",), reduced=(), broken=()):
     [
         ({"slip": _g(50.0, fixed=())}, None),
         ({"slip": _g(50.0, fixed=(), reduced=("mean:x",))}, "slip"),
-        ({"slip": _g(8.0)}, None),
+        ({"slip": _g(8.0, unresolved=("mean:y",))}, None),
+        ({"slip": _g(8.0)}, "slip"),
+        ({"slip": _g(-8.0)}, "slip"),
+        ({"slip": _g(-12.0)}, None),
         ({"slip": _g(30.0), "inner_race": _g(60.0)}, "inner_race"),
         ({"slip": _g(30.0), "inner_race": _g(60.0, broken=["mean:y"])}, "slip"),
+        ({"slip": _g(-5.0), "growth_change": _g(300.0, unresolved=("line:bpfo_order",))}, "slip"),
     ],
-    ids=["removes-nothing", "reduced-counts", "gain-within-2se", "largest-gain", "new-misfit-disqualifies"],
+    ids=["removes-nothing", "reduced-counts", "gain-within-2se-leaving-a-misfit", "explains-all-within-2se",
+         "explains-all-losing-under-2se", "explains-all-losing-over-2se", "largest-gain", "new-misfit-disqualifies",
+         "fewest-misfits-left-first"],
 )
 def test_forward_step_rule(gains, step):
     assert best_step(gains, gain_se=2.0) == step
@@ -113,8 +119,9 @@ def test_decision_names_the_first_kept_step_of_an_adequate_model():
         (dict(extensions=("wobble",)), "unknown model"),
         (dict(alpha=1.5), "alpha"),
         (dict(replicates=10), "replicates"),
+        (dict(line_replicates=5), "line_replicates"),
     ],
-    ids=["calibration", "base", "unknown", "alpha", "replicates"],
+    ids=["calibration", "base", "unknown", "alpha", "replicates", "line-replicates"],
 )
 def test_bad_criticism_config(kwargs, match):
     with pytest.raises(ConfigError, match=match):

@@ -96,3 +96,37 @@ def test_a_larger_defect_is_louder_than_a_smaller_one(monkeypatch):
     monkeypatch.setattr(calibrate_module, "simulate_batch", lambda *a, **k: calls.append(1) or original(*a, **k))
     assert np.all(np.diff(defect_rms("linear")) > 0)
     assert len(calls) == 2  # the defect-free reference, then the reference spall, once each
+
+
+def test_a_slipping_variant_plays_the_one_reference_response_at_its_cage_speed(monkeypatch):
+    """Under the linear response ``slip`` runs no 5-DOF per particle: the reference run, time
+    scaled, puts the defect's lines at (1 - s) BPFO."""
+    from probrul.bearings import fault_frequencies
+    from probrul.signal import envelope_spectrum
+
+    record = _record()
+    calls = []
+    original = calibrate_module.simulate_batch
+    monkeypatch.setattr(calibrate_module, "simulate_batch", lambda *a, **k: calls.append(1) or original(*a, **k))
+    lik, _ = _likelihood(record, "slip")
+    ref = REFERENCE_SPALL_UM[0] * REFERENCE_SPALL_UM[1]
+    slips = np.array([0.0, 0.04])
+    state = lambda area: {**_state(area), "slip_ratio": torch.tensor(slips)}
+    x, x0 = lik.simulate(state(np.full(2, 50.0 * ref)), t=12), lik.simulate(state(np.zeros(2)), t=12)
+    assert len(calls) == 2
+    bpfo = fault_frequencies(record.geometry, record.rpm).bpfo
+    freqs, env = envelope_spectrum((x - x0)[:, 0, 1], record.fs_hz, band_hz=(2000.0, 10000.0), pad_to=8 * x.shape[-1])
+    near = (freqs > 0.9 * bpfo) & (freqs < 1.05 * bpfo)
+    peaks = freqs[near][np.argmax(env[:, near], axis=1)]
+    assert peaks[0] == pytest.approx(bpfo, rel=0.01)
+    assert peaks[1] == pytest.approx(0.96 * bpfo, rel=0.01)
+
+
+def test_time_scaled_plays_each_row_at_its_speed():
+    from probrul.models.extensions import time_scaled
+
+    t = np.arange(2000) / 1000.0
+    x = np.stack([np.sin(2 * np.pi * 10 * t)] * 2)[:, None, :]
+    y = time_scaled(x, np.array([1.0, 0.95]))
+    np.testing.assert_allclose(y[0], x[0])
+    np.testing.assert_allclose(y[1, 0, :1500], np.sin(2 * np.pi * 9.5 * t[:1500]), atol=1e-3)
