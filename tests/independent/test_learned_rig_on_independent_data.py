@@ -44,3 +44,25 @@ def test_the_base_model_follows_a_clear_independent_null(data_root, tmp_path):
     j = cal.summary_names.index("log_rms_v")
     simulated = np.exp(cal.result.log_weights[-1]) @ cal.result.predicted[-1, :, j]
     assert abs(simulated - cal.observed[-1, j]) < 0.25, (seed, simulated, cal.observed[-1, j])
+
+
+@pytest.mark.slow
+def test_a_clear_independent_slip_is_seen_by_the_lines_and_explained_by_the_slip_model(data_root, tmp_path):
+    """A clear slipped outer-race train (the generator's, not probrul's simulator): the base
+    model fails the comb-fundamental check, and the slip model, its prior located from the
+    record's comb, removes every misfit of the base, breaks none and estimates the slip within
+    20 %. The per-snapshot checks alone missed it (growth_change was named on the case of
+    ``reports/criticism-independent.md`` before the line checks). Whether ``diagnose`` then names
+    ``slip`` rests on the ELPD as well: on this draw the slip model scores 41 +- 10 nats below
+    the base, more than the 2 SE a step that explains everything may lose (issue 14's note)."""
+    from probrul.pipeline.diagnose import diagnose
+
+    seed = int(np.random.default_rng([MASTER_SEED, 3]).integers(1000))
+    case = write_case(tmp_path, f"slip_{seed}", effect="slip", magnitude="clear", seed=seed, data_root=data_root)
+    config = CriticismConfig(calibration=criticism_calibration(particles=100), replicates=1000, max_steps=1,
+                             extensions=("slip",))
+    d = diagnose(load_bearing(case.path), config, progress=False)
+    assert "line:bpfo_order" in d.base.failing, (seed, d.base.failing)
+    g = d.gains["slip"]
+    assert not g["checks_unresolved"] and not g["checks_broken"], (seed, g)
+    assert d.candidates["slip"].estimate["slip_ratio"] == pytest.approx(case.truth["slip_ratio"], rel=0.2)
