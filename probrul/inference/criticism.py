@@ -45,6 +45,20 @@ with the (1 + count) / (1 + R) correction), over the snapshots after the noise b
   on nominal geometry, and a 0.6 % error in the ball-to-pitch diameter ratio moves the BPFO
   order of the shared bearings by 0.1 %) and ``line_bias_sd`` (0.2 in log, as the band energies).
 
+Noise of the checks. The filter's likelihood floors each summary's sd at 0.2 (log units), wide
+for the filter's sake: a sharper likelihood collapses 50 particles onto a few ancestors. The
+checks need no such care, so their predictive floors the robust baseline sd at ``check_floor``
+(0.05) instead, over the simulator's own noise spread gamma^2: with the filter's floor the
+predictive would be four times wider than the RMS noise, and a base model lagging behind a
+growth change by 10 % would pass every check. Replicated data sets also carry one persistent
+bias per summary, N(0, ``bias_sd``^2) (5 %): a calibrated simulator keeps a model-form error
+that does not average out over snapshots, and without it a mean check would flag a 2 % bias
+in a band energy after 25 snapshots. The band energies take ``band_bias_sd`` (0.2) instead:
+a real background is not stationary, and over the first hour of the healthy part of the shared
+PRONOSTIA bearings the mean log band energy drifts by a median 0.20 from that of its first ten
+snapshots (RMS 0.06, kurtosis 0.03, envelope ratios 0.07: near the 5 % they keep); a learned rig draws its background from those
+first snapshots (``tests/independent/background_drift.py``, ``reports/background-drift.md``).
+
 Multiple testing: Benjamini-Hochberg at ``alpha`` (false discovery rate) over the checks of
 one model. A check that fails after it is a misfit.
 
@@ -82,9 +96,11 @@ passing check broken, and an ELPD gain over that model of more than ``gain_se`` 
 errors, or, for a step that removes every misfit, no ELPD loss beyond ``gain_se`` standard
 errors. The best is the one that leaves the fewest misfits, then the largest gain. The second
 way in is for what the summaries cannot see: a 1.5 % slip moves no snapshot's envelope peak by
-a 10 Hz bin, so the slip model scores like the base (on an independent case, -107 +- 75 nats)
-while it alone passes ``line:bpfo_order`` (a growth change gained 307 +- 129 by tracking the
-kurtosis better and left the slipped line where it was). A misfit is removed when its check passes, or when its discrepancy
+a 10 Hz bin, so the slip model scores like the base (on the clear independent slip of
+``reports/criticism-independent.md``, +41 +- 78 nats) while it alone passes ``line:bpfo_order``
+(a growth change gained 307 +- 129 by tracking the kurtosis better and left the slipped line
+where it was). The price: a step that explains a few tracking misfits within 2 SE is kept too
+(a clear growth change of seed 1 was named ``slip``, 0.5 %). A misfit is removed when its check passes, or when its discrepancy
 |T_obs - median T_rep| / sd T_rep shrank at least ``REDUCTION`` (4)-fold: an extension that moves
 a band energy from 40 replicated sds off to 3 has explained it up to the precision of its own
 filter, and the strict form would let the filter's Monte Carlo error (a resonance a few Hz off,
