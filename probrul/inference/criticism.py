@@ -398,15 +398,11 @@ def fit_model(record: BearingRecord, model: str, config: CriticismConfig, *, pro
     variant = get_variant(model)
     searched = variant.searched
     informed = list(searched)
-    if "slip_ratio" in variant.sites and (slip := located_slip(record)) is not None:
-        lo, hi = prior_bounds(variant.priors((0.0, 1.0))["slip_ratio"])
-        half = 3.0 * config.line_order_bias_sd
-        low, high = max(slip - half, 0.5 * slip, lo, 1e-5), min(slip + half, hi)
-        if low < high:
-            priors = {"slip_ratio": {"dist": "LogUniform", "low": float(low), "high": float(high)}}
-            informed.append("slip_ratio")
-            if variant.walked == ("slip_ratio",):
-                cal_config = replace(cal_config, site_walk=0.0)
+    if (located := _located_slip_prior(record, variant, config)) is not None:
+        priors = {"slip_ratio": located}
+        informed.append("slip_ratio")
+        if variant.walked == ("slip_ratio",):
+            cal_config = replace(cal_config, site_walk=0.0)
     if searched:
         first = calibrate(record, replace(cal_config, site_walk=config.search_walk), progress=progress)
         r = first.result
@@ -435,6 +431,17 @@ def fit_model(record: BearingRecord, model: str, config: CriticismConfig, *, pro
     skip = cal_config.baseline_snapshots
     return ModelFit(model, cal, pred, checks, cal.result.log_evidence_increments[skip:], estimate_of(cal),
                     informed=tuple(informed))
+
+
+def _located_slip_prior(record: BearingRecord, variant, config: CriticismConfig) -> dict | None:
+    """The LogUniform prior (TOML form) of ``slip_ratio`` around the record's located slip
+    (``fit_model``), or None: the variant has no slip, or the record's lines locate none."""
+    if "slip_ratio" not in variant.sites or (slip := located_slip(record)) is None:
+        return None
+    lo, hi = prior_bounds(variant.priors((0.0, 1.0))["slip_ratio"])
+    half = 3.0 * config.line_order_bias_sd
+    low, high = max(slip - half, 0.5 * slip, lo, 1e-5), min(slip + half, hi)
+    return {"dist": "LogUniform", "low": float(low), "high": float(high)} if low < high else None
 
 
 def predictive(
