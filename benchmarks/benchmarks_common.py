@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 
@@ -19,7 +20,8 @@ def replace_section(path: str | Path, title: str, command: str, body: str) -> No
 
 
 def publish(text: str, write: str | None, title: str, script: str) -> None:
-    """Print a benchmark's section and, with ``--write PATH``, put it in PATH under ``## title``."""
+    """Print a benchmark's section and, with ``--write PATH``, put it in PATH under ``## title``,
+    with the command line that made it (this process's arguments)."""
     print(text)
     if write:
-        replace_section(write, title, f"python benchmarks/{script} --write {write}", text)
+        replace_section(write, title, " ".join(["python", f"benchmarks/{script}", *sys.argv[1:]]), text)

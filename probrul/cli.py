@@ -191,6 +191,14 @@ def finite_float(text: str) -> float:
     return value
 
 
+def positive_int(text: str) -> int:
+    """argparse type: a whole number >= 1."""
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, was {text!r}")
+    return value
+
+
 def add_config_flags(
     parser: argparse.ArgumentParser, cls, names: typing.Sequence[str], helps: dict[str, str], *,
     defaults=None, show_default: bool = True,
@@ -282,9 +290,11 @@ def _add_job_args(job) -> None:
     job.add_argument("--workers", type=int, default=None, help="worker processes of --scheduler local "
                      "(default one per core)")
     job.add_argument("--timeout-s", type=finite_float, default=None,
-                     help="a unit (a bearing, a fit) still running after this long is reported failed (default none)")
+                     help="a unit (a bearing, a fit) still running after this long is reported; on a cluster "
+                     "its worker restarts and it is tried again up to --retries times, then failed (default none)")
     job.add_argument("--retries", type=int, default=None, help="reruns of a unit whose worker died, "
-                     "killed or out of memory (default 2; a running scheduler keeps its own allowed-failures)")
+                     "killed or out of memory, or that timed out (default 2; a running scheduler keeps its own "
+                     "allowed-failures for the dead workers)")
 
 
 def _sub(sub, name: str, help: str, epilog: str | None, handler) -> argparse.ArgumentParser:
@@ -406,9 +416,12 @@ def build_parser() -> argparse.ArgumentParser:
     res.add_argument("--methods", default="physics,trend,life,onset,stack",
                      help="lobo: comma-separated predictors among physics, trend, life, onset, stack and bddn (bddn at "
                      "25/50/75 %% of the post-FPT life only: a training each) (default physics,trend,life,onset,stack)")
+    res.add_argument("--num-samples", type=positive_int, default=200,
+                     help="lobo: predictive draws per prediction (default 200)")
     res.add_argument("--out", default=None, help="the markdown table (default reports/results.md, or reports/lobo.md)")
     res.add_argument("--no-fit", action="store_true", help="only tabulate the fits already in RUNS")
-    _add_job_args(res.add_argument_group("the fits (--protocol tasks): the executor (probrul.pipeline.executor)"))
+    _add_job_args(res.add_argument_group("the fits (--protocol tasks), the calibrations, physics runs and trainings "
+                                         "(lobo): the executor (probrul.pipeline.executor)"))
 
     pred = _sub(sub, "predict", "RUL now of a bearing in service, from its record up to --at", EPILOG_PREDICT,
                 _cmd_predict)
@@ -740,8 +753,9 @@ def _results_lobo(args: argparse.Namespace) -> int:
 
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     argv = ["--protocol", "lobo", args.tasks[0], "--methods", ",".join(methods), "--out", str(out),
-            *_network_override_argv(args)]
-    rows, path = results_lobo(template, out, command=command_line(argv, "results"), methods=methods, progress=True)
+            *(["--num-samples", str(args.num_samples)] if args.num_samples != 200 else []), *_network_override_argv(args)]
+    rows, path = results_lobo(template, out, command=command_line(argv, "results"), methods=methods, progress=True,
+                              num_samples=args.num_samples, **_job_options(args))
     print(f"{sum(bool(r.methods) for r in rows)} of {len(rows)} bearing(s) scored in {path}")
     return 0
 

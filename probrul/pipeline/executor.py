@@ -17,14 +17,17 @@ every ``poll_s``, until its holder is done.
 A unit that raises is reported (its name and one line) and the others go on. On a cluster, a
 unit whose worker dies (killed, out of memory) runs again elsewhere, up to ``retries`` times
 (``distributed.scheduler.allowed-failures``; a running scheduler keeps its own setting). One past
-``timeout_s`` is reported "timed out after N s" and the others go on; its thread runs on
-(Python cannot stop a thread) until the job ends, when its worker is restarted (a local cluster
-is closed; ``serial``: when the command ends). Workers run numba and torch on one thread each: a cluster's parallelism is its processes,
+``timeout_s`` is reported "timed out after N s"; on a cluster its worker is restarted (Python
+cannot stop the unit's thread otherwise) and the unit tried again, up to ``retries`` times, and
+the others go on. After its last try its thread runs on until the job ends, when its worker is
+restarted (a local cluster is closed). ``serial`` reports a timed-out unit once and does not
+try it again: its thread runs on in this process until the command ends. Workers run numba and torch on one thread each: a cluster's parallelism is its processes,
 and two thread pools per core would only contend.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import resource
@@ -192,6 +195,9 @@ class _Recorder:
         self.summary, self.bar = summary, bar
         self.waiting: set[str] = set()
 
+    def say(self, line: str) -> None:
+        self.bar.write(line, file=sys.stderr)
+
     def __call__(self, unit: Unit, outcome: Outcome) -> None:
         s = self.summary
         if outcome.status == "busy":
@@ -236,19 +242,33 @@ def _run_on_cluster(todo: list[Unit], job: str, record: _Recorder, *, scheduler:
         futures = {submit(unit): unit for unit in todo}
         finished = as_completed(futures)
         stuck: set[str] = set()  # workers where a timed-out unit's thread runs on
+        timed_out: dict[str, int] = {}
         for future in finished:
             unit = futures.pop(future)
             try:
                 outcome = future.result()
             except Exception as exc:  # noqa: BLE001 - the task itself was lost, not the unit's code
                 outcome = Outcome(unit.name, "failed", _lost(exc))
+            where = client.who_has([future]).get(future.key, ()) if outcome.timed_out else ()
+            future.release()
+            if outcome.timed_out:
+                timed_out[unit.name] = tries = timed_out.get(unit.name, 0) + 1
+                if tries <= retries:
+                    # its thread holds the worker's core until the worker restarts; every unit there
+                    # that has not finished is rescheduled by the scheduler
+                    record.say(f"probrul: {unit.name}: {outcome.message}; restarting its worker and trying again "
+                               f"({tries} of {retries})")
+                    client.restart_workers(list(where), raise_for_error=False)
+                    outcome = Outcome(unit.name, "busy")
+                else:
+                    stuck.update(where)
+                    outcome = dataclasses.replace(outcome, message=f"{outcome.message}, {tries} tries")
             if outcome.status == "busy":
-                again = submit(unit, poll_s)  # submitted last, so it runs after every waiting unit
+                again = submit(unit, poll_s if outcome.holder else 0.0)  # submitted last: after every waiting unit
                 futures[again] = unit
                 finished.add(again)
-            elif outcome.timed_out:
-                stuck.update(client.who_has([future]).get(future.key, ()))
-            future.release()
+                if not outcome.holder:
+                    continue
             record(unit, outcome)
         if stuck and scheduler != "local":  # a local cluster closes now anyway
             # only now: a restart loses the results a worker holds, and every one is gathered by now

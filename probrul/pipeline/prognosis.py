@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from probrul.atomic import atomic_path
 from probrul.config import BearingRef, Task
 from probrul.data.fpt import detect_fpt
 from probrul.errors import ConfigError
@@ -148,6 +149,33 @@ class PredictorPool:
             self._physics_runs[key] = self._physics[ref].predict(nows, self.num_samples)
         return self._physics_runs[key]
 
+    def physics_nows(self, ref: BearingRef) -> list[np.ndarray]:
+        """The times (min) at which predicting ``ref`` or holding it out asks for its physics:
+        every post-FPT snapshot and the held-out ones (:meth:`held_out_nows`); none without an FPT."""
+        nows = self.facts(ref).post_fpt_nows()
+        return [nows, self.held_out_nows(ref)] if nows.size else []
+
+    def save_physics(self, ref: BearingRef, out: Path) -> None:
+        """Run ``ref``'s physics at :meth:`physics_nows` and write the runs to ``out`` (npz,
+        atomically), for :meth:`load_physics` in another process."""
+        arrays = {}
+        for i, nows in enumerate(self.physics_nows(ref)):
+            runs = self.physics_runs(ref, nows)
+            arrays[f"nows{i}"] = nows
+            arrays[f"draws{i}"] = np.stack([r.draws_min for r in runs])
+            arrays[f"ends{i}"] = np.array([(r.by_criterion, r.by_caps, r.censored) for r in runs], dtype=np.int64)
+            arrays[f"horizon{i}"] = np.array([r.horizon_min for r in runs])
+        with atomic_path(out) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+
+    def load_physics(self, ref: BearingRef, path: Path) -> None:
+        """Keep the runs :meth:`save_physics` wrote, so :meth:`physics_runs` at those times reads them."""
+        with np.load(path) as f:
+            for i in range(sum(name.startswith("nows") for name in f.files)):
+                runs = [PhysicsRul(d, int(e[0]), int(e[1]), int(e[2]), float(h))
+                        for d, e, h in zip(f[f"draws{i}"], f[f"ends{i}"], f[f"horizon{i}"])]
+                self._physics_runs[(ref, np.asarray(f[f"nows{i}"], dtype=float).tobytes())] = runs
+
     def physics(self, ref: BearingRef, nows: np.ndarray) -> np.ndarray:
         """(num_samples, n) physics RUL draws (min) of ``ref`` at ``nows``."""
         return np.stack([r.draws_min for r in self.physics_runs(ref, nows)], axis=1)
@@ -250,6 +278,12 @@ class PredictorPool:
         return [self.physics(ref, nows), self.trend(ref, nows, sources), self.life(ref, nows, sources),
                 self.onset(ref, nows, sources)]
 
+    def held_out_nows(self, ref: BearingRef) -> np.ndarray:
+        """The post-FPT times (min) at which ``ref`` is predicted when held out: at most
+        ``PER_BEARING``, evenly spaced."""
+        nows = self.facts(ref).post_fpt_nows()
+        return nows[evenly_spaced(nows.size, PER_BEARING)]
+
     def held_out(self, sources: tuple[BearingRef, ...]):
         """Per source with an FPT: (components at its post-FPT snapshots, truths, post-FPT life)."""
         key = frozenset(sources)
@@ -257,10 +291,9 @@ class PredictorPool:
             rows = []
             for k in sources:
                 facts = self.facts(k)
-                nows = facts.post_fpt_nows()
+                nows = self.held_out_nows(k)
                 if nows.size == 0:
                     continue
-                nows = nows[evenly_spaced(nows.size, PER_BEARING)]
                 others = tuple(r for r in sources if r != k)
                 try:
                     components = self.components(k, nows, others)

@@ -299,14 +299,32 @@ def test_a_killed_worker_reruns_its_unit_elsewhere(bearings, serial, cluster, tm
     assert_same_calibrations(tmp_path, serial)
 
 
+def hangs_once(marker, out) -> None:
+    """A unit that hangs the first time it runs (``marker`` says it did), then writes ``out``."""
+    if not marker.exists():
+        marker.touch()
+        time.sleep(60.0)
+    out.write_text("done")
+
+
 @pytest.mark.slow
-def test_a_unit_past_its_timeout_on_the_cluster_fails_and_its_worker_restarts(cluster, tmp_path):
-    """The sleeper's thread is stopped by restarting its worker once the job's results are in."""
+def test_a_unit_past_its_timeout_on_the_cluster_is_tried_again_on_a_restarted_worker(cluster, tmp_path, capsys):
+    units = [Unit("hangs", hangs_once, (tmp_path / "hung",), tmp_path / "hangs.txt"), *text_units(tmp_path, 2)]
+    summary = run_units(units, scheduler=cluster, timeout_s=2.0, progress=False)
+    assert not summary.failed and sorted(summary.done) == ["hangs", "u0", "u1"]
+    assert (tmp_path / "hangs.txt").read_text() == "done"
+    assert "hangs: timed out after 2 s; restarting its worker and trying again (1 of 2)" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_unit_past_its_timeout_on_the_cluster_fails_after_its_tries_and_its_worker_restarts(cluster, tmp_path):
+    """The sleeper is tried 1 + retries times, each on a restarted worker; its last thread is
+    stopped by restarting its worker once the job's results are in."""
     units = [Unit("sleeps", sleeps, (60.0,), tmp_path / "sleeps.txt"), *text_units(tmp_path, 2)]
     start = time.perf_counter()
-    summary = run_units(units, scheduler=cluster, timeout_s=1.0, progress=False)
-    assert summary.failed == {"sleeps": "timed out after 1 s"} and sorted(summary.done) == ["u0", "u1"]
-    assert time.perf_counter() - start < 30
+    summary = run_units(units, scheduler=cluster, timeout_s=1.0, retries=1, progress=False)
+    assert summary.failed == {"sleeps": "timed out after 1 s, 2 tries"} and sorted(summary.done) == ["u0", "u1"]
+    assert time.perf_counter() - start < 40
     with Client(cluster) as client:
         threads = client.run(lambda: [t.name for t in threading.enumerate()])
     assert len(threads) == 2 and not any("probrul-unit-sleeps" in names for names in threads.values())

@@ -157,7 +157,7 @@ def test_cli_prints_the_prediction_as_json(data_dir, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_leave_one_bearing_out_scores_the_network_at_its_checkpoints(data_dir, tmp_path):
+def test_leave_one_bearing_out_scores_the_network_at_its_checkpoints(data_dir, tmp_path, monkeypatch):
     """`probrul results --protocol lobo --methods bddn`: each bearing with an FPT predicted from the
     others by the network at 25, 50 and 75 % of its post-FPT life; the white-noise bearing is
     listed as not scored."""
@@ -166,7 +166,8 @@ def test_leave_one_bearing_out_scores_the_network_at_its_checkpoints(data_dir, t
 
     task = _task(tmp_path, data_dir)
     small = dataclasses.replace(task, network=dataclasses.replace(task.network, iterations=5))
-    rows = lobo(small, methods=("bddn",), num_samples=30, progress=False)
+    rows = lobo(small, methods=("bddn",), num_samples=30, cache_dir=tmp_path / "cache", progress=False,
+                scheduler="serial")
     by_name = {r.bearing: r for r in rows}
     assert set(by_name) == {f"pronostia:{b}" for b in ("Bearing1_1", "Bearing1_2", "Bearing1_3", "Bearing2_2")}
     assert not by_name["pronostia:Bearing2_2"].methods and "never fires" in by_name["pronostia:Bearing2_2"].note
@@ -185,8 +186,10 @@ def test_leave_one_bearing_out_scores_the_network_at_its_checkpoints(data_dir, t
                             num_samples=30, progress=False)
     assert np.median(alone.draws_min) == pytest.approx(last.median_min[-1])
     out = tmp_path / "lobo.md"
+    monkeypatch.setenv("PROBRUL_CACHE", str(tmp_path / "cache"))  # its trainings are kept there: none runs again
     assert main(["results", "--protocol", "lobo", str(task.path), "--methods", "bddn", "--iterations", "5",
-                 "--out", str(out)]) == 0
+                 "--num-samples", "30", "--out", str(out)]) == 0
+    assert len(list((tmp_path / "cache").glob("lobo/*/bddn/*.npz"))) == 9
     text = out.read_text()
     assert "| pronostia:Bearing1_3 |" in text and "of 3 scored bearings (4 in the root)" in text
     assert (tmp_path / "lobo-reliability.png").is_file()

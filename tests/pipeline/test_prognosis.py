@@ -75,14 +75,15 @@ def test_stacking_needs_three_sources(data_dir, tmp_path, cache):  # noqa: F811
 
 
 @pytest.mark.slow
-def test_leave_one_bearing_out_at_every_snapshot(data_dir, tmp_path, cache, capsys):  # noqa: F811
+def test_leave_one_bearing_out_at_every_snapshot(data_dir, tmp_path, cache, monkeypatch):  # noqa: F811
     """Each bearing with an FPT is scored at every calibrated snapshot after it, by physics, life,
-    onset and stack; the white-noise bearing is listed as not scored; the report comes out of the CLI."""
+    onset and stack; the white-noise bearing is listed as not scored; the report comes out of the
+    CLI, which finds every unit done and reruns none."""
     from probrul.cli import main
-    from probrul.pipeline.lobo import lobo
+    from probrul.pipeline import lobo as story
 
     task = _small(tmp_path, data_dir)
-    rows = lobo(task, num_samples=40, cache_dir=cache, progress=False)
+    rows = story.lobo(task, num_samples=40, cache_dir=cache, progress=False, scheduler="serial")
     by_name = {r.bearing: r for r in rows}
     assert not by_name["pronostia:Bearing2_2"].methods and "never fires" in by_name["pronostia:Bearing2_2"].note
     for name, (minutes, _) in LIVES.items():
@@ -94,11 +95,39 @@ def test_leave_one_bearing_out_at_every_snapshot(data_dir, tmp_path, cache, caps
             assert np.all((s.now_min > r.fpt_min) & (s.now_min < r.end_min)) and np.all(s.crps >= 0)
             np.testing.assert_allclose(s.true_min, r.end_min - s.now_min)
             assert set(s.checkpoints) == {0.25, 0.5, 0.75} and np.all(s.width[0.5] <= s.width[0.95])
+    assert sorted(p.name for p in cache.glob("lobo/*/physics/*")) == [f"{n}.npz" for n in sorted(LIVES)]
+
+    def no_rerun(*args):
+        raise AssertionError("a LOBO unit ran again although its output was kept")
+
+    monkeypatch.setattr(story, "physics_unit", no_rerun)
+    monkeypatch.setenv("PROBRUL_CACHE", str(cache))
     out = tmp_path / "lobo.md"
-    assert main(["results", "--protocol", "lobo", str(task.path), "--methods", "life,stack", "--out", str(out)]) == 0
+    assert main(["results", "--protocol", "lobo", str(task.path), "--methods", "life,stack", "--num-samples", "40",
+                 "--out", str(out)]) == 0
     text = out.read_text()
     assert "| pronostia:Bearing1_3 |" in text and "**stack**:" in text and "of 3 scored bearings (4 in the root)" in text
     assert (tmp_path / "lobo-reliability.png").is_file()
+
+
+@pytest.mark.slow
+def test_leave_one_bearing_out_on_a_cluster_gives_the_serial_numbers(data_dir, tmp_path, cache):  # noqa: F811
+    """Physics runs and calibrations on a LocalCluster of 2 workers (into a fresh cache) score
+    every bearing exactly as in this process."""
+    from probrul.pipeline.lobo import lobo
+
+    task = _small(tmp_path, data_dir)
+    kw = dict(methods=("physics", "stack"), num_samples=40, progress=False)
+    serial = lobo(task, cache_dir=cache, scheduler="serial", **kw)
+    fresh = tmp_path / "cache"
+    on_cluster = lobo(task, cache_dir=fresh, scheduler="local", workers=2, **kw)
+    assert len(list(fresh.glob("calibration/*.nc"))) == len(LIVES)
+    assert [r.bearing for r in on_cluster] == [r.bearing for r in serial]
+    for a, b in zip(serial, on_cluster):
+        assert a.weights == b.weights and set(a.methods) == set(b.methods)
+        for method, s in a.methods.items():
+            for name in ("now_min", "median_min", "crps", "lower_min", "upper_min"):
+                np.testing.assert_array_equal(getattr(b.methods[method], name), getattr(s, name), err_msg=name)
 
 
 @pytest.mark.parametrize("n, onset", [(500, 300), (120, 80)])
@@ -128,3 +157,17 @@ def test_the_fpt_found_by_now_is_the_rules_on_the_record_so_far(tmp_path, n, ons
         expected = detect_fpt(rec.head(given), task.fpt.rule).fpt_min if task.fpt.rule.can_judge(given) else None
         assert pool.fpt_by(ref, now) == expected, given
     assert pool.fpt_by(ref, n * 10.0 / 60.0) == pytest.approx(onset * 10.0 / 60.0)
+
+
+@pytest.mark.parametrize("unit", ["physics_unit", "bddn_unit"])
+def test_a_lobo_unit_refuses_to_run_other_code_than_the_command_planned(tmp_path, unit):
+    """A worker whose probrul differs would file its output under the planner's key: it says so first."""
+    from probrul.config import BearingRef, load_task
+    from probrul.pipeline import lobo as story
+
+    task = load_task("tasks/predict/PRONOSTIA-1.toml")
+    ref = BearingRef("pronostia", "Bearing1_3")
+    args = {"physics_unit": (task, ref, tmp_path / "missing.npz"), "bddn_unit": (task, ref, 10.0)}[unit]
+    with pytest.raises(ConfigError, match="install the same probrul on every worker"):
+        getattr(story, unit)(*args, 40, tmp_path, "0" * 64, tmp_path / "out.npz")
+    assert not (tmp_path / "out.npz").exists()
