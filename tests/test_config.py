@@ -87,6 +87,20 @@ def test_calibration_table_is_the_calibrate_config(tmp_path):
     assert load_task(task_file(tmp_path, base="seed = 3\n" + MINIMAL, extra="[calibration]\nseed = 9\n")).calibration.seed == 9
 
 
+def test_a_calibration_preset_is_overridden_by_the_tables_keys_and_models_go_per_bearing(tmp_path):
+    """preset = "criticism" gives diagnose's settings (less its recorded summaries); a key of the
+    table wins over the preset; models gives the bearings it names their own model."""
+    from probrul.inference.criticism import criticism_calibration
+
+    task = load_task(task_file(tmp_path, '[calibration]\npreset = "criticism"\nparticles = 40\n'
+                                         'models = { "Bearing1_2" = "slip+growth_change" }\n'))
+    assert task.calibration == criticism_calibration(particles=40, record_set=None)
+    assert task.calibration.rig == "learned" and task.calibration.response == "linear"
+    assert task.calibration_of(BearingRef("pronostia", "Bearing1_1")) == task.calibration
+    assert task.calibration_of(BearingRef("pronostia", "Bearing1_2")).model == "slip+growth_change"
+    assert load_task(task_file(tmp_path)).calibration_of(BearingRef("pronostia", "Bearing1_1")).model == "base"
+
+
 def test_data_path_is_relative_to_the_task_file(tmp_path):
     base = MINIMAL.replace('name = "T"', 'name = "T"\ndata = "data"')
     assert load_task(task_file(tmp_path, base=base)).data_root() == tmp_path / "data"
@@ -134,10 +148,15 @@ def test_extended_model_takes_its_own_priors(tmp_path):
         ("[network]\ninterval = \"split\"\n", r"\[network\] interval must be one of 'posterior', 'held_out_source', 'conformal'"),
         ("[network]\nelapsed_input = \"yes\"\n", r"\[network\] elapsed_input must be true or false, was str 'yes'"),
         ("[task.x]\n", r"unknown key 'x' in \[task\]"),
+        ("[calibration]\npreset = \"diagnose\"\n", r"\[calibration\] preset must be one of criticism"),
+        ("[calibration]\nmodels = { \"Bearing1_3\" = \"slip\" }\n", r"models names pronostia:Bearing1_3, which is not"),
+        ("[calibration]\nmodels = { \"Bearing1_1\" = \"slipp\" }\n", r"\[calibration\] models: .*slipp"),
+        ("[calibration]\nmodels = \"slip\"\n", r"models must be a table like"),
     ],
     ids=["typo-key", "typo-section", "str-for-float", "float-for-int", "bool-for-int", "scalar-for-list",
          "range", "ensemble", "not-a-task-key", "likelihood", "model", "prior-of-another-model", "summary-set", "fpt-rule",
-         "fixed-min-stranger", "variant", "variant-param", "bias-range", "n-features", "interval", "elapsed-input", "nested-unknown"],
+         "fixed-min-stranger", "variant", "variant-param", "bias-range", "n-features", "interval", "elapsed-input", "nested-unknown",
+         "preset", "models-stranger", "models-unknown-model", "models-not-a-table"],
 )
 def test_bad_values(tmp_path, extra, match):
     with pytest.raises(ConfigError, match=match):

@@ -103,3 +103,54 @@ class CalibrationConfig:
             len(self.noise_g) == 2 and all(np.isfinite(g) and g >= 0 for g in self.noise_g)
         ):
             raise ConfigError(f"noise_g must be two stds >= 0 (g), horizontal and vertical, was {self.noise_g!r}")
+
+
+#: The summary sets of model criticism (``probrul.models.likelihood``): weighed by its
+#: calibrations, and recorded for its checks.
+LIKELIHOOD_SET = "criticism"
+CHECK_SET = "criticism_checks"
+
+
+def criticism_calibration(**overrides) -> CalibrationConfig:
+    """The calibration settings criticism uses: ``CalibrationConfig`` defaults plus the shared
+    summary set, the pooled eq. 16 variance, the robust noise sd and recorded predictions."""
+    settings = dict(
+        rig="learned",
+        response="linear",
+        # The linear response makes a particle cheap, and a defect invisible for half the record
+        # needs many: on two clear independent nulls whose growth 100 particles lost (13-14
+        # checks failing), 300 followed it and failed none.
+        particles=300,
+        ensemble=2,  # members here are noise draws of one model (ensemble_spread 0), not eq. 16's T
+        summary_set=LIKELIHOOD_SET,
+        record_set=CHECK_SET,
+        model_variance="pooled",
+        summary_sd_method="robust",
+        ensemble_spread=0.0,
+        summary_sd_floor=0.2,
+        likelihood_dof=None,
+        jump_rate=0.0,
+        # The rates must be able to move: 100 particles cannot cover the prior's rates finely
+        # enough for a defect that is invisible for half the record, and the linear response
+        # (one reference spall, scaled) makes a walked rate safe, since a larger defect is
+        # always a louder one.
+        rate_walk=0.05,
+        min_log_sd=0.0,
+        site_walk=0.03,
+        warmup_temper=0.1,
+        shrinkage=0.95,
+    )
+    settings.update(overrides)
+    if "response" not in overrides and settings["rig"] != "learned":
+        settings["response"] = "5dof"  # the paper's rig has no defect-free reference to scale against
+    if "rate_walk" not in overrides and settings["response"] != "linear":
+        # Under the 5-DOF response a walked rate is not safe (a faster-grown defect can be a
+        # quieter one), and a walk absorbs a change of growth rate that the checks should see.
+        settings["rate_walk"] = 0.0
+    return CalibrationConfig(**settings)
+
+
+#: ``[calibration] preset`` of a task file: named settings a task's own keys override. "criticism"
+#: is what ``probrul diagnose`` calibrates with (the learned rig, the linear response), less the
+#: summaries it records for its checks, so a fit's calibrations are those its diagnosis judged.
+PRESETS = {"criticism": lambda **overrides: criticism_calibration(**{"record_set": None, **overrides})}

@@ -11,7 +11,9 @@ IV-B for [calibration]), so a task file holds only its bearings and what it chan
 ``extends``. Unknown keys are errors naming the file, the section and the nearest valid key.
 
 [calibration] is ``probrul.config.calibration.CalibrationConfig`` itself (its keys, defaults and
-checks, less ``max_snapshots`` and ``record_set``); [variant] names a row of
+checks, less ``max_snapshots`` and ``record_set``), plus ``preset`` (named settings the table's
+keys override: "criticism", what ``probrul diagnose`` calibrates with) and ``models`` (a damage
+model per bearing, e.g. what ``probrul diagnose`` selected for each); [variant] names a row of
 ``probrul.config.variants.VARIANTS``. Importing this module pulls in neither torch nor the
 simulator; only a [priors] table is checked against the models' sites, when a task is loaded.
 
@@ -30,7 +32,7 @@ from pathlib import Path
 
 from probrul.config._schema import _build, _coerce, _reject_unknown, read_toml
 from probrul.config.bearing import Rig, rig_from_table
-from probrul.config.calibration import CalibrationConfig
+from probrul.config.calibration import PRESETS, CalibrationConfig
 from probrul.config.data import data_layout
 from probrul.config.variants import VARIANTS, Variant
 from probrul.data.fpt import FptRule
@@ -242,6 +244,8 @@ class Task:
             the one the data tells; its failure criterion ends each life), or None.
         data_layout: the [data] table: every bearing is read in this layout (``GenericReader``)
             and its ids are folder or file names under the data root, or None (PRONOSTIA, XJTU-SY).
+        calibration_models: [calibration] models: the damage model of the bearings it names (e.g.
+            the one ``probrul diagnose`` selected for each); the others calibrate ``calibration.model``.
     """
 
     name: str
@@ -258,6 +262,14 @@ class Task:
     seed: int = 0
     bearing: Rig | None = None
     data_layout: GenericLayout | None = None
+    calibration_models: Mapping[BearingRef, str] = field(default_factory=lambda: types.MappingProxyType({}),
+                                                         hash=False)
+
+    def calibration_of(self, ref: BearingRef) -> CalibrationConfig:
+        """The [calibration] of bearing ``ref``: the task's, with its own model where
+        ``calibration_models`` names one."""
+        model = self.calibration_models.get(ref)
+        return self.calibration if model is None else dataclasses.replace(self.calibration, model=model)
 
     @property
     def bearings(self) -> tuple[BearingRef, ...]:
@@ -334,6 +346,7 @@ def load_task(path: str | Path) -> Task:
         seed=seed,
         bearing=rig,
         data_layout=layout,
+        calibration_models=_calibration_models(raw.get("calibration", {}), table.dataset, task_bearings, path, layout),
     )
 
 
@@ -465,17 +478,46 @@ def _fpt(table, dataset: str | None, task_bearings: set[BearingRef], path: Path,
 
 
 def _calibration(table, seed: int, path: Path) -> CalibrationConfig:
-    """[calibration] as ``CalibrationConfig``; seed defaults to ``seed``."""
+    """[calibration] as ``CalibrationConfig``: ``preset``'s settings (``PRESETS``) or the defaults,
+    then the table's own; seed defaults to ``seed``. ``models`` is read by :func:`_calibration_models`."""
+    preset = None
     if isinstance(table, dict):
         for key, why in _NOT_TASK_CALIBRATION.items():
             if key in table:
                 raise ConfigError(f"{path}: [calibration] {key} is not a task setting ({why}); remove it")
+        preset = table.get("preset")
+        if preset is not None and preset not in PRESETS:
+            raise ConfigError(f"{path}: [calibration] preset must be one of {', '.join(PRESETS)}, was {preset!r}")
+        table = {k: v for k, v in table.items() if k not in ("preset", "models")}
     calibration = _build(CalibrationConfig, table, path, "calibration")
+    if preset is not None:  # the table's keys, validated above, over the preset's
+        calibration = PRESETS[preset](**{key: getattr(calibration, key) for key in table})
     if "seed" not in table:
         calibration = dataclasses.replace(calibration, seed=seed)
     if not calibration.ensemble >= 1:
         raise ConfigError(f"{path}: [calibration] ensemble must be positive, was {calibration.ensemble!r}")
     return calibration
+
+
+def _calibration_models(table, dataset: str | None, task_bearings: set[BearingRef], path: Path,
+                        layout: GenericLayout | None = None) -> Mapping[BearingRef, str]:
+    """[calibration] models = { "Bearing1_1" = "slip", ... }: a damage model per bearing of the task."""
+    raw = table.get("models", {}) if isinstance(table, dict) else {}
+    if not isinstance(raw, dict):
+        raise ConfigError(f'{path}: [calibration] models must be a table like {{ "Bearing1_1" = "slip" }}, was {raw!r}')
+    from probrul.models.extensions import get_variant  # pulls in torch and pyro
+
+    models = {}
+    for key, model in raw.items():
+        try:
+            ref = BearingRef.parse_user(key, layout.dataset) if layout else BearingRef.parse(key, dataset)
+            get_variant(_coerce(model, str, f"{path}: [calibration] models {key}"))
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: [calibration] models: {exc}") from None
+        if ref not in task_bearings:
+            raise ConfigError(f"{path}: [calibration] models names {ref}, which is not a bearing of this task")
+        models[ref] = model
+    return types.MappingProxyType(models)
 
 
 def _priors(table, model: str, path: Path) -> Mapping[str, Mapping]:

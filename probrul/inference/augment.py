@@ -7,6 +7,7 @@ cached by ``probrul.pipeline.calibrate``).
     posterior at the scored snapshots ──one draw per snapshot──> width, depth, stage
         (V5/V6: theta_alpha = theta_t + alpha (theta_0 - theta_t), theta_0 the first snapshot's mean)
         ──simulate_batch, one batch per bearing──+ white noise of the calibration's noise_g (eq. 15)
+          (a learned rig: the calibration's own likelihood, its path and measured background)
         (V4/V6: + white noise at snr_db of each simulated snapshot's power)──> (n, 2, n_samples) in g
     posterior after FPT ──(log width, log depth, log rate of width, log rate of depth)──> physics_weights
 
@@ -24,8 +25,11 @@ from __future__ import annotations
 
 import arviz as az
 import numpy as np
+import torch
 
 from probrul.bearings import damage_caps_um
+from probrul.config import CalibrationConfig
+from probrul.inference.calibrate import calibration_likelihood
 from probrul.data.record import BearingRecord
 from probrul.models.damage import CRACK, SPALL
 from probrul.models.extensions import ModelVariant, get_variant
@@ -110,9 +114,40 @@ def simulate_states(
         n_samples=int(record.h.shape[1]),
     )
     x += rng.standard_normal(x.shape) * np.asarray(noise, dtype=float)[None, :, None]
+    return _with_snr_noise(x, snr_db, rng)
+
+
+def simulate_calibrated(
+    record: BearingRecord,
+    idata: az.InferenceData,
+    config: CalibrationConfig,
+    states: dict[str, np.ndarray],
+    *,
+    rng: np.random.Generator,
+    snr_db: float | None = None,
+) -> np.ndarray:
+    """(n, 2, n_samples) simulated snapshots in g of one state per row, as the calibration
+    (``idata``, run with ``config`` on ``record``) simulates them.
+
+    On the paper's rig: :func:`simulate_states` (the nominal model, white noise of noise_g). On
+    a learned rig: the calibration's own likelihood (``calibration_likelihood``): the learned path
+    and response, its first ensemble member, and a measured healthy snapshot as background. Then,
+    with ``snr_db``, white noise at that SNR (V4, V6).
+    """
+    if config.rig != "learned":
+        return simulate_states(record, states, location=config.location, noise=noise_g(idata), rng=rng,
+                               snr_db=snr_db, variant=calibrated_variant(idata))
+    likelihood = calibration_likelihood(record, idata, config)
+    state = {site: torch.as_tensor(np.asarray(values)) for site, values in states.items()}
+    # the likelihood draws its noise from a stream named by a snapshot index: one from rng
+    x = likelihood.simulate(state, int(rng.integers(2**31)))[:, 0]
+    return _with_snr_noise(x, snr_db, rng)
+
+
+def _with_snr_noise(x: np.ndarray, snr_db: float | None, rng: np.random.Generator) -> np.ndarray:
     if snr_db is not None:
         power = np.mean(x * x, axis=-1, keepdims=True)
-        x += rng.standard_normal(x.shape) * np.sqrt(power / 10.0 ** (snr_db / 10.0))
+        x = x + rng.standard_normal(x.shape) * np.sqrt(power / 10.0 ** (snr_db / 10.0))
     return x
 
 

@@ -109,6 +109,21 @@ def select_snapshots(record: BearingRecord, cadence_s: float, max_snapshots: int
     return idx
 
 
+def calibration_likelihood(record: BearingRecord, idata, config: CalibrationConfig) -> "SimulatorLikelihood":
+    """The likelihood a calibration weighed with, rebuilt from its netCDF ``idata`` (its noise and
+    summary sd) and the ``record`` and ``config`` it ran on: on a learned rig, the rig learned
+    again from the same healthy snapshots (the same, deterministically). Its ``simulate`` then
+    simulates what the calibration did: its path, response and measured background."""
+    attrs = idata.posterior.attrs
+    noise_g = (float(attrs["noise_g_h"]), float(attrs["noise_g_v"]))
+    summary_sd = np.asarray(idata.constant_data["summary_sd"].values)
+    rig = None
+    if config.rig == "learned":
+        idx = select_snapshots(record, config.cadence_s, config.max_snapshots)
+        rig = learn_rig(record, float(record.t_s[idx[config.baseline_snapshots - 1]]))
+    return SimulatorLikelihood(record, config, noise_g, summary_sd, rig=rig)
+
+
 class SimulatorLikelihood:
     """``log_likelihood(state, y_t, t)``: eqs. 15-16 through the simulator, the value of the
     ``vibration_<t>`` observation site of ``ObservedDamageModel`` that ``run_filter`` weighs with.

@@ -123,14 +123,13 @@ from scipy.stats import norm
 
 from probrul.data.record import BearingRecord
 from probrul.errors import ConfigError
+from probrul.config.calibration import CHECK_SET, LIKELIHOOD_SET, criticism_calibration
 from probrul.inference.calibrate import Calibration, CalibrationConfig, SimulatorLikelihood, calibrate
 from probrul.inference.fault_lines import LINE_NAMES, ONE_SIDED_LINES, LineReplicates, located_slip, record_lines
 from probrul.models.extensions import EXTENSIONS, get_variant
 from probrul.models.priors import prior_bounds
 from probrul.models.likelihood import robust_summary_sd, snapshot_summaries, summary_floors, summary_names
 
-CHECK_SET = "criticism_checks"
-LIKELIHOOD_SET = "criticism"
 TRAJECTORY_SUMMARIES = ("log_rms_h", "log_rms_v", "kurtosis_h", "kurtosis_v")
 CAUSES = ("none", *EXTENSIONS, "unexplained")
 # Upper tail only: the sd floor makes the predictive wider than the noise on purpose, so
@@ -139,45 +138,6 @@ ONE_SIDED = ("resid:dispersion", "resid:tail")
 # A base misfit still failing under an extension counts as removed if its discrepancy (distance
 # of the observed statistic from the replicated median, in replicated sds) shrank this much.
 REDUCTION = 4.0
-
-
-def criticism_calibration(**overrides) -> CalibrationConfig:
-    """The calibration settings criticism uses: ``CalibrationConfig`` defaults plus the shared
-    summary set, the pooled eq. 16 variance, the robust noise sd and recorded predictions."""
-    settings = dict(
-        rig="learned",
-        response="linear",
-        # The linear response makes a particle cheap, and a defect invisible for half the record
-        # needs many: on two clear independent nulls whose growth 100 particles lost (13-14
-        # checks failing), 300 followed it and failed none.
-        particles=300,
-        ensemble=2,  # members here are noise draws of one model (ensemble_spread 0), not eq. 16's T
-        summary_set=LIKELIHOOD_SET,
-        record_set=CHECK_SET,
-        model_variance="pooled",
-        summary_sd_method="robust",
-        ensemble_spread=0.0,
-        summary_sd_floor=0.2,
-        likelihood_dof=None,
-        jump_rate=0.0,
-        # The rates must be able to move: 100 particles cannot cover the prior's rates finely
-        # enough for a defect that is invisible for half the record, and the linear response
-        # (one reference spall, scaled) makes a walked rate safe, since a larger defect is
-        # always a louder one.
-        rate_walk=0.05,
-        min_log_sd=0.0,
-        site_walk=0.03,
-        warmup_temper=0.1,
-        shrinkage=0.95,
-    )
-    settings.update(overrides)
-    if "response" not in overrides and settings["rig"] != "learned":
-        settings["response"] = "5dof"  # the paper's rig has no defect-free reference to scale against
-    if "rate_walk" not in overrides and settings["response"] != "linear":
-        # Under the 5-DOF response a walked rate is not safe (a faster-grown defect can be a
-        # quieter one), and a walk absorbs a change of growth rate that the checks should see.
-        settings["rate_walk"] = 0.0
-    return CalibrationConfig(**settings)
 
 
 @dataclass(frozen=True)

@@ -197,7 +197,7 @@ def task_calibration_unit(task_file: Path, ref: BearingRef, path: Path, out: Pat
         raise ConfigError(f"this worker would write {mine.name}, the job planned {out.name}: the task file, the data "
                           "or probrul's code differ here from where the command ran; install the same probrul on "
                           "every worker (and leave the files alone while it runs), then run it again")
-    run_calibration(record, task.calibration, out, priors=task.priors, progress=False)
+    run_calibration(record, task.calibration_of(ref), out, priors=task.priors, progress=False)
 
 
 def calibration_name(ref: BearingRef) -> str:
@@ -210,7 +210,7 @@ def _task_calibration_path(task, ref: BearingRef, path: Path, cache_dir: Path,
     """Where ``probrul fit`` of ``task`` finds the calibration of ``ref`` (its ``cached_calibration``)."""
     record = task.load_record(path) if record is None else record
     return calibration_path(cache_dir, calibration_name(ref),
-                            calibration_key(task.calibration, task.priors, path, record=record))
+                            calibration_key(task.calibration_of(ref), task.priors, path, record=record))
 
 
 def _rows(units: list[Unit]) -> list[dict]:

@@ -66,13 +66,11 @@ from probrul.errors import ConfigError
 from probrul.features.inputs import InputScaler, snapshot_inputs, windows
 from probrul.inference.augment import (
     bias_states,
-    calibrated_variant,
     draw_per_snapshot,
     first_snapshot_mean,
-    noise_g,
     physics_samples,
     posterior_states,
-    simulate_states,
+    simulate_calibrated,
 )
 from probrul.inference.calibrate import select_snapshots
 from probrul.inference.conformal import fit_conformal
@@ -291,6 +289,7 @@ def prepare_task(
         "bias": variant.bias,
         "seed": task.seed,
         "physics_model": task.calibration.model,
+        "physics_models": {str(ref): model for ref, model in task.calibration_models.items()},
         "degenerate": bool(reasons),
         "degenerate_reasons": reasons,
         "warnings": [f"{life.ref} ({life.role}): {life.note}" for life in lives if life.note],
@@ -324,7 +323,7 @@ def prepare_task(
         if life.ref not in calibrated:
             continue
         run = cached_calibration(
-            record, life.path, task.calibration, cache_dir=cache_dir, name=calibration_name(life.ref),
+            record, life.path, task.calibration_of(life.ref), cache_dir=cache_dir, name=calibration_name(life.ref),
             priors=task.priors, progress=progress,
         )
         idata = run.idata
@@ -486,7 +485,7 @@ def announce_calibrations(lives: list[BearingLife], task: Task, cache_dir: Path,
     """
     # the key of cached_calibration, which the record (rig, failure criterion, layout) enters
     missing = [life for life in lives if not calibration_path(cache_dir, calibration_name(life.ref), calibration_key(
-        task.calibration, task.priors, life.path, record=task.load_record(life.path))).is_file()]
+        task.calibration_of(life.ref), task.priors, life.path, record=task.load_record(life.path))).is_file()]
     if not missing:
         return []
     check_output_dir(cache_dir / "calibration", option="$PROBRUL_CACHE")
@@ -664,8 +663,7 @@ def _simulated(record, idata, life: BearingLife, task: Task, rng: np.random.Gene
     states = draw_per_snapshot(posterior_states(idata, life.positions), rng)
     if task.variant.bias is not None:
         states = bias_states(states, first_snapshot_mean(idata), task.variant.bias, record)
-    x = simulate_states(record, states, location=task.calibration.location, noise=noise_g(idata), rng=rng,
-                        snr_db=task.variant.snr_db, variant=calibrated_variant(idata))
+    x = simulate_calibrated(record, idata, task.calibration_of(life.ref), states, rng=rng, snr_db=task.variant.snr_db)
     return x[:, 0 if CHANNEL == "h" else 1]
 
 

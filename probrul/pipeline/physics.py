@@ -22,9 +22,8 @@ import numpy as np
 
 from probrul.config import CATALOGUE_RIGS, BearingRef, Task
 from probrul.errors import ConfigError
-from probrul.inference.calibrate import SimulatorLikelihood, damage_model_kwargs, select_snapshots
+from probrul.inference.calibrate import calibration_likelihood, damage_model_kwargs
 from probrul.inference.physics_rul import PhysicsRul, failure_response, failure_times, physics_rul, posterior_state
-from probrul.inference.rig import learn_rig
 from probrul.models.damage import DamageStateModel
 from probrul.pipeline.calibrate import cached_calibration, calibration_name
 
@@ -58,7 +57,7 @@ class PhysicsPrognosis:
 
     def __init__(self, task: Task, ref: BearingRef, path: str | os.PathLike, *, cache_dir: str | os.PathLike,
                  progress: bool = True, horizon_min: float = HORIZON_MIN):
-        config = task.calibration
+        config = task.calibration_of(ref)
         if config.model != "base":
             raise ConfigError(f"{task.path}: physics RUL runs the base damage model forward; [calibration] model is "
                               f"{config.model!r} (set it to \"base\")")
@@ -74,14 +73,7 @@ class PhysicsPrognosis:
         self.threshold_g = failure_threshold_g(task, record)
         self.seed = config.seed
         self.damage = DamageStateModel(dict(task.priors), **damage_model_kwargs(config, record.geometry))
-        attrs = self.idata.posterior.attrs
-        noise_g = (float(attrs["noise_g_h"]), float(attrs["noise_g_v"]))
-        summary_sd = np.asarray(self.idata.constant_data["summary_sd"].values)
-        rig = None
-        if config.rig == "learned":  # as the calibration learned it: from its noise baseline
-            idx = select_snapshots(record, config.cadence_s, config.max_snapshots)
-            rig = learn_rig(record, float(record.t_s[idx[config.baseline_snapshots - 1]]))
-        simulator = SimulatorLikelihood(record, config, noise_g, summary_sd, rig=rig)
+        simulator = calibration_likelihood(record, self.idata, config)
         self.response = failure_response(simulator.simulate, (self.damage.max_um["width"], self.damage.max_um["depth"]))
 
     def index_at(self, now_min: float) -> int:

@@ -83,3 +83,34 @@ def test_extended_model_states_and_simulation():
         return p[band].sum() / p.sum()
 
     assert share(resonant) > 2 * share(base)
+
+
+def _band_fraction(x: np.ndarray, fs: float, lo: float, hi: float) -> float:
+    power = np.abs(np.fft.rfft(x, axis=-1)) ** 2
+    freqs = np.fft.rfftfreq(x.shape[-1], 1.0 / fs)
+    return float(power[..., (freqs >= lo) & (freqs <= hi)].sum() / power.sum())
+
+
+def test_the_simulated_inputs_of_a_learned_rig_calibration_ring_its_measured_modes():
+    """A fit on a learned rig simulates its inputs as its calibration did: the healthy snapshots
+    keep the record's 3 kHz mode (the paper's rig puts its energy elsewhere), and a larger defect
+    rings the 6 kHz path the record's defect showed."""
+    from probrul.inference.augment import draw_per_snapshot, simulate_calibrated
+    from probrul.inference.calibrate import calibrate, calibration_inference_data
+    from probrul.inference.criticism import criticism_calibration
+    from tests.inference.test_linear_response import _record as rig_record
+
+    record = rig_record()
+    config = criticism_calibration(particles=8)
+    idata = calibration_inference_data(calibrate(record, config, progress=False))
+    positions = np.arange(idata.posterior.sizes["time_min"])
+    states = draw_per_snapshot(posterior_states(idata, positions), np.random.default_rng(0))
+    x = simulate_calibrated(record, idata, config, states, rng=np.random.default_rng(1))[:, 1]
+    paper = simulate_states(record, states, location="outer", noise=(0.1, 0.1), rng=np.random.default_rng(1))[:, 1]
+    measured = _band_fraction(record.v[:10], record.fs_hz, 2700.0, 3300.0)
+    assert x.shape == (positions.size, record.v.shape[1])
+    assert _band_fraction(x[:10], record.fs_hz, 2700.0, 3300.0) == pytest.approx(measured, rel=0.3)
+    assert _band_fraction(paper[:10], record.fs_hz, 2700.0, 3300.0) < 0.3 * measured
+    grown = {**states, "width_um": states["width_um"] * 30.0}  # a larger defect: its path identified late
+    y = simulate_calibrated(record, idata, config, grown, rng=np.random.default_rng(1))[:, 1]
+    assert _band_fraction(y, record.fs_hz, 5700.0, 6300.0) > 3 * _band_fraction(x, record.fs_hz, 5700.0, 6300.0)

@@ -376,3 +376,33 @@ def test_fit_breaks_a_stale_lock_and_calibrates(bearings, tmp_path):
                                           "time": time.time() - 60, "job": "a-job-whose-process-died"}))
     run = story.cached_calibration(record, path, TINY, cache_dir=tmp_path, progress=False)
     assert not run.cached and out.is_file() and not lock_path(out).exists()
+
+
+def test_calibrate_task_gives_each_bearing_the_model_its_task_names(bearings, tmp_path, monkeypatch, capsys):
+    """[calibration] models: the named bearing is calibrated with its own model, under its own
+    key, and the cache `probrul fit` reads (the same key) finds it."""
+    task_file = tmp_path / "T.toml"
+    task_file.write_text(textwrap.dedent(f"""
+        [task]
+        name = "T"
+        dataset = "pronostia"
+        data = "{bearings}"
+        source = ["Bearing1_1"]
+        adaptation = ["Bearing1_2"]
+        test = ["Bearing1_3"]
+        [calibration]
+        particles = 6
+        ensemble = 1
+        models = {{ "Bearing1_2" = "slip" }}
+    """))
+    monkeypatch.setenv("PROBRUL_CACHE", str(tmp_path / "cache"))
+    assert main(["calibrate", "--task", str(task_file), "--scheduler", "serial"]) == 0
+    task = load_task(task_file)
+    for ref in task.bearings:
+        path = bearings / "femto" / f"{ref.bearing}.npz"
+        run = story.cached_calibration(task.load_record(path), path, task.calibration_of(ref),
+                                       cache_dir=tmp_path / "cache", name=story.calibration_name(ref),
+                                       priors=task.priors)
+        assert run.cached
+        assert run.idata.posterior.attrs["config_model"] == ("slip" if ref.bearing == "Bearing1_2" else "base")
+        assert ("slip_ratio" in run.idata.posterior) == (ref.bearing == "Bearing1_2")

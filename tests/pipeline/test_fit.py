@@ -419,3 +419,20 @@ def test_phm2012_methods_that_train_nothing_learn_from_every_learning_bearing(da
     # the simulated lives are alike, so no life model can be fitted: the mean-life rule, said so
     assert (p.method, p.predicted_s >= 0) in {("life", True), ("mean-life rule", True)}
     assert p.method == "life" or "no life model" in p.note
+
+
+@pytest.mark.slow
+def test_a_fit_on_diagnoses_settings_calibrates_each_bearing_with_its_model_on_the_learned_rig(data_dir, tmp_path):
+    """preset = "criticism" and a per-bearing model: the named bearing's calibration is its model's
+    on the learned rig, the others the base's, and the fit trains on inputs simulated from them."""
+    path = task_file(tmp_path, data_dir, variant="V2")
+    path.write_text(path.read_text().replace("[calibration]\n", '[calibration]\npreset = "criticism"\n'
+                                             'models = { "Bearing1_2" = "slip" }\n'))
+    result = fit_task(load_task(path), tmp_path / "out", cache_dir=tmp_path / "cache", num_samples=DRAWS,
+                      progress=False)
+    assert result.metrics["physics_models"] == {"pronostia:Bearing1_2": "slip"} and not result.degenerate
+    for name, entry in result.metrics["calibrations"].items():
+        attrs = az.from_netcdf(entry["path"]).posterior.attrs
+        assert attrs["config_rig"] == "learned"
+        assert attrs["config_model"] == ("slip" if name == "pronostia:Bearing1_2" else "base")
+    assert np.isfinite(result.metrics["metrics"]["rmse"])
