@@ -42,7 +42,8 @@ def test_inputs_in_chunks_are_the_inputs_in_one_call():
 
 
 def _task(record, name="T"):
-    return SimpleNamespace(name=name, calibration=CalibrationConfig(particles=10, ensemble=2), priors=None,
+    calibration = CalibrationConfig(particles=10, ensemble=2)
+    return SimpleNamespace(name=name, calibration=calibration, calibration_of=lambda ref: calibration, priors=None,
                            load_record=lambda path: record)
 
 
