@@ -50,11 +50,12 @@ def calibrated_variant(idata: az.InferenceData) -> ModelVariant:
 
 def posterior_states(idata: az.InferenceData, positions: np.ndarray) -> dict[str, np.ndarray]:
     """Draws at calibrated snapshots ``positions``: width_um, depth_um, stage (n_draws, n),
-    width_rate, depth_rate (n_draws, n, 2) in um and um/min, and the extra sites of an extended
-    model (``calibrated_variant(idata).sites``, (n_draws, n))."""
+    width_rate, depth_rate (n_draws, n, 2) in um and um/min, and the extra sites and states of an
+    extended model (``calibrated_variant(idata).sites`` and ``.state_sites``, (n_draws, n))."""
     post = idata.posterior
     positions = np.asarray(positions, dtype=np.int64)
-    sites = ("width_um", "depth_um", "stage", "width_rate", "depth_rate", *calibrated_variant(idata).sites)
+    variant = calibrated_variant(idata)
+    sites = ("width_um", "depth_um", "stage", "width_rate", "depth_rate", *variant.sites, *variant.state_sites)
     return {site: np.asarray(post[site].values[0])[:, positions] for site in sites}
 
 

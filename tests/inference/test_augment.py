@@ -85,6 +85,21 @@ def test_extended_model_states_and_simulation():
     assert share(resonant) > 2 * share(base)
 
 
+def test_a_dormant_onset_calibration_hands_on_its_states_and_simulates_dormant_rows_quieter():
+    """dormant_onset's states (active, onset time) travel with the draws, and a row still dormant
+    is simulated quieter than an active one of the same defect."""
+    shape = (1, 4, 2)
+    sites = dict(width_um=np.full(shape, 800.0), depth_um=np.full(shape, 20.0), stage=np.ones(shape, int),
+                 width_rate=np.ones((*shape, 2)), depth_rate=np.ones((*shape, 2)),
+                 active=np.array([0.0, 1.0])[None, None, :].repeat(4, axis=1), onset_time_min=np.full(shape, 5.0))
+    states = posterior_states(_Posterior({"config_model": "dormant_onset"}, **sites), np.array([0, 1]))
+    assert states["active"].shape == (4, 2) and states["onset_time_min"].shape == (4, 2)
+    row = {k: v[0] for k, v in states.items()}
+    x = simulate_states(_record(n=2, m=2048), row, location="outer", noise=(0.0, 0.0), rng=np.random.default_rng(0),
+                        variant=get_variant("dormant_onset"))
+    assert np.std(x[0]) < 0.5 * np.std(x[1])
+
+
 def _band_fraction(x: np.ndarray, fs: float, lo: float, hi: float) -> float:
     power = np.abs(np.fft.rfft(x, axis=-1)) ** 2
     freqs = np.fft.rfftfreq(x.shape[-1], 1.0 / fs)
