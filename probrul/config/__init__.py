@@ -11,7 +11,7 @@ Command-line flags of ``probrul`` are generated from these dataclasses (``probru
 default is stated once, here.
 """
 
-from probrul.config.bearing import CATALOGUE_RIGS, Rig, load_rig
+from probrul.config.bearing import CATALOGUE_RIGS, FailureCheck, Rig, dataset_rig, load_rig
 from probrul.config.calibration import CalibrationConfig
 from probrul.config.data import DataSpec, load_data_spec
 from probrul.config.task import (
@@ -29,6 +29,7 @@ from probrul.config.variants import VARIANTS, Variant
 
 __all__ = [
     "CATALOGUE_RIGS",
+    "FailureCheck",
     "VARIANTS",
     "BearingRef",
     "CalibrationConfig",
@@ -40,6 +41,7 @@ __all__ = [
     "Variant",
     "VariantConfig",
     "check_task_data",
+    "dataset_rig",
     "load_data_spec",
     "load_rig",
     "load_task",

@@ -44,6 +44,30 @@ from probrul.data.record import BearingRecord
 from probrul.errors import ConfigError
 
 
+def _peak_g(record: BearingRecord) -> np.ndarray:
+    """(n,) peak |acceleration| (g) of each snapshot over both channels."""
+    return np.maximum(np.abs(record.h).max(axis=1), np.abs(record.v).max(axis=1))
+
+
+@dataclass(frozen=True)
+class FailureCheck:
+    """How a record's end of life meets its rig's failure criterion (``Rig.failure_check``).
+
+    Attributes:
+        threshold_g: the criterion on a snapshot's peak |acceleration| (g, either channel).
+        first_over_min: start (min) of the first snapshot over it, or None (none is).
+        snapshots_over: how many snapshots are over it.
+        life_min: the record's end (min).
+        end_peak_g: the last snapshot's peak (g).
+    """
+
+    threshold_g: float
+    first_over_min: float | None
+    snapshots_over: int
+    life_min: float
+    end_peak_g: float
+
+
 @dataclass(frozen=True)
 class Rig:
     """A test rig: its bearing's geometry, failure criterion and nominal operating condition.
@@ -78,17 +102,30 @@ class Rig:
             raise ConfigError(f"bearing {self.name!r}: no rpm given and the rig names none")
         return fault_frequencies(self.geometry, rpm)
 
-    def end_of_life(self, record: BearingRecord) -> BearingRecord:
-        """``record`` up to and including its first snapshot whose peak |acceleration| (h or v)
-        exceeds ``failure_threshold_g``: the rig's failure; unchanged if none does or no threshold
-        is set. ``meta["failure"]`` says which snapshot ended it."""
+    def failure_snapshot(self, record: BearingRecord) -> int | None:
+        """Index of ``record``'s first snapshot whose peak |acceleration| (h or v) exceeds
+        ``failure_threshold_g``, or None (none does, or no threshold is set)."""
         if self.failure_threshold_g is None or record.n_snapshots == 0 or record.h.shape[1] == 0:
-            return record
-        peak = np.maximum(np.abs(record.h).max(axis=1), np.abs(record.v).max(axis=1))
+            return None
+        over = np.flatnonzero(_peak_g(record) > self.failure_threshold_g)
+        return int(over[0]) if over.size else None
+
+    def failure_check(self, record: BearingRecord) -> FailureCheck | None:
+        """How ``record``'s end meets this rig's criterion, or None (no threshold, or no samples)."""
+        if self.failure_threshold_g is None or record.n_snapshots == 0 or record.h.shape[1] == 0:
+            return None
+        peak = _peak_g(record)
         over = np.flatnonzero(peak > self.failure_threshold_g)
-        if over.size == 0 or over[0] == record.n_snapshots - 1:
+        return FailureCheck(self.failure_threshold_g, float(record.t_s[over[0]]) / 60.0 if over.size else None,
+                            int(over.size), float(record.life_min), float(peak[-1]))
+
+    def end_of_life(self, record: BearingRecord) -> BearingRecord:
+        """``record`` up to and including its :meth:`failure_snapshot`: the rig's failure;
+        unchanged if there is none or it is the last. ``meta["failure"]`` says which snapshot ended it."""
+        first = self.failure_snapshot(record)
+        if first is None or first == record.n_snapshots - 1:
             return record
-        n = int(over[0]) + 1
+        n = first + 1
         failure = {"threshold_g": self.failure_threshold_g, "snapshot": n - 1, "time_s": float(record.t_s[n - 1]),
                    "snapshots_recorded": record.n_snapshots}
         return replace(record, t_s=record.t_s[:n], h=record.h[:n], v=record.v[:n],
@@ -128,6 +165,14 @@ CATALOGUE_RIGS: dict[str, Rig] = {
     "femto": Rig("femto", BEARINGS["femto"], failure_threshold_g=20.0, rpm=1800.0, load_n=4000.0),
     "xjtu": Rig("xjtu", BEARINGS["xjtu"], failure_threshold_g=None, rpm=2100.0, load_n=12000.0),
 }
+
+_DATASET_RIGS = {"PRONOSTIA": "femto", "XJTU-SY": "xjtu"}
+
+
+def dataset_rig(dataset: str) -> Rig | None:
+    """The catalogued rig of a record's ``dataset`` (``BearingRecord.dataset``: "PRONOSTIA",
+    "XJTU-SY"), or None (a user's own data)."""
+    return CATALOGUE_RIGS.get(_DATASET_RIGS.get(dataset, ""))
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,7 @@
 """The FPT story, ``probrul fpt --report``: every bearing's first prediction time under the rule and
-under its neighbours (how much the FPT depends on each choice), then ``reports/fpt.md``."""
+under its neighbours (how much the FPT depends on each choice), how its record's end meets its rig's
+failure criterion (``Rig.failure_check``: the other end of the life that RUL counts down to), then
+``reports/fpt.md``."""
 
 from __future__ import annotations
 
@@ -10,6 +12,7 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
+from probrul.config.bearing import FailureCheck, dataset_rig
 from probrul.data.fpt import FptResult, FptRule, detect_fpt
 from probrul.data.readers import DEFAULT_WINDOW, bearing_paths, load_bearing
 from probrul.reports._common import check_output_file
@@ -49,13 +52,16 @@ def fpt_report(
     variants = sensitivity_rules(rule)
     results: list[FptResult] = []
     variant_fpts: list[dict[str, float | None]] = []
+    failures: list[FailureCheck | None] = []
     paths = bearing_paths(data_path, layout=layout, geometry=geometry)
     for _, path in tqdm(paths, desc="fpt: bearings", unit="bearing", disable=not progress, leave=False):
         record = load_bearing(path, rpm=rpm, load_n=load_n, window=window, layout=layout, geometry=geometry)
         results.append(detect_fpt(record, rule))
         variant_fpts.append({label: detect_fpt(record, r).fpt_min for label, r in variants.items()})
+        rig = dataset_rig(record.dataset)
+        failures.append(None if rig is None else rig.failure_check(record))
         del record
     if progress and plots:
         print(f"fpt: writing {out} and {len(results)} kurtosis plot(s)", file=sys.stderr, flush=True)
-    write_fpt_report(results, variant_fpts, Path(out), command=command, rule=rule, plots=plots)
+    write_fpt_report(results, variant_fpts, Path(out), command=command, rule=rule, plots=plots, failures=failures)
     return results

@@ -20,7 +20,8 @@ import os
 
 import numpy as np
 
-from probrul.config import CATALOGUE_RIGS, BearingRef, Task
+from probrul.config import BearingRef, Task
+from probrul.config.bearing import dataset_rig
 from probrul.errors import ConfigError
 from probrul.inference.calibrate import calibration_likelihood, damage_model_kwargs
 from probrul.inference.physics_rul import PhysicsRul, failure_response, failure_times, physics_rul, posterior_state
@@ -30,7 +31,6 @@ from probrul.pipeline.calibrate import cached_calibration, calibration_name
 #: How far a path is simulated (min) before it counts as censored: past the longest lives of
 #: PRONOSTIA (467 min) and of XJTU-SY (about 2500 min) with room to spare.
 HORIZON_MIN = 3000.0
-_DATASET_RIGS = {"PRONOSTIA": "femto", "XJTU-SY": "xjtu"}
 
 
 def failure_threshold_g(task: Task, record) -> float | None:
@@ -38,7 +38,7 @@ def failure_threshold_g(task: Task, record) -> float | None:
     catalogued rig of its dataset, else None (the damage caps alone)."""
     if task.bearing is not None:
         return task.bearing.failure_threshold_g
-    rig = CATALOGUE_RIGS.get(_DATASET_RIGS.get(record.dataset, ""))
+    rig = dataset_rig(record.dataset)
     return None if rig is None else rig.failure_threshold_g
 
 

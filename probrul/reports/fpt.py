@@ -1,8 +1,8 @@
 """Markdown reports and figures under ``reports/``.
 
 ``write_fpt_report`` regenerates ``reports/fpt.md``: the kurtosis FPT of every bearing under a
-data path against the paper's Table I, a sensitivity table over nearby rules, and one
-kurtosis-over-life PNG per bearing. Every file is written atomically (``probrul.atomic``).
+data path against the paper's Table I, a sensitivity table over nearby rules, where each record
+ends against its rig's failure criterion, and one kurtosis-over-life PNG per bearing. Every file is written atomically (``probrul.atomic``).
 """
 
 from __future__ import annotations
@@ -11,8 +11,15 @@ import os
 from dataclasses import asdict
 from pathlib import Path
 
+from collections.abc import Sequence
+
+from probrul.config.bearing import FailureCheck
 from probrul.data.fpt import FptResult, FptRule
 from probrul.reports._common import save_figure, write_text
+
+#: A record "ends at the criterion" when it stops within this many minutes of first passing it
+#: (30 PRONOSTIA snapshots): the run was stopped by it, give or take the operator.
+ENDS_AT_CRITERION_MIN = 5.0
 
 # Table I of the paper, PRONOSTIA rows: bearing -> (FPT min, RUL min); B4_1..B4_4 = Bearing1_1..1_4.
 PAPER_TABLE_I = {
@@ -31,6 +38,7 @@ def write_fpt_report(
     command: str,
     rule: FptRule,
     plots: bool = True,
+    failures: Sequence[FailureCheck | None] | None = None,
 ) -> Path:
     """Write the FPT report to ``out`` (markdown).
 
@@ -39,10 +47,44 @@ def write_fpt_report(
         variant_fpts: per bearing, the FPT (min, or None) under each neighbouring rule, by label.
         command: the shell command that regenerates the report, quoted in it.
         plots: also write ``<out stem>/<bearing>.png`` beside ``out``, linked from the report.
+        failures: per bearing, how its record's end meets its rig's failure criterion (None: its
+            rig sets none); a section of its own where any bearing has one.
     """
     out = Path(out)
     figures = _write_kurtosis_plots(results, out.parent / out.stem) if plots else {}
-    return write_text(_fpt_markdown(results, variant_fpts, rule, command, figures, out.parent), out)
+    text = _fpt_markdown(results, variant_fpts, rule, command, figures, out.parent)
+    return write_text(text + _failure_markdown(results, failures or []), out)
+
+
+def _failure_markdown(results: list[FptResult], failures: Sequence[FailureCheck | None]) -> str:
+    """The records' ends against the rig's criterion: the event a physics or trend RUL counts to."""
+    rows = [(r, f) for r, f in zip(results, failures) if f is not None]
+    if not rows:
+        return ""
+    ended = sum(f.first_over_min is not None and f.life_min - f.first_over_min <= ENDS_AT_CRITERION_MIN for _, f in rows)
+    lines = [
+        "",
+        "## End of life against the rig's failure criterion",
+        "",
+        "The criterion physics and trend RUL count down to (`Rig.failure_threshold_g`: a snapshot's peak",
+        "|acceleration| over either channel) against where each record ends. *Over it before the end*:",
+        "minutes from the first snapshot over the criterion to the record's end.",
+        "",
+        "| bearing | criterion (g) | first snapshot over it (min) | snapshots over it | life (min) "
+        "| over it before the end (min) | peak of the last snapshot (g) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r, f in rows:
+        before = None if f.first_over_min is None else f.life_min - f.first_over_min
+        lines.append(f"| {r.bearing} | {f.threshold_g:g} | {_cell(f.first_over_min)} | {f.snapshots_over} "
+                     f"| {f.life_min:.1f} | {_cell(before, '-')} | {f.end_peak_g:.1f} |")
+    lines += [
+        "",
+        f"- {ended} of {len(rows)} records end within {ENDS_AT_CRITERION_MIN:g} min of first passing the criterion.",
+        "  Where a record passes it long before its end, or never, the criterion is not what ended the run,",
+        "  and a RUL that counts down to it predicts another event than the one it is scored on.",
+    ]
+    return "\n".join(lines) + "\n"
 
 
 def _fpt_markdown(

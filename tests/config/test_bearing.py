@@ -189,3 +189,14 @@ def test_data_spec_of_a_layout_file(tmp_path):
     assert spec.rig is None and spec.read_kwargs()["geometry"] is None
     spec = load_data_spec(tmp_path / "layout.toml", bearing="xjtu")
     assert spec.layout.rpm == 2100.0 and spec.read_kwargs()["geometry"] is get_bearing("xjtu")
+
+
+def test_failure_check_says_where_the_record_passes_the_criterion():
+    rig = dataclasses.replace(load_rig("femto"), failure_threshold_g=20.0)
+    check = rig.failure_check(_record([1, 2, 21, 5, 30, 4]))
+    assert check.threshold_g == 20.0 and check.first_over_min == pytest.approx(20.0 / 60.0)
+    assert check.snapshots_over == 2 and check.end_peak_g == pytest.approx(4.0)
+    assert check.life_min == pytest.approx(_record([1, 2, 21, 5, 30, 4]).life_min)
+    never = rig.failure_check(_record([1, 2, 3]))
+    assert never.first_over_min is None and never.snapshots_over == 0
+    assert dataclasses.replace(rig, failure_threshold_g=None).failure_check(_record([50])) is None

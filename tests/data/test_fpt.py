@@ -109,6 +109,19 @@ def test_report_without_plots_names_never(tmp_path):
     assert "Kurtosis over life" not in text
 
 
+def test_report_sets_each_records_end_against_its_rigs_criterion(tmp_path):
+    """PRONOSTIA's 20 g: a record that passes it at minute 20 and runs on to minute 50 is named,
+    and the finding counts it as one the criterion did not end."""
+    rec = record(onset=200)
+    rec.h[120, 7] = 25.0
+    write_npz(rec, tmp_path / "b.npz")
+    fpt_report(tmp_path, tmp_path / "fpt.md", command="probrul fpt x --report y", plots=False)
+    text = (tmp_path / "fpt.md").read_text()
+    assert "## End of life against the rig's failure criterion" in text
+    assert f"| Bearing1_1 | 20 | 20.0 | 1 | {rec.life_min:.1f} | {rec.life_min - 20.0:.1f} |" in text
+    assert "- 0 of 1 records end within 5 min of first passing the criterion." in text
+
+
 @pytest.mark.needs_data
 def test_real_bearings_invariants(data_root):
     results = fpt_results(data_root / "femto")

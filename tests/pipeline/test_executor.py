@@ -251,9 +251,9 @@ def test_the_cluster_gives_the_serial_numbers(bearings, serial, cluster, tmp_pat
     assert_same_calibrations(tmp_path, serial)
 
 
-@pytest.mark.slow
-def test_calibrate_task_on_the_cluster_warms_the_cache_that_fit_reads(bearings, cluster, tmp_path, monkeypatch,
-                                                                     capsys):
+def three_bearing_task(tmp_path, bearings, extra=""):
+    """A task file over Bearing1_1..1_3 of the fixture data with a 6-particle, 1-member calibration;
+    ``extra`` goes on in its [calibration] table."""
     task_file = tmp_path / "T.toml"
     task_file.write_text(textwrap.dedent(f"""
         [task]
@@ -266,7 +266,14 @@ def test_calibrate_task_on_the_cluster_warms_the_cache_that_fit_reads(bearings, 
         [calibration]
         particles = 6
         ensemble = 1
-    """))
+    """) + extra)
+    return task_file
+
+
+@pytest.mark.slow
+def test_calibrate_task_on_the_cluster_warms_the_cache_that_fit_reads(bearings, cluster, tmp_path, monkeypatch,
+                                                                     capsys):
+    task_file = three_bearing_task(tmp_path, bearings)
     monkeypatch.setenv("PROBRUL_CACHE", str(tmp_path / "cache"))
     assert main(["calibrate", "--task", str(task_file), "--scheduler", cluster]) == 0
     assert "3 done" in capsys.readouterr().err
@@ -381,20 +388,7 @@ def test_fit_breaks_a_stale_lock_and_calibrates(bearings, tmp_path):
 def test_calibrate_task_gives_each_bearing_the_model_its_task_names(bearings, tmp_path, monkeypatch, capsys):
     """[calibration] models: the named bearing is calibrated with its own model, under its own
     key, and the cache `probrul fit` reads (the same key) finds it."""
-    task_file = tmp_path / "T.toml"
-    task_file.write_text(textwrap.dedent(f"""
-        [task]
-        name = "T"
-        dataset = "pronostia"
-        data = "{bearings}"
-        source = ["Bearing1_1"]
-        adaptation = ["Bearing1_2"]
-        test = ["Bearing1_3"]
-        [calibration]
-        particles = 6
-        ensemble = 1
-        models = {{ "Bearing1_2" = "slip" }}
-    """))
+    task_file = three_bearing_task(tmp_path, bearings, 'models = { "Bearing1_2" = "slip" }\n')
     monkeypatch.setenv("PROBRUL_CACHE", str(tmp_path / "cache"))
     assert main(["calibrate", "--task", str(task_file), "--scheduler", "serial"]) == 0
     task = load_task(task_file)
