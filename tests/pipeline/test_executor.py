@@ -318,7 +318,11 @@ def hangs_once(marker, out) -> None:
 def test_a_unit_past_its_timeout_on_the_cluster_is_tried_again_on_a_restarted_worker(cluster, tmp_path, capsys):
     units = [Unit("hangs", hangs_once, (tmp_path / "hung",), tmp_path / "hangs.txt"), *text_units(tmp_path, 2)]
     summary = run_units(units, scheduler=cluster, timeout_s=2.0, progress=False)
-    assert not summary.failed and sorted(summary.done) == ["hangs", "u0", "u1"]
+    # a text unit that finished on the restarted worker before its answer was read runs again
+    # there and finds its output: skipped, not computed twice
+    assert not summary.failed and "hangs" in summary.done
+    assert sorted(summary.done + summary.skipped) == ["hangs", "u0", "u1"]
+    assert [(tmp_path / f"u{k}.txt").read_text() for k in range(2)] == ["value 0", "value 1"]
     assert (tmp_path / "hangs.txt").read_text() == "done"
     assert "hangs: timed out after 2 s; restarting its worker and trying again (1 of 2)" in capsys.readouterr().err
 
@@ -334,6 +338,7 @@ def test_a_unit_past_its_timeout_on_the_cluster_fails_after_its_tries_and_its_wo
     # Two worker restarts take 20-45 s on 2 busy cores; waiting out either sleep would take 300 s.
     assert time.perf_counter() - start < 150
     with Client(cluster) as client:
+        client.wait_for_workers(2, timeout=120)  # the sleeper's worker may still be coming back
         threads = client.run(lambda: [t.name for t in threading.enumerate()])
     assert len(threads) == 2 and not any("probrul-unit-sleeps" in names for names in threads.values())
 
