@@ -25,6 +25,7 @@ from probrul.data.readers import bearing_targets
 from probrul.data.record import write_npz
 from probrul.errors import ConfigError, DataError
 from probrul.pipeline import calibrate as story
+from probrul.pipeline import executor
 from probrul.pipeline.executor import Unit, local_cluster, run_units
 from probrul.pipeline.locks import lock_path
 from probrul.pipeline.simulate import simulate_life
@@ -78,16 +79,27 @@ def _lock(out, pid: int, job: str = "another job", host: str | None = None) -> N
                                           "job": job}))
 
 
-def test_a_live_lock_makes_the_run_wait_and_skip_what_its_holder_finished(tmp_path, capsys):
+def test_a_live_lock_makes_the_run_wait_and_skip_what_its_holder_finished(tmp_path, capsys, monkeypatch):
     """Another process (here: this pid, another job) holds u1: the others run, then u1 waits until
     its holder writes the output and drops the lock, and is skipped, never computed twice."""
     units = text_units(tmp_path)
     held = units[1]
     _lock(held.out, os.getpid())
     units[1] = dataclasses.replace(held, fn=never, args=())
+    seen_held, real_try_lock = threading.Event(), executor.try_lock
+
+    def try_lock_and_tell(out, job):
+        holder = real_try_lock(out, job)
+        if holder is not None and out == held.out:
+            seen_held.set()
+        return holder
+
+    monkeypatch.setattr(executor, "try_lock", try_lock_and_tell)
 
     def holder_finishes():
-        time.sleep(0.5)
+        # only once the run has found u1 locked: before, it could find the output and never wait
+        assert seen_held.wait(timeout=120)
+        time.sleep(0.2)
         write_text("theirs", held.out)
         lock_path(held.out).unlink()
 
@@ -364,9 +376,20 @@ def test_fit_waits_for_a_calibration_another_process_is_making_and_reads_it(bear
         raise AssertionError("calibrated a bearing whose calibration another process was making")
 
     monkeypatch.setattr(story, "run_calibration", no_calibration)
+    seen_held, real_try_lock = threading.Event(), story.try_lock
+
+    def try_lock_and_tell(*args):
+        holder = real_try_lock(*args)
+        if holder is not None:
+            seen_held.set()
+        return holder
+
+    monkeypatch.setattr(story, "try_lock", try_lock_and_tell)
 
     def the_holder_finishes():
-        time.sleep(0.5)
+        # only once fit has found the lock held: before, it could find the file and never wait
+        assert seen_held.wait(timeout=120)
+        time.sleep(0.2)
         with atomic_path(out) as tmp:
             tmp.write_bytes((serial / "Bearing1_1.nc").read_bytes())
         lock_path(out).unlink()
