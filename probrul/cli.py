@@ -247,6 +247,7 @@ DIAGNOSE_FIELDS = ("particles", "ensemble", "cadence_s", "max_snapshots", "seed"
 NETWORK_FIELDS = ("iterations", "interval", "elapsed_input")
 # --method of predict and phm2012: the network, or probrul.pipeline.prognosis.METHODS (not imported
 # here, to keep the parser's start light)
+LOBO_DRAWS = 200  # `results --protocol lobo --num-samples`: probrul.pipeline.lobo.lobo's own default
 PREDICT_METHODS = ("bddn", "physics", "trend", "life", "onset", "stack")
 
 
@@ -416,8 +417,8 @@ def build_parser() -> argparse.ArgumentParser:
     res.add_argument("--methods", default="physics,trend,life,onset,stack",
                      help="lobo: comma-separated predictors among physics, trend, life, onset, stack and bddn (bddn at "
                      "25/50/75 %% of the post-FPT life only: a training each) (default physics,trend,life,onset,stack)")
-    res.add_argument("--num-samples", type=positive_int, default=200,
-                     help="lobo: predictive draws per prediction (default 200)")
+    res.add_argument("--num-samples", type=positive_int, default=LOBO_DRAWS,
+                     help=f"lobo: predictive draws per prediction (default {LOBO_DRAWS})")
     res.add_argument("--out", default=None, help="the markdown table (default reports/results.md, or reports/lobo.md)")
     res.add_argument("--no-fit", action="store_true", help="only tabulate the fits already in RUNS")
     _add_job_args(res.add_argument_group("the fits (--protocol tasks), the calibrations, physics runs and trainings "
@@ -753,7 +754,8 @@ def _results_lobo(args: argparse.Namespace) -> int:
 
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     argv = ["--protocol", "lobo", args.tasks[0], "--methods", ",".join(methods), "--out", str(out),
-            *(["--num-samples", str(args.num_samples)] if args.num_samples != 200 else []), *_network_override_argv(args)]
+            *(["--num-samples", str(args.num_samples)] if args.num_samples != LOBO_DRAWS else []),
+            *_network_override_argv(args)]
     rows, path = results_lobo(template, out, command=command_line(argv, "results"), methods=methods, progress=True,
                               num_samples=args.num_samples, **_job_options(args))
     print(f"{sum(bool(r.methods) for r in rows)} of {len(rows)} bearing(s) scored in {path}")

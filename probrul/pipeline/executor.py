@@ -22,9 +22,12 @@ cannot stop the unit's thread otherwise) and the unit tried again, up to ``retri
 the others go on; a unit that had finished on the restarted worker before its answer was read
 runs again there, finds its output and is counted as skipped. After its last try its thread runs
 on until the job ends, when its worker is asked to restart (a local cluster is closed); on a
-loaded machine that worker has been seen not to come back within 300 s. ``serial`` reports a timed-out unit once and does not
-try it again: its thread runs on in this process until the command ends. Workers run numba and torch on one thread each: a cluster's parallelism is its processes,
-and two thread pools per core would only contend.
+loaded machine that worker has been seen not to come back within 300 s. ``serial`` reports a
+timed-out unit once and does not try it again: its thread runs on in this process until the
+command ends.
+
+Workers run numba and torch on one thread each: a cluster's parallelism is its processes, and two
+thread pools per core would only contend.
 """
 
 from __future__ import annotations
