@@ -248,7 +248,7 @@ NETWORK_FIELDS = ("iterations", "interval", "elapsed_input")
 # --method of predict and phm2012: the network, or probrul.pipeline.prognosis.METHODS (not imported
 # here, to keep the parser's start light)
 LOBO_DRAWS = 200  # `results --protocol lobo --num-samples`: probrul.pipeline.lobo.lobo's own default
-PREDICT_METHODS = ("bddn", "physics", "trend", "life", "onset", "stack")
+PREDICT_METHODS = ("bddn", "physics", "trend", "life", "onset", "level", "stack")
 
 
 def _add_data_args(p: argparse.ArgumentParser, *, json_flag: bool = True, many: bool = False) -> None:

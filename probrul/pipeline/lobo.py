@@ -101,6 +101,8 @@ class LoboBearing:
     end_min: float
     methods: dict = field(default_factory=dict)  # method -> MethodScores
     weights: dict | None = None  # the stack's, chosen on the other bearings
+    conformal_scores: tuple[float, float] | None = None  # the stack's held-out CRPS without and with conformal
+    conformal_used: bool = False
     note: str | None = None
 
 
@@ -151,7 +153,7 @@ def lobo(template: Task, *, methods: tuple[str, ...] = DEFAULT_METHODS, num_samp
         mean_life = float(np.mean([f.life_min - f.fpt_min for f in with_fpt]))
         span = facts.life_min - facts.fpt_min
         nows = facts.post_fpt_nows()
-        scored, weights = {}, None
+        scored, weights, stacked = {}, None, None
         for method in methods:
             if method == "bddn":
                 preds = [np.load(units["bddn", ref, c].out) for c in CHECKPOINTS]
@@ -172,6 +174,8 @@ def lobo(template: Task, *, methods: tuple[str, ...] = DEFAULT_METHODS, num_samp
                 marks = {c: int(np.argmin(np.abs(nows - (facts.fpt_min + c * span)))) for c in CHECKPOINTS}
             scored[method] = _scores(method, times, draws, facts.life_min, facts.fpt_min, mean_life, marks, note)
         out.append(LoboBearing(str(ref), facts.fpt_min, facts.life_min, scored, weights,
+                               None if stacked is None else stacked.conformal_scores,
+                               stacked is not None and stacked.conformal is not None,
                                None if scored else "no calibrated snapshot after its FPT"))
     return out
 

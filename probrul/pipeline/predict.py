@@ -123,7 +123,7 @@ def predict_bearing(
     """The RUL of ``bearing`` at ``at_min`` (default: the end of its record); module docstring.
 
     ``method``: "bddn" (the task's network, or the life given survival before FPT), or one of
-    ``probrul.pipeline.prognosis.METHODS``: "physics", "trend", "life", "onset" or "stack", at any time.
+    ``probrul.pipeline.prognosis.METHODS``: "physics", "trend", "life", "onset", "level" or "stack", at any time.
 
     ``life_sources``: the bearings whose whole lives make the life model (default the task's
     sources); ISO 281 scales them to the bearing's condition, so they may come from any condition.
@@ -208,7 +208,7 @@ def _prediction(task, bearing, now_min, given, method, loss, draws, fpt_min, sou
 
 def _pool_prediction(task, method, bearing, now_min, sources, life_sources, paths, *, num_samples, cache_dir,
                      progress) -> tuple[np.ndarray, list[str]]:
-    """Draws (min) and notes of physics, trend, life, onset or stack (``probrul.pipeline.prognosis``) at now."""
+    """Draws (min) and notes of physics, trend, life, onset, level or stack (``probrul.pipeline.prognosis``) at now."""
     pool = PredictorPool(task, paths, cache_dir=default_cache_dir() if cache_dir is None else cache_dir,
                          num_samples=num_samples, progress=progress)
     nows = np.array([now_min])
@@ -217,13 +217,19 @@ def _pool_prediction(task, method, bearing, now_min, sources, life_sources, path
         return run.draws_min, [f"physics: {run.note()}"]
     if method == "life":
         return pool.life(bearing, nows, life_sources)[:, 0], []
-    if method in ("onset", "trend"):
+    if method in ("onset", "trend", "level"):
         fpt = pool.fpt_by(bearing, now_min)
         note = [] if fpt is not None else [f"{method}: no FPT in the record so far, so the life given survival"]
         return pool.predict(method, bearing, nows, life_sources)[:, 0], note
     stacked = pool.stack(bearing, nows, sources)
     weights = ", ".join(f"{k} {v:.1f}" for k, v in stacked.weights.items())
-    held = f"conformal on {stacked.conformal.bearings} held-out source bearing(s)" if stacked.conformal else ""
+    if stacked.conformal is not None:
+        held = f"conformal on {stacked.conformal.bearings} held-out source bearing(s)"
+    elif stacked.conformal_scores is not None:
+        held = "no conformal step: it did not lower the held-out CRPS ({:.3f} without, {:.3f} with)".format(
+            *stacked.conformal_scores)
+    else:
+        held = ""
     return stacked.draws_min[:, 0], [f"stack weights {weights} (chosen on the sources held out in turn); {held}"]
 
 

@@ -12,13 +12,18 @@ leave-one-bearing-out protocol: physics RUL, the vibration peak's trend, life gi
              (probrul.inference.life)
     onset    the training bearings' lives after their FPT, ISO 281 + Weibull, given survival
              since the bearing's FPT found in its record so far; life where none is found yet
-    stack    a mixture of physics, trend, life and onset, weights chosen on held-out source
-             bearings (probrul.inference.stacking), then a conformal distribution calibrated on
-             the same held-out bearings (probrul.inference.conformal)
+    level    how long the training bearings lasted once their vibration peak had reached the
+             level this bearing's has reached now (probrul.inference.level); life where no FPT
+             is found yet
+    stack    a mixture of physics, trend, life, onset and level, weights chosen on held-out
+             source bearings (probrul.inference.stacking), then a conformal distribution
+             calibrated on the same held-out bearings (probrul.inference.conformal) where that
+             lowers the held-out CRPS (each held-out bearing predicted by a conformal fit to the
+             others)
 
 Held out, for a target bearing b and its sources S: each source k in S is predicted at its
 post-FPT snapshots (at most ``PER_BEARING``, evenly spaced) as b is, by physics (k's own
-calibration, which no other bearing enters) and by trend, life and onset from S minus k. Its FPT and end of life
+calibration, which no other bearing enters) and by trend, life, onset and level from S minus k. Its FPT and end of life
 are known (it is labelled); b's are never read. The same held-out predictions choose the stack's
 weights and fit its conformal distribution, so both see only the sources.
 """
@@ -36,15 +41,17 @@ from probrul.config import BearingRef, Task
 from probrul.data.fpt import detect_fpt
 from probrul.errors import ConfigError
 from probrul.inference.calibrate import select_snapshots
-from probrul.inference.conformal import PER_BEARING, ConformalRul, evenly_spaced, fit_conformal
+from probrul.inference.conformal import PER_BEARING, ConformalRul, evenly_spaced
+from probrul.inference.level import (WINDOW_MIN, LevelError, LevelReference, degradation_level, fit_level_reference,
+                                     level_rul)
 from probrul.inference.life import LifeModel, LifeModelError, equivalent_life, fit_life_model
 from probrul.inference.physics_rul import PhysicsRul
-from probrul.inference.stacking import mixture, stack_weights
+from probrul.inference.stacking import choose_conformal, mixture, stack_weights
 from probrul.inference.trend import TrendError, TrendPrior, fit_trend_prior, log_peak, trend_rul
 from probrul.pipeline.physics import HORIZON_MIN, PhysicsPrognosis, failure_threshold_g
 
-METHODS = ("physics", "trend", "life", "onset", "stack")
-COMPONENTS = ("physics", "trend", "life", "onset")
+METHODS = ("physics", "trend", "life", "onset", "level", "stack")
+COMPONENTS = ("physics", "trend", "life", "onset", "level")
 
 
 @dataclass(frozen=True)
@@ -72,12 +79,15 @@ class BearingFacts:
 
 @dataclass(frozen=True)
 class StackedPrediction:
-    """The stack at some times: draws (num_samples, n) (min), its weights and its conformal fit."""
+    """The stack at some times: draws (num_samples, n) (min), its weights, their held-out score
+    (``probrul.inference.stacking.held_out_score``), the conformal fit (None where it was not
+    used) and the held-out scores without and with it (None where not tried)."""
 
     draws_min: np.ndarray
     weights: dict
     held_out_crps: float
     conformal: ConformalRul | None
+    conformal_scores: tuple[float, float] | None = None
 
 
 class PredictorPool:
@@ -100,6 +110,7 @@ class PredictorPool:
         self._life_models: dict = {}
         self._peaks: dict[BearingRef, tuple[np.ndarray, np.ndarray, float | None]] = {}
         self._trend_priors: dict = {}
+        self._level_refs: dict = {}
 
     def facts(self, ref: BearingRef) -> BearingFacts:
         if ref not in self._facts:
@@ -273,10 +284,54 @@ class PredictorPool:
                                   num_samples=self.num_samples, rng=rng, horizon_min=HORIZON_MIN)
         return out
 
+    def level_at(self, ref: BearingRef, now: float) -> float:
+        """``ref``'s degradation level (log g above healthy) from its record up to ``now`` alone."""
+        ends, y, _ = self.peaks(ref)
+        seen = max(int(np.searchsorted(ends, now + 1e-9, side="right")), 1)
+        return float(degradation_level(y[:seen], baseline_snapshots=self.task.fpt.rule.baseline_snapshots,
+                                       window_snapshots=self._level_window(ref))[-1])
+
+    def _level_window(self, ref: BearingRef) -> int:
+        return max(1, round(WINDOW_MIN / self.facts(ref).snapshot_min))
+
+    def level_reference(self, target: BearingRef, sources: tuple[BearingRef, ...]) -> LevelReference:
+        """The sources' levels and RULs from their FPT on, in ``target``'s time (ISO 281)."""
+        key = (target, frozenset(sources))
+        if key not in self._level_refs:
+            me = self.facts(target)
+            levels, ruls = [], []
+            for f in map(self.facts, sources):
+                if f.fpt_min is None:
+                    continue
+                ends, y, _ = self.peaks(f.ref)
+                x = degradation_level(y, baseline_snapshots=self.task.fpt.rule.baseline_snapshots,
+                                      window_snapshots=self._level_window(f.ref))
+                post = ends - f.snapshot_min >= f.fpt_min - 1e-9
+                scale = float(equivalent_life(1.0, f.rpm, f.load_n, rpm_ref=me.rpm, load_ref_n=me.load_n))
+                levels.append(x[post])
+                ruls.append((f.life_min - ends[post]) * scale)
+            self._level_refs[key] = fit_level_reference(levels, ruls)
+        return self._level_refs[key]
+
+    def level(self, ref: BearingRef, nows: np.ndarray, sources: tuple[BearingRef, ...]) -> np.ndarray:
+        """(num_samples, n) RUL draws (min): the sources' RULs at the level ``ref`` has reached by
+        each now; the life given survival where no FPT is found yet, or where the sources make no
+        level reference."""
+        out = self.life(ref, nows, sources)
+        try:
+            reference = self.level_reference(ref, sources)
+        except LevelError:
+            return out
+        rng = np.random.default_rng([self.task.seed, 9])
+        for j, now in enumerate(nows):
+            if self.fpt_by(ref, float(now)) is not None:
+                out[:, j] = level_rul(reference, self.level_at(ref, float(now)), self.num_samples, rng)
+        return out
+
     def components(self, ref: BearingRef, nows: np.ndarray, sources: tuple[BearingRef, ...]) -> list[np.ndarray]:
         """Draws of each of :data:`COMPONENTS` at ``nows``."""
         return [self.physics(ref, nows), self.trend(ref, nows, sources), self.life(ref, nows, sources),
-                self.onset(ref, nows, sources)]
+                self.onset(ref, nows, sources), self.level(ref, nows, sources)]
 
     def held_out_nows(self, ref: BearingRef) -> np.ndarray:
         """The post-FPT times (min) at which ``ref`` is predicted when held out: at most
@@ -317,12 +372,17 @@ class PredictorPool:
                                        num_samples=self.num_samples, seed=self.task.seed)
         rng = np.random.default_rng([self.task.seed, 7])
         draws = mixture(self.components(ref, nows, sources), weights, self.num_samples, rng)
-        conformal = None
+        conformal, tried = None, None
         if self.use_conformal:
             held = [mixture(r[0], weights, self.num_samples, rng) for r in rows]
-            conformal = fit_conformal([r[1] for r in rows], held, offset_min=self.facts(ref).snapshot_min)
-            draws = np.stack([conformal.draws(draws[:, j], self.num_samples) for j in range(draws.shape[1])], axis=1)
-        return StackedPrediction(draws, dict(zip(COMPONENTS, map(float, weights))), score, conformal)
+            conformal, raw, adjusted = choose_conformal([r[1] for r in rows], held, [r[2] for r in rows],
+                                                        offset_min=self.facts(ref).snapshot_min,
+                                                        num_samples=self.num_samples)
+            tried = (raw, adjusted)
+            if conformal is not None:
+                draws = np.stack([conformal.draws(draws[:, j], self.num_samples) for j in range(draws.shape[1])],
+                                 axis=1)
+        return StackedPrediction(draws, dict(zip(COMPONENTS, map(float, weights))), score, conformal, tried)
 
     def predict(self, method: str, ref: BearingRef, nows: np.ndarray, sources: tuple[BearingRef, ...]) -> np.ndarray:
         """(num_samples, n) draws (min) of ``method`` (one of :data:`METHODS`)."""
@@ -334,6 +394,8 @@ class PredictorPool:
             return self.life(ref, nows, sources)
         if method == "onset":
             return self.onset(ref, nows, sources)
+        if method == "level":
+            return self.level(ref, nows, sources)
         if method == "stack":
             return self.stack(ref, nows, sources).draws_min
         raise ConfigError(f"method must be one of {', '.join(METHODS)}, was {method!r}")

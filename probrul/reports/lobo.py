@@ -54,7 +54,7 @@ def _markdown(rows, methods, command, template, levels, figure) -> str:
         f"Settings: {template.path} (seed {template.seed}; calibrations at a {cal.cadence_s:g} s cadence, "
         f"{cal.particles} particles, rig {cal.rig!r}; bddn: variant {template.variant.name}, {net.iterations} "
         f"iterations). Each bearing is predicted from all the others, reading its record only up to the time of "
-        "the prediction. physics, trend, life, onset and stack are scored at every calibrated snapshot after the bearing's FPT, "
+        "the prediction. physics, trend, life, onset, level and stack are scored at every calibrated snapshot after the bearing's FPT, "
         "bddn at 25, 50 and 75 % of its post-FPT life (a training each). The bearing's FPT and end of life "
         "(hindsight) place the times and score them. CRPS and widths are on the normalised scale (RUL over the "
         "bearing's post-FPT life). The trivial predictors are the constant 0.5 and the mean-life rule (the "
@@ -66,10 +66,12 @@ def _markdown(rows, methods, command, template, levels, figure) -> str:
         "bearing's FPT (found so far) extended as a line, with a prior from the other bearings' post-FPT records, "
         "to the rig's criterion (life before an FPT). **life**, the other bearings' lives "
         "(ISO 281 + Weibull) given survival to now. **onset**, the other bearings' lives after their FPT given "
-        "survival since this bearing's FPT (found in its record so far; life before it). **stack**, a mixture "
-        "of the four with weights chosen on the "
-        "other bearings held out in turn, made conformal on the same held-out bearings (crepes). **bddn**, the "
-        "network of `probrul predict`.",
+        "survival since this bearing's FPT (found in its record so far; life before it). **level**, how long the "
+        "other bearings lasted once their vibration level (the log peak above its healthy baseline, a minute's "
+        "median, its running maximum) had reached the level this bearing's has reached now (life before an FPT). "
+        "**stack**, a mixture of the five with weights chosen on the other bearings held out in turn (the "
+        "geometric mean of their CRPS), made conformal on the same held-out bearings (crepes) where that lowers "
+        "their CRPS, each scored by a fit to the others. **bddn**, the network of `probrul predict`.",
         "",
         "## Per bearing: mean over its scored times",
         "",
@@ -91,10 +93,11 @@ def _markdown(rows, methods, command, template, levels, figure) -> str:
             )
     if not scored:
         return "\n".join(lines + ["", "No bearing could be scored.", ""])
-    weights = [f"- {r.bearing}: " + ", ".join(f"{k} {v:.1f}" for k, v in r.weights.items())
+    weights = [f"- {r.bearing}: " + ", ".join(f"{k} {v:.1f}" for k, v in r.weights.items()) + _conformal_note(r)
                for r in scored if r.weights]
     if weights:
-        lines += ["", "Stack weights, chosen on the other bearings:", "", *weights]
+        lines += ["", "Stack weights and the conformal step, chosen on the other bearings (held-out CRPS: the "
+                  "geometric mean over them):", "", *weights]
     lines += [
         "",
         "## At the checkpoints",
@@ -159,3 +162,12 @@ def _reliability(rows, methods, levels, path: Path) -> Path:
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def _conformal_note(row) -> str:
+    if row.conformal_scores is None:
+        return ""
+    raw, adjusted = row.conformal_scores
+    if row.conformal_used:
+        return f"; conformal (held-out CRPS {raw:.3f} without, {adjusted:.3f} with)"
+    return f"; no conformal step (held-out CRPS {raw:.3f} without, {adjusted:.3f} with)"

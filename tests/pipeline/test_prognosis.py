@@ -40,12 +40,14 @@ def test_physics_prediction_reads_nothing_after_now(data_dir, tmp_path, cache): 
     np.testing.assert_array_equal(again.draws_min, first.draws_min)
 
 
-def test_trend_prediction_reads_nothing_after_now(data_dir, tmp_path, cache):  # noqa: F811
-    """The trend reads the peaks since the FPT found by minute 20, and only those."""
+@pytest.mark.parametrize("method", ["trend", "level"])
+def test_trend_and_level_predictions_read_nothing_after_now(data_dir, tmp_path, cache, method):  # noqa: F811
+    """The trend reads the peaks since the FPT found by minute 20, the level the peaks up to
+    minute 20, and only those."""
     task = _small(tmp_path, data_dir)
-    kw = dict(at_min=20.0, num_samples=60, method="trend", cache_dir=cache, progress=False)
+    kw = dict(at_min=20.0, num_samples=60, method=method, cache_dir=cache, progress=False)
     first = predict_bearing(task, ref("Bearing1_3"), **kw)
-    assert first.method == "trend" and first.fpt_min == 8 and first.note is None
+    assert first.method == method and first.fpt_min == 8 and first.note is None
     assert np.all(first.draws_min >= 0) and np.all(np.isfinite(first.draws_min))
     life = predict_bearing(task, ref("Bearing1_3"), **{**kw, "method": "life"})
     assert not np.array_equal(first.draws_min, life.draws_min)
@@ -61,7 +63,10 @@ def test_stack_is_weighed_and_made_conformal_on_the_sources(data_dir, tmp_path, 
     p = predict_bearing(task, ref("Bearing1_3"), at_min=20.0, num_samples=60, method="stack", cache_dir=cache,
                         progress=False)
     assert p.method == "stack" and np.all(np.isfinite(p.draws_min)) and np.all(p.draws_min >= 0)
-    assert "stack weights physics" in p.note and "conformal on 2 held-out source bearing(s)" in p.note
+    assert "stack weights physics" in p.note and ", level " in p.note
+    # Either way the note says what the held-out bearings chose.
+    assert ("conformal on 2 held-out source bearing(s)" in p.note
+            or "no conformal step: it did not lower the held-out CRPS" in p.note)
     life = predict_bearing(task, ref("Bearing1_3"), at_min=20.0, num_samples=60, method="life", cache_dir=cache,
                            progress=False)
     assert life.method == "life" and np.all(life.draws_min >= 0)
@@ -88,8 +93,8 @@ def test_leave_one_bearing_out_at_every_snapshot(data_dir, tmp_path, cache, monk
     assert not by_name["pronostia:Bearing2_2"].methods and "never fires" in by_name["pronostia:Bearing2_2"].note
     for name, (minutes, _) in LIVES.items():
         r = by_name[f"pronostia:{name}"]
-        assert set(r.methods) == {"physics", "trend", "life", "onset", "stack"}
-        assert set(r.weights) == {"physics", "trend", "life", "onset"}
+        assert set(r.methods) == {"physics", "trend", "life", "onset", "level", "stack"}
+        assert set(r.weights) == {"physics", "trend", "life", "onset", "level"}
         for s in r.methods.values():
             assert s.now_min.size == pytest.approx(r.end_min - r.fpt_min, abs=1.5)  # a snapshot a minute
             assert np.all((s.now_min > r.fpt_min) & (s.now_min < r.end_min)) and np.all(s.crps >= 0)
@@ -107,6 +112,8 @@ def test_leave_one_bearing_out_at_every_snapshot(data_dir, tmp_path, cache, monk
                  "--out", str(out)]) == 0
     text = out.read_text()
     assert "| pronostia:Bearing1_3 |" in text and "**stack**:" in text and "of 3 scored bearings (4 in the root)" in text
+    # each bearing's line says what its held-out bearings chose for the conformal step, and why
+    assert "; conformal (held-out CRPS" in text or "; no conformal step (held-out CRPS" in text
     assert (tmp_path / "lobo-reliability.png").is_file()
 
 
