@@ -5,8 +5,9 @@ health indicator, in the spirit of Wang et al., 2008, "A similarity-based progno
 ::
 
     a record's log peak y_j (log g) per snapshot (probrul.inference.trend.log_peak)
-        ──minus the healthy baseline (median of its first B snapshots), median over the last
-          w snapshots, running maximum──> level x_j (log g above healthy; causal)
+        ──minus the healthy baseline (median of its first B snapshots, B the FPT rule's),
+          median over the last w snapshots, running maximum──> level x_j (log g above healthy;
+          causal)
     the sources' snapshots from their FPT on: pairs (x_i, RUL_i), RUL in the target's time (ISO 281)
         ──Silverman's bandwidth h over their levels, with one degree of freedom per source──>
         LevelReference

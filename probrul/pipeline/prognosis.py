@@ -285,10 +285,11 @@ class PredictorPool:
         return out
 
     def level_at(self, ref: BearingRef, now: float) -> float:
-        """``ref``'s degradation level (log g above healthy) from its record up to ``now`` alone."""
+        """``ref``'s degradation level (log g above healthy) from its record up to ``now`` alone, its
+        healthy baseline the FPT rule's on that record."""
         ends, y, _ = self.peaks(ref)
         seen = max(int(np.searchsorted(ends, now + 1e-9, side="right")), 1)
-        return float(degradation_level(y[:seen], baseline_snapshots=self.task.fpt.rule.baseline_snapshots,
+        return float(degradation_level(y[:seen], baseline_snapshots=max(1, self.task.fpt.rule.baseline(seen)),
                                        window_snapshots=self._level_window(ref))[-1])
 
     def _level_window(self, ref: BearingRef) -> int:
@@ -304,7 +305,7 @@ class PredictorPool:
                 if f.fpt_min is None:
                     continue
                 ends, y, _ = self.peaks(f.ref)
-                x = degradation_level(y, baseline_snapshots=self.task.fpt.rule.baseline_snapshots,
+                x = degradation_level(y, baseline_snapshots=max(1, self.task.fpt.rule.baseline(y.size)),
                                       window_snapshots=self._level_window(f.ref))
                 post = ends - f.snapshot_min >= f.fpt_min - 1e-9
                 scale = float(equivalent_life(1.0, f.rpm, f.load_n, rpm_ref=me.rpm, load_ref_n=me.load_n))
