@@ -64,12 +64,15 @@ fixed_min = { "Bearing1_1" = 219 }
 cnn_channels = [8, 16, 32]
 [variant]
 name = "V4"
+[stack]
+interval = "mixture"
 """))
     assert task.seed == 7 and task.calibration.seed == 7 and task.calibration.particles == 50
     assert task.calibration.cadence_s == 30.0 and isinstance(task.calibration.cadence_s, float)
     assert task.fpt.rule.k_sigma == 4.0 and task.fpt.fixed(BearingRef("pronostia", "Bearing1_1")) == 219.0
     assert task.fpt.fixed(BearingRef("pronostia", "Bearing1_2")) is None
-    assert task.network.cnn_channels == (8, 16, 32)
+    assert task.network.cnn_channels == (8, 16, 32) and task.stack.interval == "mixture"
+    assert load_task(task_file(tmp_path)).stack.interval == "auto"
     assert task.variant.snr_db == 10.0 and task.variant.bias is None and task.variant.augment
 
 
@@ -152,11 +155,13 @@ def test_extended_model_takes_its_own_priors(tmp_path):
         ("[calibration]\nmodels = { \"Bearing1_3\" = \"slip\" }\n", r"models names pronostia:Bearing1_3, which is not"),
         ("[calibration]\nmodels = { \"Bearing1_1\" = \"slipp\" }\n", r"\[calibration\] models: .*slipp"),
         ("[calibration]\nmodels = \"slip\"\n", r"models must be a table like"),
+        ("[stack]\ninterval = \"always\"\n", r"\[stack\] interval must be one of 'auto', 'conformal', 'mixture'"),
+        ("[stack]\nintervals = \"auto\"\n", r"unknown key 'intervals' in \[stack\] \(did you mean 'interval'\?\)"),
     ],
     ids=["typo-key", "typo-section", "str-for-float", "float-for-int", "bool-for-int", "scalar-for-list",
          "range", "ensemble", "not-a-task-key", "likelihood", "model", "prior-of-another-model", "summary-set", "fpt-rule",
          "fixed-min-stranger", "variant", "variant-param", "bias-range", "n-features", "interval", "elapsed-input", "nested-unknown",
-         "preset", "models-stranger", "models-unknown-model", "models-not-a-table"],
+         "preset", "models-stranger", "models-unknown-model", "models-not-a-table", "stack-interval", "stack-typo"],
 )
 def test_bad_values(tmp_path, extra, match):
     with pytest.raises(ConfigError, match=match):

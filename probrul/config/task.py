@@ -183,6 +183,29 @@ class NetworkConfig:
             raise ConfigError(f"n_features must be in 1..{N_FEATURES} (Table II), was {self.n_features!r}")
 
 
+#: [stack] interval: the stack's mixture made conformal where that helps held-out bearings,
+#: always, or never (probrul.pipeline.prognosis)
+STACK_INTERVALS = ("auto", "conformal", "mixture")
+
+
+@dataclass(frozen=True)
+class StackConfig:
+    """[stack]: the stacked predictor (``probrul predict --method stack``, LOBO, ``probrul phm2012``).
+
+    Attributes:
+        interval: "auto" (the conformal step where it lowers the held-out source bearings'
+            CRPS, each predicted by a fit to the others), "conformal" (always: the interval's
+            coverage is set by the held-out bearings, at the CRPS's expense where they say so) or
+            "mixture" (never: the mixture's own spread).
+    """
+
+    interval: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.interval not in STACK_INTERVALS:
+            raise ConfigError(f"interval must be one of {', '.join(map(repr, STACK_INTERVALS))}, was {self.interval!r}")
+
+
 @dataclass(frozen=True)
 class VariantConfig:
     """[variant]: the model variant of Table VIII or a baseline.
@@ -258,6 +281,7 @@ class Task:
     calibration: CalibrationConfig = CalibrationConfig()
     priors: Mapping[str, Mapping] = field(default_factory=lambda: types.MappingProxyType({}), hash=False)
     network: NetworkConfig = NetworkConfig()
+    stack: StackConfig = StackConfig()
     variant: VariantConfig = VariantConfig()
     seed: int = 0
     bearing: Rig | None = None
@@ -303,7 +327,7 @@ class _TaskTable:
     data: str | None = None
 
 
-_TOP_LEVEL = ("task", "fpt", "calibration", "priors", "network", "variant", "seed", "bearing", "data")
+_TOP_LEVEL = ("task", "fpt", "calibration", "priors", "network", "stack", "variant", "seed", "bearing", "data")
 
 
 def load_task(path: str | Path) -> Task:
@@ -342,6 +366,7 @@ def load_task(path: str | Path) -> Task:
         calibration=calibration,
         priors=priors,
         network=_build(NetworkConfig, raw.get("network", {}), path, "network"),
+        stack=_build(StackConfig, raw.get("stack", {}), path, "stack"),
         variant=_build(VariantConfig, raw.get("variant", {}), path, "variant"),
         seed=seed,
         bearing=rig,

@@ -229,7 +229,7 @@ def _pool_prediction(task, method, bearing, now_min, sources, life_sources, path
         held = "no conformal step: it did not lower the held-out CRPS ({:.3f} without, {:.3f} with)".format(
             *stacked.conformal_scores)
     else:
-        held = ""
+        held = "no conformal step ([stack] interval = \"mixture\")"
     return stacked.draws_min[:, 0], [f"stack weights {weights} (chosen on the sources held out in turn); {held}"]
 
 

@@ -19,7 +19,7 @@ leave-one-bearing-out protocol: physics RUL, the vibration peak's trend, life gi
              source bearings (probrul.inference.stacking), then a conformal distribution
              calibrated on the same held-out bearings (probrul.inference.conformal) where that
              lowers the held-out CRPS (each held-out bearing predicted by a conformal fit to the
-             others)
+             others; ``[stack] interval = "auto"``), always ("conformal") or never ("mixture")
 
 Held out, for a target bearing b and its sources S: each source k in S is predicted at its
 post-FPT snapshots (at most ``PER_BEARING``, evenly spaced) as b is, by physics (k's own
@@ -41,7 +41,7 @@ from probrul.config import BearingRef, Task
 from probrul.data.fpt import detect_fpt
 from probrul.errors import ConfigError
 from probrul.inference.calibrate import select_snapshots
-from probrul.inference.conformal import PER_BEARING, ConformalRul, evenly_spaced
+from probrul.inference.conformal import PER_BEARING, ConformalRul, evenly_spaced, fit_conformal
 from probrul.inference.level import (WINDOW_MIN, LevelError, LevelReference, degradation_level, fit_level_reference,
                                      level_rul)
 from probrul.inference.life import LifeModel, LifeModelError, equivalent_life, fit_life_model
@@ -94,15 +94,14 @@ class PredictorPool:
     """Physics, life and stacked RUL draws for the bearings of one task's data (module docstring).
 
     Args:
-        task: settings ([calibration], [fpt], the rig); ``paths`` every bearing it may predict
-            or learn from.
-        conformal: fit the stack's conformal distribution (else the mixture's draws as they are).
+        task: settings ([calibration], [fpt], [stack], the rig); ``paths`` every bearing it may
+            predict or learn from.
     """
 
     def __init__(self, task: Task, paths: dict[BearingRef, Path], *, cache_dir: str | os.PathLike,
-                 num_samples: int = 200, progress: bool = True, conformal: bool = True):
+                 num_samples: int = 200, progress: bool = True):
         self.task, self.paths, self.cache_dir = task, paths, cache_dir
-        self.num_samples, self.progress, self.use_conformal = num_samples, progress, conformal
+        self.num_samples, self.progress = num_samples, progress
         self._facts: dict[BearingRef, BearingFacts] = {}
         self._physics: dict[BearingRef, PhysicsPrognosis] = {}
         self._physics_runs: dict = {}
@@ -373,13 +372,16 @@ class PredictorPool:
                                        num_samples=self.num_samples, seed=self.task.seed)
         rng = np.random.default_rng([self.task.seed, 7])
         draws = mixture(self.components(ref, nows, sources), weights, self.num_samples, rng)
-        conformal, tried = None, None
-        if self.use_conformal:
+        conformal, tried, interval = None, None, self.task.stack.interval
+        if interval != "mixture":
             held = [mixture(r[0], weights, self.num_samples, rng) for r in rows]
-            conformal, raw, adjusted = choose_conformal([r[1] for r in rows], held, [r[2] for r in rows],
-                                                        offset_min=self.facts(ref).snapshot_min,
-                                                        num_samples=self.num_samples)
-            tried = (raw, adjusted)
+            offset = self.facts(ref).snapshot_min
+            if interval == "auto":
+                conformal, *scores = choose_conformal([r[1] for r in rows], held, [r[2] for r in rows],
+                                                      offset_min=offset, num_samples=self.num_samples)
+                tried = tuple(scores)
+            else:
+                conformal = fit_conformal([r[1] for r in rows], held, offset_min=offset)
             if conformal is not None:
                 draws = np.stack([conformal.draws(draws[:, j], self.num_samples) for j in range(draws.shape[1])],
                                  axis=1)

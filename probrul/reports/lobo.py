@@ -53,7 +53,7 @@ def _markdown(rows, methods, command, template, levels, figure) -> str:
         "",
         f"Settings: {template.path} (seed {template.seed}; calibrations at a {cal.cadence_s:g} s cadence, "
         f"{cal.particles} particles, rig {cal.rig!r}; bddn: variant {template.variant.name}, {net.iterations} "
-        f"iterations). Each bearing is predicted from all the others, reading its record only up to the time of "
+        f"iterations; stack: interval {template.stack.interval!r}). Each bearing is predicted from all the others, reading its record only up to the time of "
         "the prediction. physics, trend, life, onset, level and stack are scored at every calibrated snapshot after the bearing's FPT, "
         "bddn at 25, 50 and 75 % of its post-FPT life (a training each). The bearing's FPT and end of life "
         "(hindsight) place the times and score them. CRPS and widths are on the normalised scale (RUL over the "

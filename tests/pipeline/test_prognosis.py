@@ -72,6 +72,18 @@ def test_stack_is_weighed_and_made_conformal_on_the_sources(data_dir, tmp_path, 
     assert life.method == "life" and np.all(life.draws_min >= 0)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("interval, says", [("conformal", "conformal on 2 held-out source bearing(s)"),
+                                            ("mixture", 'no conformal step ([stack] interval = "mixture")')])
+def test_the_stack_interval_forces_or_skips_the_conformal_step(data_dir, tmp_path, cache, interval, says):  # noqa: F811
+    from probrul.config import StackConfig
+
+    task = _small(tmp_path, data_dir, source=("Bearing1_1", "Bearing1_2", "Bearing2_2"))
+    p = predict_bearing(dataclasses.replace(task, stack=StackConfig(interval)), ref("Bearing1_3"), at_min=20.0,
+                        num_samples=60, method="stack", cache_dir=cache, progress=False)
+    assert p.note.endswith(says) and np.all(np.isfinite(p.draws_min)) and np.all(p.draws_min >= 0)
+
+
 def test_stacking_needs_three_sources(data_dir, tmp_path, cache):  # noqa: F811
     task = _small(tmp_path, data_dir)
     with pytest.raises(ConfigError, match="at least 3 source bearings, got 2"):
