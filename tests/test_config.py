@@ -38,6 +38,25 @@ def test_every_task_loads(path):
     assert task.calibration.particles == 100 and task.variant.name == "full"
 
 
+SHIPPED = sorted(p for p in (Path(__file__).resolve().parents[1] / "tasks").glob("*/*.toml"))
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[f"{p.parent.name}/{p.stem}" for p in SHIPPED])
+def test_every_shipped_task_in_a_subfolder_loads(path):
+    """The task files of criticism, the learned rig, the FPT channel, prediction and the protocols."""
+    task = load_task(path)
+    assert task.source and task.test and hash(task) == hash(load_task(path))
+
+
+def test_the_conformal_lobo_template_differs_from_its_base_in_the_stack_alone():
+    import dataclasses
+
+    base = load_task(Path(__file__).resolve().parents[1] / "tasks/predict/PRONOSTIA-1.toml")
+    other = load_task(Path(__file__).resolve().parents[1] / "tasks/predict/PRONOSTIA-1-conformal.toml")
+    assert base.stack.interval == "auto" and other.stack.interval == "conformal"
+    assert dataclasses.replace(other, name=base.name, path=base.path, stack=base.stack) == base
+
+
 def test_table_v_cross_dataset_task():
     task = load_task(TASKS[[p.stem for p in TASKS].index("B6")])
     assert [str(r) for r in task.source] == [f"pronostia:Bearing1_{n}" for n in range(1, 5)]
