@@ -63,7 +63,7 @@ class LevelReference:
 def degradation_level(log_peak_g: np.ndarray, *, baseline_snapshots: int, window_snapshots: int) -> np.ndarray:
     """(n,) level of each snapshot (module docstring): log peaks (n,) in log g, the baseline over
     the first ``min(baseline_snapshots, n)`` of them, the median over the last ``window_snapshots``
-    (fewer at the start). Entry j reads snapshots 0..j only, once n >= ``baseline_snapshots``."""
+    (fewer at the start). From j = ``baseline_snapshots`` - 1 on, entry j reads snapshots 0..j only."""
     y = np.asarray(log_peak_g, dtype=float)
     if y.ndim != 1 or y.size == 0:
         raise ConfigError(f"degradation_level needs a non-empty 1-D series of log peaks, got shape {y.shape}")
