@@ -182,11 +182,11 @@ def lobo(template: Task, *, methods: tuple[str, ...] = DEFAULT_METHODS, num_samp
 
 def lobo_dir(template: Task, paths: dict[BearingRef, Path], num_samples: int, cache_dir: str | os.PathLike) -> Path:
     """``<cache_dir>/lobo/<key>``: the units' outputs of one leave-one-bearing-out setting. The key
-    is 16 hex digits over the template's settings (not its own bearings, nor [stack], which only
-    the scoring in this process reads), ``num_samples``, every bearing's data and the code, so that
-    changing any of them starts afresh."""
+    is 16 hex digits over the template's settings (not its name, file or bearings, which no unit
+    reads, nor [stack], which only the scoring in this process reads), ``num_samples``, every
+    bearing's data and the code, so that changing any of them starts afresh."""
     settings = {f.name: repr(getattr(template, f.name)) for f in dataclasses.fields(template)
-                if f.name not in ("path", "source", "adaptation", "test", "stack")}
+                if f.name not in ("name", "path", "source", "adaptation", "test", "stack")}
     blob = json.dumps({"settings": settings, "num_samples": num_samples,
                        "data": {str(ref): data_fingerprint(path) for ref, path in sorted(paths.items(), key=str)},
                        "code": source_fingerprint(LOBO_ENTRY)}, sort_keys=True)

@@ -190,3 +190,19 @@ def test_a_lobo_unit_refuses_to_run_other_code_than_the_command_planned(tmp_path
     with pytest.raises(ConfigError, match="install the same probrul on every worker"):
         getattr(story, unit)(*args, 40, tmp_path, "0" * 64, tmp_path / "out.npz")
     assert not (tmp_path / "out.npz").exists()
+
+
+def test_the_lobo_units_are_shared_by_templates_that_differ_in_name_or_stack_alone(tmp_path):
+    """tasks/predict/PRONOSTIA-1-conformal.toml reuses PRONOSTIA-1's units; any other setting does not."""
+    from probrul.config import StackConfig
+    from probrul.pipeline.lobo import lobo_dir
+
+    path = tmp_path / "b.npz"
+    path.write_bytes(b"record")
+    base = _task(tmp_path, tmp_path)
+    paths = {ref("Bearing1_1"): path}
+    key = lobo_dir(base, paths, 40, tmp_path)
+    same = dataclasses.replace(base, name="other", path=tmp_path / "other.toml", stack=StackConfig("conformal"))
+    assert lobo_dir(same, paths, 40, tmp_path) == key
+    assert lobo_dir(dataclasses.replace(base, seed=1), paths, 40, tmp_path) != key
+    assert lobo_dir(base, paths, 41, tmp_path) != key
