@@ -165,8 +165,8 @@ def _reliability(rows, methods, levels, path: Path) -> Path:
 
 
 def _conformal_note(row) -> str:
-    if row.conformal_scores is None:
-        return ""
+    if row.conformal_scores is None:  # not chosen but set ([stack] interval)
+        return "; conformal ([stack] interval)" if row.conformal_used else "; no conformal step ([stack] interval)"
     raw, adjusted = row.conformal_scores
     if row.conformal_used:
         return f"; conformal (held-out CRPS {raw:.3f} without, {adjusted:.3f} with)"

@@ -82,3 +82,17 @@ def test_elapsed_input_is_stated_and_a_run_without_it_is_refitted(tmp_path):
     assert _reusable(path, "full", 0, 300, None) is not None  # the flag not asked for: any run will do
     assert _reusable(path, "full", 0, 300, None, elapsed_input=False) is not None
     assert _reusable(path, "full", 0, 300, None, elapsed_input=True) is None
+
+
+@pytest.mark.parametrize("scores, used, says", [
+    ((0.5, 0.4), True, "; conformal (held-out CRPS 0.500 without, 0.400 with)"),
+    ((0.5, 0.8), False, "; no conformal step (held-out CRPS 0.500 without, 0.800 with)"),
+    (None, True, "; conformal ([stack] interval)"),
+    (None, False, "; no conformal step ([stack] interval)"),
+])
+def test_each_lobo_stack_line_says_whether_the_conformal_step_was_taken_and_why(scores, used, says):
+    from types import SimpleNamespace
+
+    from probrul.reports.lobo import _conformal_note
+
+    assert _conformal_note(SimpleNamespace(conformal_scores=scores, conformal_used=used)) == says
