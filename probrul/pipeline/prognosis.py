@@ -110,6 +110,7 @@ class PredictorPool:
         self._peaks: dict[BearingRef, tuple[np.ndarray, np.ndarray, float | None]] = {}
         self._trend_priors: dict = {}
         self._level_refs: dict = {}
+        self._record_levels: dict[BearingRef, np.ndarray] = {}
 
     def facts(self, ref: BearingRef) -> BearingFacts:
         if ref not in self._facts:
@@ -241,19 +242,24 @@ class PredictorPool:
         self.facts(ref)
         return self._peaks[ref]
 
+    def _post_fpt_sources(self, target: BearingRef, sources: tuple[BearingRef, ...]):
+        """Per source with an FPT: (its facts, the mask of its snapshots from the FPT on, the ISO 281
+        factor that carries its time to ``target``'s condition)."""
+        me = self.facts(target)
+        for f in map(self.facts, sources):
+            if f.fpt_min is not None:
+                ends = self.peaks(f.ref)[0]
+                yield (f, ends - f.snapshot_min >= f.fpt_min - 1e-9,
+                       float(equivalent_life(1.0, f.rpm, f.load_n, rpm_ref=me.rpm, load_ref_n=me.load_n)))
+
     def trend_prior(self, target: BearingRef, sources: tuple[BearingRef, ...]) -> tuple[TrendPrior, float]:
         """The line prior of the sources' post-FPT peaks in ``target``'s time (ISO 281), and the
         criterion (log g): the rig's, else the sources' median log peak at their end."""
         key = (target, frozenset(sources))
         if key not in self._trend_priors:
-            me = self.facts(target)
             taus, ys, ends = [], [], []
-            for f in map(self.facts, sources):
-                if f.fpt_min is None:
-                    continue
+            for f, post, scale in self._post_fpt_sources(target, sources):
                 t, y, _ = self.peaks(f.ref)
-                post = t - f.snapshot_min >= f.fpt_min - 1e-9
-                scale = float(equivalent_life(1.0, f.rpm, f.load_n, rpm_ref=me.rpm, load_ref_n=me.load_n))
                 taus.append((t[post] - f.snapshot_min - f.fpt_min) * scale)
                 ys.append(y[post])
                 ends.append(y[-1])
@@ -286,30 +292,35 @@ class PredictorPool:
     def level_at(self, ref: BearingRef, now: float) -> float:
         """``ref``'s degradation level (log g above healthy) from its record up to ``now`` alone, its
         healthy baseline the FPT rule's on that record."""
-        ends, y, _ = self.peaks(ref)
-        seen = max(int(np.searchsorted(ends, now + 1e-9, side="right")), 1)
-        return float(degradation_level(y[:seen], baseline_snapshots=max(1, self.task.fpt.rule.baseline(seen)),
+        y = self.peaks(ref)[1]
+        seen = max(int(np.searchsorted(self.peaks(ref)[0], now + 1e-9, side="right")), 1)
+        baseline = max(1, self.task.fpt.rule.baseline(seen))
+        if baseline == max(1, self.task.fpt.rule.baseline(y.size)):
+            # the same baseline as the whole record's: its level at now read nothing after now
+            return float(self._levels(ref)[seen - 1])
+        return float(degradation_level(y[:seen], baseline_snapshots=baseline,
                                        window_snapshots=self._level_window(ref))[-1])
 
     def _level_window(self, ref: BearingRef) -> int:
         return max(1, round(WINDOW_MIN / self.facts(ref).snapshot_min))
 
+    def _levels(self, ref: BearingRef) -> np.ndarray:
+        """The level of each snapshot of ``ref``'s whole record (kept: every target's reference reads it)."""
+        if ref not in self._record_levels:
+            y = self.peaks(ref)[1]
+            baseline = max(1, self.task.fpt.rule.baseline(y.size))
+            self._record_levels[ref] = degradation_level(y, baseline_snapshots=baseline,
+                                                         window_snapshots=self._level_window(ref))
+        return self._record_levels[ref]
+
     def level_reference(self, target: BearingRef, sources: tuple[BearingRef, ...]) -> LevelReference:
         """The sources' levels and RULs from their FPT on, in ``target``'s time (ISO 281)."""
         key = (target, frozenset(sources))
         if key not in self._level_refs:
-            me = self.facts(target)
             levels, ruls = [], []
-            for f in map(self.facts, sources):
-                if f.fpt_min is None:
-                    continue
-                ends, y, _ = self.peaks(f.ref)
-                x = degradation_level(y, baseline_snapshots=max(1, self.task.fpt.rule.baseline(y.size)),
-                                      window_snapshots=self._level_window(f.ref))
-                post = ends - f.snapshot_min >= f.fpt_min - 1e-9
-                scale = float(equivalent_life(1.0, f.rpm, f.load_n, rpm_ref=me.rpm, load_ref_n=me.load_n))
-                levels.append(x[post])
-                ruls.append((f.life_min - ends[post]) * scale)
+            for f, post, scale in self._post_fpt_sources(target, sources):
+                levels.append(self._levels(f.ref)[post])
+                ruls.append((f.life_min - self.peaks(f.ref)[0][post]) * scale)
             self._level_refs[key] = fit_level_reference(levels, ruls)
         return self._level_refs[key]
 
