@@ -110,11 +110,13 @@ none yet, the RUL comes from the source bearings' lives (ISO 281-scaled Weibull)
 --loss picks the point prediction: symmetric (the median), phm2012 (the challenge's accuracy), or
 late-costs=K (a late prediction costs K times an early one: the 1/(1+K) quantile).
 --method physics runs the bearing's calibrated damage posterior forward (eq. 14) until the simulated
-vibration crosses the rig's failure criterion (its calibration is made into the cache if missing);
-trend extends the log vibration peak since the bearing's FPT as a line, with a prior from the
-sources' post-FPT records, to the criterion; life is the life given survival at any time; onset the
-sources' lives after FPT given survival since the bearing's FPT; stack mixes the four with weights
-chosen on the source bearings held out in turn and makes the result conformal on them (crepes).
+vibration reaches what the sources' simulated vibration was at their end of life (calibrations are
+made into the cache if missing); trend extends the log vibration peak since the bearing's FPT as a
+line, with a prior from the sources' post-FPT records, to the rig's failure criterion; life is the
+life given survival at any time; onset the sources' lives after FPT given survival since the
+bearing's FPT; level how long the sources lasted once their vibration had reached this bearing's
+level; stack mixes the five with weights chosen on the source bearings held out in turn and makes
+the result conformal on them (crepes) where that helps them.
 """
 
 EPILOG_PHM2012 = """examples:

@@ -1,5 +1,5 @@
 """Physics RUL: the calibrated damage posterior simulated forward until the simulated vibration
-crosses the rig's failure criterion (progpy-style prognosis, no network).
+crosses a failure criterion (progpy-style prognosis, no network).
 
 ::
 
@@ -9,19 +9,26 @@ crosses the rig's failure criterion (progpy-style prognosis, no network).
     each state ──FailureResponse: the peak |acceleration| (g, either channel) the calibration's
         own observation model gives that damage (5-DOF, its rig, its measurement noise), on a
         (stage, log width, log depth) grid simulated once──> the observable along each path
-    first step where the observable exceeds the criterion (PRONOSTIA: 20 g), or where the defect
-        reaches its caps (``probrul.bearings.damage_caps_um``: the race has failed)
-        ──> failure time; RUL = failure time - now; a path that fails neither by the horizon is
-        censored there (``PhysicsRul.censored`` counts them)
+    first passage of each path over every threshold of CRITERION_GRID_G, and when the defect
+        reaches its caps (``probrul.bearings.damage_caps_um``: the race has failed) ──> Passage
+    Passage.rul(criterion per path) ──> failure time; RUL = failure time - now; a path that fails
+        neither by the horizon is censored there (``PhysicsRul.censored`` counts them)
 
-Why a grid: the 5-DOF peak amplitude is not monotone in the width (a spall much wider than the
-ball's footprint lets the ball fall less abruptly, reports/criticism.md), so the crossing is looked
-up along each path, not solved for once; interpolating a few hundred simulations costs far less
-than simulating every particle at every future step. Interpolation is linear in log peak over
-(log width, log depth) within each stage; states beyond the grid are clipped to its edge.
+Why a grid of thresholds: the criterion is learnt from whichever source bearings a prediction
+has (``probrul.pipeline.prognosis``: each path's threshold is one source's simulated peak at its
+end of life, :func:`end_of_life_peak_g`), so one forward run must serve every set of sources.
+The simulator's peak is not the measured one: on the paper's rig the calibrated simulated peak
+of the shared PRONOSTIA bearings ends its lives at 3-19 g, below the rig's 20 g, while their
+measured peaks end at 7-48 g (reports/fpt.md: only 3 of 11 records end within 5 min of first
+passing 20 g). A criterion in the simulator's own units, taken from the sources' ends, asks the
+simulation the question its calibration can answer: when does this bearing's damage look like
+the others' did when they failed?
 
-The criterion is the rig's (``[bearing] failure_threshold_g``). A rig without one (XJTU-SY, whose
-criterion is relative) has only the damage caps to fail at, which the RUL then says.
+Why a response grid: the 5-DOF peak amplitude is not monotone in the width (a spall much wider
+than the ball's footprint lets the ball fall less abruptly, reports/criticism.md), so the crossing
+is looked up along each path, not solved for once; interpolating a few hundred simulations costs
+far less than simulating every particle at every future step. Interpolation is linear in log peak
+over (log width, log depth) within each stage; states beyond the grid are clipped to its edge.
 """
 
 from __future__ import annotations
@@ -39,6 +46,8 @@ N_WIDTHS = 20
 N_DEPTHS = 10
 MIN_WIDTH_UM = 5.0
 MIN_DEPTH_UM = 0.5
+#: How much of a source's record's end (min) its end-of-life peak is the largest over.
+END_WINDOW_MIN = 5.0
 
 
 @dataclass(frozen=True)
@@ -122,58 +131,113 @@ class PhysicsRul:
         return text
 
 
-CRITERION, CAPS = 1, 2
+@dataclass(frozen=True)
+class Passage:
+    """Paths of eq. 14 run forward from one time: when each first exceeded each threshold of a
+    grid and when it reached the damage caps (min after that time; NaN: not within the horizon).
+
+    Attributes:
+        thresholds_g: (G,) increasing thresholds on the simulated peak (g).
+        crossing_min: (M, G) first passage of each path over each threshold.
+        caps_min: (M,) when each path reached the caps.
+        horizon_min: how far the paths ran.
+    """
+
+    thresholds_g: np.ndarray
+    crossing_min: np.ndarray
+    caps_min: np.ndarray
+    horizon_min: float
+
+    def aged(self, age_min: float) -> "Passage":
+        """The same paths seen ``age_min`` later: every time shortened by it, floored at 0."""
+        return Passage(self.thresholds_g, np.maximum(self.crossing_min - age_min, 0.0),
+                       np.maximum(self.caps_min - age_min, 0.0), self.horizon_min)
+
+    def crossing_at(self, threshold_g: np.ndarray) -> np.ndarray:
+        """(M,) first passage of path i over ``threshold_g[i]`` (g), interpolated linearly in log
+        threshold between the grid's neighbours (exact for exponential growth through a response
+        that is a power of the size); NaN where the upper neighbour was not passed."""
+        log_grid = np.log(self.thresholds_g)
+        if log_grid.size == 1:
+            return self.crossing_min[:, 0].copy()
+        x = np.clip(np.log(np.asarray(threshold_g, dtype=float)), log_grid[0], log_grid[-1])
+        i = np.clip(np.searchsorted(log_grid, x, side="right") - 1, 0, log_grid.size - 2)
+        frac = (x - log_grid[i]) / (log_grid[i + 1] - log_grid[i])
+        rows = np.arange(self.crossing_min.shape[0])
+        lo, hi = self.crossing_min[rows, i], self.crossing_min[rows, i + 1]
+        return np.where(frac <= 0.0, lo, lo + frac * (hi - lo))
+
+    def rul(self, threshold_g) -> PhysicsRul:
+        """:class:`PhysicsRul` of these paths failing at ``threshold_g`` (g; scalar or (M,), one
+        per path) or at the caps, whichever comes first; censored at the horizon."""
+        threshold = np.broadcast_to(np.asarray(threshold_g, dtype=float), self.caps_min.shape)
+        crossing = self.crossing_at(threshold)
+        by_caps = np.isfinite(self.caps_min) & ~(crossing <= self.caps_min)
+        failed = np.fmin(crossing, self.caps_min)
+        censored = np.isnan(failed)
+        return PhysicsRul(np.where(censored, self.horizon_min, failed), int((np.isfinite(crossing) & ~by_caps).sum()),
+                          int(by_caps.sum()), int(censored.sum()), float(self.horizon_min))
 
 
-def failure_times(
+#: The thresholds (g) each forward run records its passage over: from 0.1 to 100 g, 12 % apart,
+#: so that one run serves any criterion, among them one learnt from whichever sources predict.
+CRITERION_GRID_G = np.geomspace(0.1, 100.0, 61)
+
+
+def passage_times(
     state: dict[str, np.ndarray],
     damage: DamageStateModel,
     response: FailureResponse,
     *,
-    threshold_g: float | None,
+    thresholds_g=CRITERION_GRID_G,
     dt_min: float,
     horizon_min: float,
     seed: int = 0,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Run eq. 14 forward from the states ``state`` until each path fails.
+) -> Passage:
+    """Run eq. 14 forward from the states ``state`` and record each path's passages.
 
     Args:
         state: M starting states: ``width_um``, ``depth_um``, ``stage`` (M,) and the rates
             ``width_rate``, ``depth_rate`` (M, 2) (um, um/min); each is one path with its own noise.
         damage: the calibration's damage model (its transition, noise, jumps and caps).
         response: the observable over the damage (:func:`failure_response`).
-        threshold_g: the failure criterion on the peak (g), or None (the caps alone).
+        thresholds_g: (G,) increasing thresholds on the peak (g); empty: the caps alone.
         dt_min: step (min), the calibration's cadence, so that eq. 14's per-step noise means
             what it meant in the filter.
-        horizon_min: how far to simulate (min).
+        horizon_min: how far to simulate (min); a path stops once it is at the caps or over
+            the last threshold.
         seed: torch seed of the forward noise (the caller's stream is untouched).
 
     Returns:
-        (M,) failure times after the start (min; NaN: not failed within the horizon) and (M,)
-        codes (``CRITERION``, ``CAPS``, 0 for none). A state already over the criterion or at
-        the caps fails at 0.
+        :class:`Passage`; a state already over a threshold or at the caps passes it at 0.
     """
     if not (dt_min > 0 and horizon_min > 0):
-        raise ConfigError(f"failure_times needs dt_min and horizon_min > 0, was {dt_min!r}, {horizon_min!r}")
+        raise ConfigError(f"passage_times needs dt_min and horizon_min > 0, was {dt_min!r}, {horizon_min!r}")
+    grid = np.asarray(thresholds_g, dtype=float).reshape(-1)
+    if grid.size and not (np.all(grid > 0) and np.all(np.diff(grid) > 0)):
+        raise ConfigError(f"thresholds_g must be positive and increasing, was {grid!r}")
     s = {k: torch.as_tensor(np.asarray(v)) for k, v in state.items()}
     s["stage"] = s["stage"].to(torch.int64)
     m = len(s["width_um"])
     caps = (damage.max_um["width"], damage.max_um["depth"])
-    failed_at = np.full(m, np.nan)
-    how = np.zeros(m, dtype=np.int8)
+    crossing = np.full((m, grid.size), np.nan)
+    caps_at = np.full(m, np.nan)
     alive = np.ones(m, dtype=bool)
 
     def judge(step: int, current) -> None:
-        w, d = current["width_um"].numpy()[alive], current["depth_um"].numpy()[alive]
-        at_caps = (w >= caps[0] * (1 - 1e-9)) & (d >= caps[1] * (1 - 1e-9))
-        over = np.zeros(w.size, dtype=bool)
-        if threshold_g is not None:
-            over = response.peak_g(w, d, current["stage"].numpy()[alive]) > threshold_g
         idx = np.flatnonzero(alive)
-        for flag, code in ((over, CRITERION), (at_caps & ~over, CAPS)):
-            failed_at[idx[flag]] = step * dt_min
-            how[idx[flag]] = code
-        alive[idx[over | at_caps]] = False
+        w, d = current["width_um"].numpy()[idx], current["depth_um"].numpy()[idx]
+        at_caps = (w >= caps[0] * (1 - 1e-9)) & (d >= caps[1] * (1 - 1e-9))
+        caps_at[idx[at_caps]] = step * dt_min
+        if grid.size:
+            peak = response.peak_g(w, d, current["stage"].numpy()[idx])
+            block = crossing[idx]
+            block[np.isnan(block) & (peak[:, None] > grid[None, :])] = step * dt_min
+            crossing[idx] = block
+            done = at_caps | np.isfinite(block[:, -1])
+        else:
+            done = at_caps
+        alive[idx[done]] = False
 
     steps = int(np.ceil(horizon_min / dt_min))
     with torch.random.fork_rng(devices=[]):
@@ -184,15 +248,28 @@ def failure_times(
                 break
             s = damage.transition(s, dt_min, step)
             judge(step, s)
-    return failed_at, how
+    return Passage(grid, crossing, caps_at, float(horizon_min))
 
 
-def physics_rul(failed_at: np.ndarray, how: np.ndarray, horizon_min: float) -> PhysicsRul:
-    """:class:`PhysicsRul` of paths' failure times (:func:`failure_times`); censored ones at the horizon."""
-    censored = np.isnan(failed_at)
-    draws = np.where(censored, horizon_min, failed_at)
-    return PhysicsRul(draws, int((how == CRITERION).sum()), int((how == CAPS).sum()), int(censored.sum()),
-                      float(horizon_min))
+def end_of_life_peak_g(peak_g: np.ndarray, times_min: np.ndarray, *, window_min: float = END_WINDOW_MIN) -> float:
+    """A run-to-failure source's criterion in the simulator's units: the largest of its filtered
+    simulated peaks (g, (T,) at the calibrated start times ``times_min``) over the last
+    ``window_min`` of its record, so that one snapshot's filter noise does not set it alone."""
+    peak_g, times_min = np.asarray(peak_g, dtype=float), np.asarray(times_min, dtype=float)
+    if peak_g.size == 0 or peak_g.shape != times_min.shape:
+        raise ConfigError(f"end_of_life_peak_g needs matching non-empty peaks and times, got {peak_g.shape} and "
+                          f"{times_min.shape}")
+    return float(peak_g[times_min >= times_min[-1] - window_min].max())
+
+
+def filtered_peak_g(idata, response: FailureResponse) -> np.ndarray:
+    """(T,) the simulated peak (g) of the calibration's filtering posterior at every calibrated
+    snapshot: the median over its draws of the response at each draw's damage."""
+    out = []
+    for k in range(idata.posterior.sizes["time_min"]):
+        s = posterior_state(idata, k)
+        out.append(float(np.median(response.peak_g(s["width_um"], s["depth_um"], s["stage"]))))
+    return np.array(out)
 
 
 def posterior_state(idata, index: int) -> dict[str, np.ndarray]:

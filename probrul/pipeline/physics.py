@@ -6,12 +6,15 @@ read at "now", run forward by ``probrul.inference.physics_rul``.
     the bearing's whole record ──cached_calibration (the task's [calibration], the cache `fit` and
         `probrul calibrate --task` fill)──> filtering posterior at every calibrated snapshot
     its observation model (noise, rig) ──failure_response──> peak (g) over the damage grid
-    at now: the posterior at the last calibrated snapshot read by now ──failure_times──> RUL draws
+    at now: the posterior at the last calibrated snapshot read by now ──passage_times──> Passage
+        (when each path passes every threshold of the grid)
+    as a source: its filtered simulated peak at its end of life ──end_peak_g──> one criterion
 
 The filter is causal, so the whole record's calibration read at now is the calibration of the
 record up to now (the convention of ``probrul.pipeline.fit``): nothing after now enters a
 prediction. :class:`PhysicsPrognosis` keeps one bearing's calibration and grid, so predicting at
-every snapshot (leave-one-bearing-out) costs one forward run for all of them.
+every snapshot (leave-one-bearing-out) costs one forward run for all of them, whatever sources
+then set the criterion (``probrul.pipeline.prognosis.PredictorPool.physics``).
 """
 
 from __future__ import annotations
@@ -21,25 +24,16 @@ import os
 import numpy as np
 
 from probrul.config import BearingRef, Task
-from probrul.config.bearing import dataset_rig
 from probrul.errors import ConfigError
 from probrul.inference.calibrate import calibration_likelihood, damage_model_kwargs
-from probrul.inference.physics_rul import PhysicsRul, failure_response, failure_times, physics_rul, posterior_state
+from probrul.inference.physics_rul import (Passage, end_of_life_peak_g, failure_response, filtered_peak_g,
+                                          passage_times, posterior_state)
 from probrul.models.damage import DamageStateModel
 from probrul.pipeline.calibrate import cached_calibration, calibration_name
 
 #: How far a path is simulated (min) before it counts as censored: past the longest lives of
 #: PRONOSTIA (467 min) and of XJTU-SY (about 2500 min) with room to spare.
 HORIZON_MIN = 3000.0
-
-
-def failure_threshold_g(task: Task, record) -> float | None:
-    """The failure criterion (g) of ``record``'s rig: the task's [bearing] table, else the
-    catalogued rig of its dataset, else None (the damage caps alone)."""
-    if task.bearing is not None:
-        return task.bearing.failure_threshold_g
-    rig = dataset_rig(record.dataset)
-    return None if rig is None else rig.failure_threshold_g
 
 
 class PhysicsPrognosis:
@@ -70,7 +64,6 @@ class PhysicsPrognosis:
         self.snapshot_min = record.snapshot_interval_s / 60.0
         self.dt_min = config.cadence_s / 60.0
         self.horizon_min = float(horizon_min)
-        self.threshold_g = failure_threshold_g(task, record)
         self.seed = config.seed
         self.damage = DamageStateModel(dict(task.priors), **damage_model_kwargs(config, record.geometry))
         simulator = calibration_likelihood(record, self.idata, config)
@@ -87,11 +80,16 @@ class PhysicsPrognosis:
             raise ConfigError(f"{self.ref}: no calibrated snapshot ends by {now_min:g} min")
         return k
 
-    def predict(self, now_min, num_samples: int) -> list[PhysicsRul]:
-        """RUL draws at each time of ``now_min`` (min, scalar or (P,)), one forward run for all.
+    def end_peak_g(self) -> float:
+        """This bearing as a source: its filtered simulated peak (g) at its end of life."""
+        return end_of_life_peak_g(filtered_peak_g(self.idata, self.response), self.times_min)
 
-        The RUL counts from now: a posterior read at snapshot t (start t, read by t + dt) is
-        ``now - t`` min old, so that much of each path's failure time has already passed.
+    def passages(self, now_min, num_samples: int) -> list[Passage]:
+        """Forward paths at each time of ``now_min`` (min, scalar or (P,)), one run for all:
+        ``num_samples`` per time, their passage times counted from that time.
+
+        A posterior read at snapshot t (start t, read by t + dt) is ``now - t`` min old, so that
+        much of each path's passage has already gone by.
         """
         nows = np.atleast_1d(np.asarray(now_min, dtype=float))
         index = [self.index_at(t) for t in nows]
@@ -99,13 +97,12 @@ class PhysicsPrognosis:
         n = len(states[0]["width_um"])
         pick = np.arange(num_samples) % n
         batch = {name: np.concatenate([s[name][pick] for s in states]) for name in states[0]}
-        failed, how = failure_times(batch, self.damage, self.response, threshold_g=self.threshold_g,
-                                    dt_min=self.dt_min, horizon_min=self.horizon_min + float(nows.max() - self.times_min[min(index)]),
-                                    seed=self.seed)
+        run = passage_times(batch, self.damage, self.response, dt_min=self.dt_min,
+                            horizon_min=self.horizon_min + float(nows.max() - self.times_min[min(index)]),
+                            seed=self.seed)
         out = []
         for j, (t, k) in enumerate(zip(nows, index)):
             rows = slice(j * num_samples, (j + 1) * num_samples)
-            age = t - self.times_min[k]  # NaN (not failed) stays NaN: censored at the horizon
-            out.append(physics_rul(np.maximum(failed[rows] - age, 0.0), how[rows], self.horizon_min))
+            part = Passage(run.thresholds_g, run.crossing_min[rows], run.caps_min[rows], self.horizon_min)
+            out.append(part.aged(t - self.times_min[k]))  # NaN (not passed) stays NaN: censored
         return out
-

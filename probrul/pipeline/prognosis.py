@@ -4,7 +4,9 @@ leave-one-bearing-out protocol: physics RUL, the vibration peak's trend, life gi
 
 ::
 
-    physics  the bearing's calibration run forward (probrul.pipeline.physics)
+    physics  the bearing's calibration run forward (probrul.pipeline.physics) until its
+             simulated peak reaches a training bearing's simulated peak at that bearing's end
+             of life (the criterion in the simulator's units, probrul.inference.physics_rul)
     trend    the log peak since the bearing's FPT found so far, a line with a prior from the
              training bearings' post-FPT records, to the rig's failure criterion
              (probrul.inference.trend); life where no FPT is found yet
@@ -23,7 +25,8 @@ leave-one-bearing-out protocol: physics RUL, the vibration peak's trend, life gi
 
 Held out, for a target bearing b and its sources S: each source k in S is predicted at its
 post-FPT snapshots (at most ``PER_BEARING``, evenly spaced) as b is, by physics (k's own
-calibration, which no other bearing enters) and by trend, life, onset and level from S minus k. Its FPT and end of life
+calibration, failing at the criterion of S minus k) and by trend, life, onset and level from S
+minus k. Its FPT and end of life
 are known (it is labelled); b's are never read. The same held-out predictions choose the stack's
 weights and fit its conformal distribution, so both see only the sources.
 """
@@ -38,6 +41,7 @@ import numpy as np
 
 from probrul.atomic import atomic_path
 from probrul.config import BearingRef, Task
+from probrul.config.bearing import dataset_rig
 from probrul.data.fpt import detect_fpt
 from probrul.errors import ConfigError
 from probrul.inference.calibrate import select_snapshots
@@ -45,13 +49,24 @@ from probrul.inference.conformal import PER_BEARING, ConformalRul, evenly_spaced
 from probrul.inference.level import (WINDOW_MIN, LevelError, LevelReference, degradation_level, fit_level_reference,
                                      level_rul)
 from probrul.inference.life import LifeModel, LifeModelError, equivalent_life, fit_life_model
-from probrul.inference.physics_rul import PhysicsRul
+from probrul.inference.physics_rul import Passage
 from probrul.inference.stacking import choose_conformal, mixture, stack_weights
 from probrul.inference.trend import TrendError, TrendPrior, fit_trend_prior, log_peak, trend_rul
-from probrul.pipeline.physics import HORIZON_MIN, PhysicsPrognosis, failure_threshold_g
+from probrul.pipeline.physics import HORIZON_MIN, PhysicsPrognosis
 
 METHODS = ("physics", "trend", "life", "onset", "level", "stack")
 COMPONENTS = ("physics", "trend", "life", "onset", "level")
+
+
+def failure_threshold_g(task: Task, record) -> float | None:
+    """The failure criterion (g) of ``record``'s rig: the task's [bearing] table, else the
+    catalogued rig of its dataset, else None (the trend's
+    criterion is then learnt from the sources' ends)."""
+    if task.bearing is not None:
+        return task.bearing.failure_threshold_g
+    rig = dataset_rig(record.dataset)
+    return None if rig is None else rig.failure_threshold_g
+
 
 
 @dataclass(frozen=True)
@@ -105,6 +120,7 @@ class PredictorPool:
         self._facts: dict[BearingRef, BearingFacts] = {}
         self._physics: dict[BearingRef, PhysicsPrognosis] = {}
         self._physics_runs: dict = {}
+        self._end_peaks: dict[BearingRef, float] = {}
         self._held_out: dict = {}
         self._life_models: dict = {}
         self._peaks: dict[BearingRef, tuple[np.ndarray, np.ndarray, float | None]] = {}
@@ -149,16 +165,43 @@ class PredictorPool:
             return None
         return detect_fpt(record.head(given), self.task.fpt.rule).fpt_min
 
-    def physics_runs(self, ref: BearingRef, nows: np.ndarray) -> list[PhysicsRul]:
-        """The physics prognosis of ``ref`` at each of ``nows`` (kept: the held-out sources of
-        every target ask for the same ones)."""
+    def _prognosis(self, ref: BearingRef) -> PhysicsPrognosis:
+        if ref not in self._physics:
+            self._physics[ref] = PhysicsPrognosis(self.task, ref, self.paths[ref], cache_dir=self.cache_dir,
+                                                  progress=self.progress)
+        return self._physics[ref]
+
+    def physics_runs(self, ref: BearingRef, nows: np.ndarray) -> list[Passage]:
+        """The forward paths of ``ref``'s calibration from each of ``nows`` (kept: the held-out
+        sources of every target ask for the same ones)."""
         key = (ref, np.asarray(nows, dtype=float).tobytes())
         if key not in self._physics_runs:
-            if ref not in self._physics:
-                self._physics[ref] = PhysicsPrognosis(self.task, ref, self.paths[ref], cache_dir=self.cache_dir,
-                                                      progress=self.progress)
-            self._physics_runs[key] = self._physics[ref].predict(nows, self.num_samples)
+            self._physics_runs[key] = self._prognosis(ref).passages(nows, self.num_samples)
         return self._physics_runs[key]
+
+    def end_peak_g(self, ref: BearingRef) -> float:
+        """``ref`` as a source of physics' criterion: its simulated peak (g) at its end of life."""
+        if ref not in self._end_peaks:
+            self._end_peaks[ref] = self._prognosis(ref).end_peak_g()
+        return self._end_peaks[ref]
+
+    def physics_criterion(self, sources: tuple[BearingRef, ...]) -> np.ndarray:
+        """(num_samples,) each physics path's failure criterion (g): the simulated end-of-life
+        peak of one of ``sources`` whose record degrades (an FPT with calibrated snapshots after
+        it: those that physics and the stack calibrate anyway), each on an equal share of the
+        paths, in an order drawn from the task's seed.
+
+        Raises:
+            ConfigError: no source degrades, so none shows what failure looks like.
+        """
+        degrading = [r for r in sorted(sources, key=str) if self.facts(r).post_fpt_nows().size]
+        if not degrading:
+            raise ConfigError(f"{self.task.path}: physics learns its failure criterion from the source bearings' "
+                              f"simulated peaks at their end of life, and none of {', '.join(map(str, sources))} "
+                              "degrades by the FPT rule; add a run-to-failure source bearing")
+        ends = np.array([self.end_peak_g(r) for r in degrading])
+        order = np.random.default_rng([self.task.seed, 13]).permutation(self.num_samples)
+        return ends[order % ends.size]
 
     def physics_nows(self, ref: BearingRef) -> list[np.ndarray]:
         """The times (min) at which predicting ``ref`` or holding it out asks for its physics:
@@ -167,29 +210,34 @@ class PredictorPool:
         return [nows, self.held_out_nows(ref)] if nows.size else []
 
     def save_physics(self, ref: BearingRef, out: Path) -> None:
-        """Run ``ref``'s physics at :meth:`physics_nows` and write the runs to ``out`` (npz,
-        atomically), for :meth:`load_physics` in another process."""
-        arrays = {}
+        """Run ``ref``'s physics at :meth:`physics_nows`, and its end-of-life peak, and write
+        them to ``out`` (npz, atomically), for :meth:`load_physics` in another process."""
+        arrays = {"end_peak_g": np.array(self.end_peak_g(ref))}
         for i, nows in enumerate(self.physics_nows(ref)):
             runs = self.physics_runs(ref, nows)
             arrays[f"nows{i}"] = nows
-            arrays[f"draws{i}"] = np.stack([r.draws_min for r in runs])
-            arrays[f"ends{i}"] = np.array([(r.by_criterion, r.by_caps, r.censored) for r in runs], dtype=np.int64)
+            arrays[f"thresholds{i}"] = runs[0].thresholds_g
+            arrays[f"crossing{i}"] = np.stack([r.crossing_min for r in runs])
+            arrays[f"caps{i}"] = np.stack([r.caps_min for r in runs])
             arrays[f"horizon{i}"] = np.array([r.horizon_min for r in runs])
         with atomic_path(out) as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
+            np.savez_compressed(fh, **arrays)
 
     def load_physics(self, ref: BearingRef, path: Path) -> None:
-        """Keep the runs :meth:`save_physics` wrote, so :meth:`physics_runs` at those times reads them."""
+        """Keep what :meth:`save_physics` wrote, so :meth:`physics_runs` at those times and
+        :meth:`end_peak_g` read it."""
         with np.load(path) as f:
+            self._end_peaks[ref] = float(f["end_peak_g"])
             for i in range(sum(name.startswith("nows") for name in f.files)):
-                runs = [PhysicsRul(d, int(e[0]), int(e[1]), int(e[2]), float(h))
-                        for d, e, h in zip(f[f"draws{i}"], f[f"ends{i}"], f[f"horizon{i}"])]
+                runs = [Passage(f[f"thresholds{i}"], c, k, float(h))
+                        for c, k, h in zip(f[f"crossing{i}"], f[f"caps{i}"], f[f"horizon{i}"])]
                 self._physics_runs[(ref, np.asarray(f[f"nows{i}"], dtype=float).tobytes())] = runs
 
-    def physics(self, ref: BearingRef, nows: np.ndarray) -> np.ndarray:
-        """(num_samples, n) physics RUL draws (min) of ``ref`` at ``nows``."""
-        return np.stack([r.draws_min for r in self.physics_runs(ref, nows)], axis=1)
+    def physics(self, ref: BearingRef, nows: np.ndarray, sources: tuple[BearingRef, ...]) -> np.ndarray:
+        """(num_samples, n) physics RUL draws (min) of ``ref`` at ``nows``, failing at the
+        criterion learnt from ``sources`` (:meth:`physics_criterion`)."""
+        criterion = self.physics_criterion(sources)
+        return np.stack([p.rul(criterion).draws_min for p in self.physics_runs(ref, nows)], axis=1)
 
     def life_model(self, target: BearingRef, sources: tuple[BearingRef, ...]) -> LifeModel:
         """The Weibull life model of ``sources``' lives, referred to ``target``'s condition."""
@@ -341,7 +389,7 @@ class PredictorPool:
 
     def components(self, ref: BearingRef, nows: np.ndarray, sources: tuple[BearingRef, ...]) -> list[np.ndarray]:
         """Draws of each of :data:`COMPONENTS` at ``nows``."""
-        return [self.physics(ref, nows), self.trend(ref, nows, sources), self.life(ref, nows, sources),
+        return [self.physics(ref, nows, sources), self.trend(ref, nows, sources), self.life(ref, nows, sources),
                 self.onset(ref, nows, sources), self.level(ref, nows, sources)]
 
     def held_out_nows(self, ref: BearingRef) -> np.ndarray:
@@ -401,7 +449,7 @@ class PredictorPool:
     def predict(self, method: str, ref: BearingRef, nows: np.ndarray, sources: tuple[BearingRef, ...]) -> np.ndarray:
         """(num_samples, n) draws (min) of ``method`` (one of :data:`METHODS`)."""
         if method == "physics":
-            return self.physics(ref, nows)
+            return self.physics(ref, nows, sources)
         if method == "trend":
             return self.trend(ref, nows, sources)
         if method == "life":

@@ -62,7 +62,8 @@ def _markdown(rows, methods, command, template, levels, figure) -> str:
         "the bearing's life, and it is exact at the 50 % checkpoint by construction.",
         "",
         "Methods: **physics**, the bearing's damage posterior run forward by eq. 14 until the simulated peak "
-        "crosses the rig's criterion or the damage reaches its caps. **trend**, the log vibration peak since this "
+        "reaches one of the other bearings' simulated peaks at their end of life (the criterion in the simulator's "
+        "units) or the damage reaches its caps. **trend**, the log vibration peak since this "
         "bearing's FPT (found so far) extended as a line, with a prior from the other bearings' post-FPT records, "
         "to the rig's criterion (life before an FPT). **life**, the other bearings' lives "
         "(ISO 281 + Weibull) given survival to now. **onset**, the other bearings' lives after their FPT given "

@@ -6,7 +6,7 @@ import pytest
 
 from probrul.errors import ConfigError
 from probrul.inference.conformal import fit_conformal
-from probrul.inference.physics_rul import CAPS, CRITERION, FailureResponse, failure_times, physics_rul
+from probrul.inference.physics_rul import FailureResponse, end_of_life_peak_g, passage_times
 from probrul.inference.stacking import mixture, simplex_grid, stack_weights
 from probrul.models.damage import DamageStateModel
 
@@ -47,32 +47,59 @@ def test_failure_response_is_the_median_peak_over_members_on_the_damage_grid():
     np.testing.assert_allclose(response.peak_g(w, np.array([3.0, 30.0]), np.array([0, 1])), 2 * w / 100.0, rtol=1e-9)
 
 
-def test_a_noiseless_exponential_crosses_the_criterion_when_eq_14_says():
-    """Width 200 um growing at 20 um/min per mm (c = 0.02 /min): peak = width/100 reaches 20 g at
-    2000 um, after ln(10) / ln(1 + c dt) steps of dt = 1 min."""
+def test_a_noiseless_exponential_passes_each_threshold_when_eq_14_says():
+    """Width 200 um growing at 20 um/min per mm (c = 0.02 /min): peak = width/100 reaches g
+    after ln(50 g / 100) / ln(1 + c dt) steps of dt = 1 min, for every threshold of the grid;
+    a criterion between two grid thresholds is passed when the exponential says (the log
+    interpolation is exact for it)."""
     damage = DamageStateModel(noise_scale=1e-9, ball_diameter_um=3500.0, max_width_um=1e5, max_depth_um=1e5)
-    failed, how = failure_times(_state(8), damage, _linear_response(), threshold_g=20.0, dt_min=1.0, horizon_min=500)
-    expected = np.ceil(np.log(10.0) / np.log(1.02))
-    np.testing.assert_allclose(failed, expected, atol=1.0)
-    assert np.all(how == CRITERION)
+    run = passage_times(_state(8), damage, _linear_response(), thresholds_g=[5.0, 10.0, 20.0], dt_min=1.0,
+                        horizon_min=500)
+    steps = lambda g: np.log(g / 2.0) / np.log(1.02)  # noqa: E731
+    np.testing.assert_allclose(run.crossing_min, np.broadcast_to(np.ceil(steps(np.array([5.0, 10.0, 20.0]))), (8, 3)))
+    assert np.all(np.isnan(run.caps_min))
+    rul = run.rul(15.0)
+    np.testing.assert_allclose(rul.draws_min, steps(15.0), atol=1.0)
+    assert rul.by_criterion == 8 and rul.by_caps == rul.censored == 0
+    per_path = run.rul(np.array([5.0, 10.0, 20.0, 7.0, 5.0, 10.0, 20.0, 7.0]))
+    np.testing.assert_allclose(per_path.draws_min, steps(np.array([5.0, 10.0, 20.0, 7.0] * 2)), atol=1.0)
 
 
-def test_caps_and_the_horizon_end_paths_without_a_criterion():
-    damage = DamageStateModel(noise_scale=1e-9, ball_diameter_um=3500.0, max_width_um=1000.0, max_depth_um=5.0)
-    failed, how = failure_times(_state(4), damage, _linear_response(), threshold_g=None, dt_min=1.0, horizon_min=500)
-    assert np.all(how == CAPS) and np.all(failed == np.ceil(np.log(5.0) / np.log(1.02)))
+def test_caps_end_paths_before_the_criterion_and_the_horizon_censors_the_rest():
+    capped = DamageStateModel(noise_scale=1e-9, ball_diameter_um=3500.0, max_width_um=1000.0, max_depth_um=5.0)
+    run = passage_times(_state(4), capped, _linear_response(), thresholds_g=[20.0], dt_min=1.0, horizon_min=500)
+    rul = run.rul(20.0)
+    assert rul.by_caps == 4 and np.all(rul.draws_min == np.ceil(np.log(5.0) / np.log(1.02)))
+    assert np.all(passage_times(_state(4), capped, _linear_response(), thresholds_g=[], dt_min=1.0,
+                                horizon_min=500).caps_min == rul.draws_min)
     slow = DamageStateModel(noise_scale=1e-9, ball_diameter_um=3500.0, max_width_um=1e5, max_depth_um=1e5)
-    failed, how = failure_times(_state(4, rate=0.1), slow, _linear_response(), threshold_g=20.0, dt_min=1.0,
-                                horizon_min=50)
-    rul = physics_rul(failed, how, 50.0)
+    rul = passage_times(_state(4, rate=0.1), slow, _linear_response(), dt_min=1.0, horizon_min=50).rul(20.0)
     assert rul.censored == 4 and np.all(rul.draws_min == 50.0) and "did neither within 50 min" in rul.note()
 
 
-def test_a_state_already_over_the_criterion_has_failed():
+def test_a_state_already_over_the_criterion_has_failed_and_age_counts_from_now():
     damage = DamageStateModel(noise_scale=1e-9, ball_diameter_um=3500.0)
-    failed, how = failure_times(_state(3, width=5000.0), damage, _linear_response(), threshold_g=20.0, dt_min=1.0,
-                                horizon_min=10)
-    assert np.all(failed == 0) and np.all(how == CRITERION)
+    run = passage_times(_state(3, width=5000.0), damage, _linear_response(), dt_min=1.0, horizon_min=10)
+    rul = run.rul(20.0)
+    assert np.all(rul.draws_min == 0) and rul.by_criterion == 3
+    grow = DamageStateModel(noise_scale=1e-9, ball_diameter_um=3500.0, max_width_um=1e5, max_depth_um=1e5)
+    run = passage_times(_state(2), grow, _linear_response(), thresholds_g=[20.0], dt_min=1.0, horizon_min=500)
+    np.testing.assert_allclose(run.aged(30.0).rul(20.0).draws_min, run.rul(20.0).draws_min - 30.0)
+
+
+def test_passage_times_refuse_a_grid_that_is_not_increasing():
+    damage = DamageStateModel(noise_scale=1e-9, ball_diameter_um=3500.0)
+    with pytest.raises(ConfigError, match="increasing"):
+        passage_times(_state(2), damage, _linear_response(), thresholds_g=[20.0, 10.0], dt_min=1.0, horizon_min=5)
+
+
+def test_a_sources_end_of_life_peak_is_its_largest_over_the_last_minutes():
+    t = np.arange(10.0)
+    peaks = np.array([1.0, 9.0, 2.0, 3.0, 4.0, 8.0, 5.0, 6.0, 7.0, 3.0])
+    assert end_of_life_peak_g(peaks, t, window_min=3.0) == 7.0
+    assert end_of_life_peak_g(peaks, t, window_min=4.0) == 8.0
+    with pytest.raises(ConfigError, match="non-empty"):
+        end_of_life_peak_g(np.zeros(0), np.zeros(0))
 
 
 def test_forward_noise_is_seeded_and_leaves_the_callers_stream_alone():
@@ -82,11 +109,11 @@ def test_forward_noise_is_seeded_and_leaves_the_callers_stream_alone():
     torch.manual_seed(5)
     before = torch.rand(1)
     torch.manual_seed(5)
-    a = failure_times(_state(50), damage, _linear_response(), threshold_g=20.0, dt_min=1.0, horizon_min=400, seed=3)
+    a = passage_times(_state(50), damage, _linear_response(), dt_min=1.0, horizon_min=400, seed=3)
     assert torch.rand(1) == before
-    b = failure_times(_state(50), damage, _linear_response(), threshold_g=20.0, dt_min=1.0, horizon_min=400, seed=3)
-    np.testing.assert_array_equal(a[0], b[0])
-    assert np.unique(a[0]).size > 5  # each path its own noise
+    b = passage_times(_state(50), damage, _linear_response(), dt_min=1.0, horizon_min=400, seed=3)
+    np.testing.assert_array_equal(a.crossing_min, b.crossing_min)
+    assert np.unique(a.rul(20.0).draws_min).size > 5  # each path its own noise
 
 
 # ------------------------------------------------------------------ stacking
