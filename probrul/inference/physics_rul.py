@@ -156,16 +156,20 @@ class Passage:
     def crossing_at(self, threshold_g: np.ndarray) -> np.ndarray:
         """(M,) first passage of path i over ``threshold_g[i]`` (g), interpolated linearly in log
         threshold between the grid's neighbours (exact for exponential growth through a response
-        that is a power of the size); NaN where the upper neighbour was not passed."""
+        that is a power of the size), a threshold outside the grid at its nearest end; NaN where
+        the upper neighbour was not passed, and for an infinite threshold (no criterion)."""
+        threshold_g = np.asarray(threshold_g, dtype=float)
         log_grid = np.log(self.thresholds_g)
+        if log_grid.size == 0:
+            return np.full(self.caps_min.shape, np.nan)
         if log_grid.size == 1:
-            return self.crossing_min[:, 0].copy()
-        x = np.clip(np.log(np.asarray(threshold_g, dtype=float)), log_grid[0], log_grid[-1])
+            return np.where(np.isinf(threshold_g), np.nan, self.crossing_min[:, 0])
+        x = np.clip(np.log(threshold_g), log_grid[0], log_grid[-1])
         i = np.clip(np.searchsorted(log_grid, x, side="right") - 1, 0, log_grid.size - 2)
         frac = (x - log_grid[i]) / (log_grid[i + 1] - log_grid[i])
         rows = np.arange(self.crossing_min.shape[0])
         lo, hi = self.crossing_min[rows, i], self.crossing_min[rows, i + 1]
-        return np.where(frac <= 0.0, lo, lo + frac * (hi - lo))
+        return np.where(np.isinf(threshold_g), np.nan, np.where(frac <= 0.0, lo, lo + frac * (hi - lo)))
 
     def rul(self, threshold_g) -> PhysicsRul:
         """:class:`PhysicsRul` of these paths failing at ``threshold_g`` (g; scalar or (M,), one
@@ -204,8 +208,8 @@ def passage_times(
         thresholds_g: (G,) increasing thresholds on the peak (g); empty: the caps alone.
         dt_min: step (min), the calibration's cadence, so that eq. 14's per-step noise means
             what it meant in the filter.
-        horizon_min: how far to simulate (min); a path stops once it is at the caps or over
-            the last threshold.
+        horizon_min: how far to simulate (min); a path stops once it is at the caps (past the
+            last threshold it runs on, for a criterion of none: the caps alone).
         seed: torch seed of the forward noise (the caller's stream is untouched).
 
     Returns:
@@ -234,10 +238,7 @@ def passage_times(
             block = crossing[idx]
             block[np.isnan(block) & (peak[:, None] > grid[None, :])] = step * dt_min
             crossing[idx] = block
-            done = at_caps | np.isfinite(block[:, -1])
-        else:
-            done = at_caps
-        alive[idx[done]] = False
+        alive[idx[at_caps]] = False
 
     steps = int(np.ceil(horizon_min / dt_min))
     with torch.random.fork_rng(devices=[]):

@@ -213,10 +213,9 @@ def _pool_prediction(task, method, bearing, now_min, sources, life_sources, path
                          num_samples=num_samples, progress=progress)
     nows = np.array([now_min])
     if method == "physics":
-        criterion = pool.physics_criterion(life_sources)
+        criterion, what = pool.physics_criterion(bearing, life_sources)
         run = pool.physics_runs(bearing, nows)[0].rul(criterion)
-        return run.draws_min, [f"physics: {run.note()}; the criterion, {np.min(criterion):.1f}-{np.max(criterion):.1f} g "
-                               "of simulated peak, from the sources' ends of life"]
+        return run.draws_min, [f"physics: {run.note()}; {what}"]
     if method == "life":
         return pool.life(bearing, nows, life_sources)[:, 0], []
     if method in ("onset", "trend", "level"):

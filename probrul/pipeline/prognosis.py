@@ -83,6 +83,7 @@ class BearingFacts:
     calibrated_min: np.ndarray  # start times (min) of the snapshots at the calibration cadence
     fpt_known_min: float | None = None  # when the FPT rule, run on the record so far, first fires
     exact_after_min: float = 0.0  # from then on a record so far has the whole record's baseline
+    threshold_g: float | None = None  # its rig's failure criterion (failure_threshold_g)
 
     def post_fpt_nows(self) -> np.ndarray:
         """Times (min) at which each calibrated snapshot from FPT on has been read, before the end."""
@@ -146,10 +147,10 @@ class PredictorPool:
                 n_exact = int(np.ceil(found.baseline_snapshots / rule.baseline_max_fraction))
                 exact = float(t_min[min(n_exact, record.n_snapshots) - 1] + dt_min)
             idx = select_snapshots(record, self.task.calibration.cadence_s)
-            self._facts[ref] = BearingFacts(ref, self.paths[ref], float(record.rpm), float(record.load_n),
-                                            float(record.life_min), fpt, dt_min, t_min[idx], known, exact)
-            # The trend's inputs come from the same read of the record.
             threshold = failure_threshold_g(self.task, record)
+            self._facts[ref] = BearingFacts(ref, self.paths[ref], float(record.rpm), float(record.load_n),
+                                            float(record.life_min), fpt, dt_min, t_min[idx], known, exact, threshold)
+            # The trend's inputs come from the same read of the record.
             self._peaks[ref] = (t_min + dt_min, log_peak(record.h, record.v),
                                 None if threshold is None else float(np.log(threshold)))
         return self._facts[ref]
@@ -185,23 +186,25 @@ class PredictorPool:
             self._end_peaks[ref] = self._prognosis(ref).end_peak_g()
         return self._end_peaks[ref]
 
-    def physics_criterion(self, sources: tuple[BearingRef, ...]) -> np.ndarray:
-        """(num_samples,) each physics path's failure criterion (g): the simulated end-of-life
-        peak of one of ``sources`` whose record degrades (an FPT with calibrated snapshots after
-        it: those that physics and the stack calibrate anyway), each on an equal share of the
-        paths, in an order drawn from the task's seed.
+    def physics_criterion(self, ref: BearingRef, sources: tuple[BearingRef, ...]) -> tuple[np.ndarray, str]:
+        """(num_samples,) each physics path's failure criterion (g) for ``ref``, and what it is.
 
-        Raises:
-            ConfigError: no source degrades, so none shows what failure looks like.
+        The simulated end-of-life peak of one of ``sources`` whose record degrades (an FPT with
+        calibrated snapshots after it: those that physics and the stack calibrate anyway), each
+        on an equal share of the paths, in an order drawn from the task's seed. Where none
+        degrades, ``ref``'s rig's own criterion (measured units, so only as good as the
+        simulator's amplitude), else none: the damage caps alone (as trend and level fall back
+        to the life where the sources make no reference).
         """
         degrading = [r for r in sorted(sources, key=str) if self.facts(r).post_fpt_nows().size]
-        if not degrading:
-            raise ConfigError(f"{self.task.path}: physics learns its failure criterion from the source bearings' "
-                              f"simulated peaks at their end of life, and none of {', '.join(map(str, sources))} "
-                              "degrades by the FPT rule; add a run-to-failure source bearing")
-        ends = np.array([self.end_peak_g(r) for r in degrading])
-        order = np.random.default_rng([self.task.seed, 13]).permutation(self.num_samples)
-        return ends[order % ends.size]
+        if degrading:
+            ends = np.array([self.end_peak_g(r) for r in degrading])
+            order = np.random.default_rng([self.task.seed, 13]).permutation(self.num_samples)
+            return ends[order % ends.size], (f"the criterion, {ends.min():.1f}-{ends.max():.1f} g of simulated peak, "
+                                             f"from the ends of life of {len(degrading)} source(s)")
+        rig = self.facts(ref).threshold_g
+        what = "no source degrades, so " + ("the damage caps alone" if rig is None else f"the rig's criterion of {rig:g} g")
+        return np.full(self.num_samples, np.inf if rig is None else rig), what
 
     def physics_nows(self, ref: BearingRef) -> list[np.ndarray]:
         """The times (min) at which predicting ``ref`` or holding it out asks for its physics:
@@ -236,7 +239,7 @@ class PredictorPool:
     def physics(self, ref: BearingRef, nows: np.ndarray, sources: tuple[BearingRef, ...]) -> np.ndarray:
         """(num_samples, n) physics RUL draws (min) of ``ref`` at ``nows``, failing at the
         criterion learnt from ``sources`` (:meth:`physics_criterion`)."""
-        criterion = self.physics_criterion(sources)
+        criterion, _ = self.physics_criterion(ref, sources)
         return np.stack([p.rul(criterion).draws_min for p in self.physics_runs(ref, nows)], axis=1)
 
     def life_model(self, target: BearingRef, sources: tuple[BearingRef, ...]) -> LifeModel:

@@ -70,8 +70,11 @@ def test_caps_end_paths_before_the_criterion_and_the_horizon_censors_the_rest():
     run = passage_times(_state(4), capped, _linear_response(), thresholds_g=[20.0], dt_min=1.0, horizon_min=500)
     rul = run.rul(20.0)
     assert rul.by_caps == 4 and np.all(rul.draws_min == np.ceil(np.log(5.0) / np.log(1.02)))
-    assert np.all(passage_times(_state(4), capped, _linear_response(), thresholds_g=[], dt_min=1.0,
-                                horizon_min=500).caps_min == rul.draws_min)
+    caps_only = passage_times(_state(4), capped, _linear_response(), thresholds_g=[], dt_min=1.0, horizon_min=500)
+    assert np.all(caps_only.rul(20.0).draws_min == rul.draws_min) and caps_only.rul(20.0).by_caps == 4
+    grown = DamageStateModel(noise_scale=1e-9, ball_diameter_um=3500.0, max_width_um=3000.0, max_depth_um=5.0)
+    run = passage_times(_state(4), grown, _linear_response(), thresholds_g=[5.0, 20.0], dt_min=1.0, horizon_min=500)
+    assert run.rul(5.0).by_criterion == 4 and run.rul(np.inf).by_caps == 4  # no criterion: the caps alone
     slow = DamageStateModel(noise_scale=1e-9, ball_diameter_um=3500.0, max_width_um=1e5, max_depth_um=1e5)
     rul = passage_times(_state(4, rate=0.1), slow, _linear_response(), dt_min=1.0, horizon_min=50).rul(20.0)
     assert rul.censored == 4 and np.all(rul.draws_min == 50.0) and "did neither within 50 min" in rul.note()

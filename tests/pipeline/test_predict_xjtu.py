@@ -69,7 +69,7 @@ def test_every_predictor_answers_on_the_native_xjtu_layout(xjtu_root, tmp_path):
     bearing = BearingRef("xjtu", "Bearing1_4")
     physics = predict_bearing(task, bearing, method="physics", **kw)
     assert physics.draws_min.shape == (80,) and np.all(np.isfinite(physics.draws_min))
-    assert "failed by the criterion" in physics.note and "from the sources' ends of life" in physics.note
+    assert "failed by the criterion" in physics.note and "from the ends of life of 3 source(s)" in physics.note
     assert np.median(physics.draws_min) < max(m for m, _ in LIVES.values())
     for method in ("trend", "level", "stack"):
         p = predict_bearing(task, bearing, method=method, **kw)

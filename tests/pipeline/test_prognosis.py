@@ -35,7 +35,7 @@ def test_physics_prediction_reads_nothing_after_now(data_dir, tmp_path, cache): 
                             progress=False)
     assert first.method == "physics" and first.draws_min.shape == (60,) and np.all(first.draws_min >= 0)
     assert "simulated paths failed by the criterion" in first.note and first.fpt_min == 8
-    assert "g of simulated peak, from the sources' ends of life" in first.note
+    assert "g of simulated peak, from the ends of life of 2 source(s)" in first.note
 
     altered = junk_after(tmp_path, data_dir, "Bearing1_3", 20)
     again = predict_bearing(dataclasses.replace(task, data=altered), ref("Bearing1_3"), at_min=20.0, num_samples=60,
@@ -47,18 +47,18 @@ def test_physics_prediction_reads_nothing_after_now(data_dir, tmp_path, cache): 
 def test_physics_fails_where_the_sources_simulated_peaks_ended(data_dir, tmp_path, cache):  # noqa: F811
     """Each path's criterion is one degrading source's simulated peak at its end of life, the
     sources on equal shares; Bearing2_2 (white noise, no FPT) gives none, and with no degrading
-    source physics says what to add."""
+    source physics falls back on the rig's own criterion (PRONOSTIA's 20 g) and says so."""
     task = _small(tmp_path, data_dir)
     names = ("Bearing1_1", "Bearing1_2", "Bearing2_2")
     sources = tuple(map(ref, names))
     paths = require_task_data(dataclasses.replace(task, source=sources, adaptation=(), test=(ref("Bearing1_3"),)))
     pool = PredictorPool(task, paths, cache_dir=cache, num_samples=60, progress=False)
-    criterion = pool.physics_criterion(sources)
+    criterion, what = pool.physics_criterion(ref("Bearing1_3"), sources)
     ends = [pool.end_peak_g(ref(n)) for n in names[:2]]
     assert criterion.shape == (60,) and sorted(np.unique(criterion)) == sorted(ends)
-    assert [int(np.sum(criterion == e)) for e in ends] == [30, 30]
-    with pytest.raises(ConfigError, match="none of pronostia:Bearing2_2 degrades"):
-        pool.physics_criterion((ref("Bearing2_2"),))
+    assert [int(np.sum(criterion == e)) for e in ends] == [30, 30] and "from the ends of life of 2 source(s)" in what
+    criterion, what = pool.physics_criterion(ref("Bearing1_3"), (ref("Bearing2_2"),))
+    assert np.all(criterion == 20.0) and what == "no source degrades, so the rig's criterion of 20 g"
 
 
 @pytest.mark.parametrize("method", ["trend", "level"])
