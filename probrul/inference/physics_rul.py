@@ -263,11 +263,12 @@ def end_of_life_peak_g(peak_g: np.ndarray, times_min: np.ndarray, *, window_min:
     return float(peak_g[times_min >= times_min[-1] - window_min].max())
 
 
-def filtered_peak_g(idata, response: FailureResponse) -> np.ndarray:
-    """(T,) the simulated peak (g) of the calibration's filtering posterior at every calibrated
-    snapshot: the median over its draws of the response at each draw's damage."""
+def filtered_peak_g(idata, response: FailureResponse, indices=None) -> np.ndarray:
+    """The simulated peak (g) of the calibration's filtering posterior at the calibrated
+    snapshots ``indices`` (default: all T): the median over its draws of the response at each
+    draw's damage."""
     out = []
-    for k in range(idata.posterior.sizes["time_min"]):
+    for k in range(idata.posterior.sizes["time_min"]) if indices is None else indices:
         s = posterior_state(idata, k)
         out.append(float(np.median(response.peak_g(s["width_um"], s["depth_um"], s["stage"]))))
     return np.array(out)

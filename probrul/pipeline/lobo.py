@@ -212,7 +212,7 @@ def _units(template: Task, pool: PredictorPool, refs: list[BearingRef], methods:
         facts = pool.facts(ref)
         if facts.fpt_min is None:
             continue
-        if {"physics", "stack"} & set(methods) and facts.post_fpt_nows().size:
+        if {"physics", "stack"} & set(methods) and facts.degrades:
             units["physics", ref] = Unit(f"{ref.bearing} physics", physics_unit,
                                          (template, ref, pool.paths[ref], num_samples, cache_dir, code),
                                          store / "physics" / f"{ref.bearing}.npz")

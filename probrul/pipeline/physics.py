@@ -26,7 +26,7 @@ import numpy as np
 from probrul.config import BearingRef, Task
 from probrul.errors import ConfigError
 from probrul.inference.calibrate import calibration_likelihood, damage_model_kwargs
-from probrul.inference.physics_rul import (Passage, end_of_life_peak_g, failure_response, filtered_peak_g,
+from probrul.inference.physics_rul import (END_WINDOW_MIN, Passage, end_of_life_peak_g, failure_response, filtered_peak_g,
                                           passage_times, posterior_state)
 from probrul.models.damage import DamageStateModel
 from probrul.pipeline.calibrate import cached_calibration, calibration_name
@@ -82,7 +82,8 @@ class PhysicsPrognosis:
 
     def end_peak_g(self) -> float:
         """This bearing as a source: its filtered simulated peak (g) at its end of life."""
-        return end_of_life_peak_g(filtered_peak_g(self.idata, self.response), self.times_min)
+        last = np.flatnonzero(self.times_min >= self.times_min[-1] - END_WINDOW_MIN)  # all it reads
+        return end_of_life_peak_g(filtered_peak_g(self.idata, self.response, last), self.times_min[last])
 
     def passages(self, now_min, num_samples: int) -> list[Passage]:
         """Forward paths at each time of ``now_min`` (min, scalar or (P,)), one run for all:

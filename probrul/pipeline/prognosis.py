@@ -85,6 +85,11 @@ class BearingFacts:
     exact_after_min: float = 0.0  # from then on a record so far has the whole record's baseline
     threshold_g: float | None = None  # its rig's failure criterion (failure_threshold_g)
 
+    @property
+    def degrades(self) -> bool:
+        """Whether the record degrades: an FPT with calibrated snapshots after it."""
+        return self.post_fpt_nows().size > 0
+
     def post_fpt_nows(self) -> np.ndarray:
         """Times (min) at which each calibrated snapshot from FPT on has been read, before the end."""
         if self.fpt_min is None:
@@ -189,14 +194,14 @@ class PredictorPool:
     def physics_criterion(self, ref: BearingRef, sources: tuple[BearingRef, ...]) -> tuple[np.ndarray, str]:
         """(num_samples,) each physics path's failure criterion (g) for ``ref``, and what it is.
 
-        The simulated end-of-life peak of one of ``sources`` whose record degrades (an FPT with
-        calibrated snapshots after it: those that physics and the stack calibrate anyway), each
+        The simulated end-of-life peak of one of ``sources`` whose record degrades
+        (``BearingFacts.degrades``: those that physics and the stack calibrate anyway), each
         on an equal share of the paths, in an order drawn from the task's seed. Where none
         degrades, ``ref``'s rig's own criterion (measured units, so only as good as the
         simulator's amplitude), else none: the damage caps alone (as trend and level fall back
         to the life where the sources make no reference).
         """
-        degrading = [r for r in sorted(sources, key=str) if self.facts(r).post_fpt_nows().size]
+        degrading = [r for r in sorted(sources, key=str) if self.facts(r).degrades]
         if degrading:
             ends = np.array([self.end_peak_g(r) for r in degrading])
             order = np.random.default_rng([self.task.seed, 13]).permutation(self.num_samples)
