@@ -70,7 +70,9 @@ model extensions of `probrul diagnose`, with their sites fixed):
                           the structure and the sensor
   growth_change=TAU,K     the eq. 14 growth rates multiply by K (> 0) from minute TAU on
   dormant_onset=TAU       no defect (no growth, no signal) until minute TAU (>= 0), then eq. 14
-  shaft_modulation=A1,A2  1x and 2x shaft lines of A1 and A2 g (unbalance, looseness)
+  shaft_modulation=A1,A2[,H]
+                          1x and 2x shaft lines of A1 and A2 g at the vertical sensor, H (> 0,
+                          default 1) times that at the horizontal one (unbalance, looseness)
 """
 
 EPILOG_CALIBRATE = """examples:
@@ -244,7 +246,7 @@ def _shown(value) -> str:
 
 CALIBRATE_FIELDS = ("cadence_s", "particles", "ensemble", "seed", "summary_set", "likelihood", "location",
                     "ess_threshold", "max_snapshots", "model", "rig", "response")
-CRITICISM_FIELDS = ("replicates", "alpha", "max_steps", "line_replicates")
+CRITICISM_FIELDS = ("replicates", "alpha", "max_steps", "restarts", "line_replicates")
 DIAGNOSE_FIELDS = ("particles", "ensemble", "cadence_s", "max_snapshots", "seed", "noise_g", "rig", "response")
 NETWORK_FIELDS = ("iterations", "interval", "elapsed_input")
 # --method of predict and phm2012: the network, or probrul.pipeline.prognosis.METHODS (not imported
@@ -384,6 +386,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_config_flags(diag, CriticismConfig, CRITICISM_FIELDS, {
         "replicates": "replicated data sets per model", "alpha": "Benjamini-Hochberg false discovery rate",
         "max_steps": "forward selection keeps at most this many extensions",
+        "restarts": "independent filters per model, the one of the largest evidence kept",
         "line_replicates": "replicated records of the fault-line checks line:* (0 leaves them out)"})
     diag.add_argument("--extensions", default=None, help="comma-separated candidates (default all: "
                       f"{','.join(criticism.extensions)})")

@@ -227,6 +227,9 @@ def passage_times(
     crossing = np.full((m, grid.size), np.nan)
     caps_at = np.full(m, np.nan)
     alive = np.ones(m, dtype=bool)
+    # Thresholds increase, so a path has passed exactly those below its running maximum peak:
+    # a step only looks up where the peak now stands (O(paths), not O(paths x thresholds)).
+    passed = np.zeros(m, dtype=np.int64)
 
     def judge(step: int, current) -> None:
         idx = np.flatnonzero(alive)
@@ -234,10 +237,14 @@ def passage_times(
         at_caps = (w >= caps[0] * (1 - 1e-9)) & (d >= caps[1] * (1 - 1e-9))
         caps_at[idx[at_caps]] = step * dt_min
         if grid.size:
-            peak = response.peak_g(w, d, current["stage"].numpy()[idx])
-            block = crossing[idx]
-            block[np.isnan(block) & (peak[:, None] > grid[None, :])] = step * dt_min
-            crossing[idx] = block
+            now_passed = np.searchsorted(grid, response.peak_g(w, d, current["stage"].numpy()[idx]), side="left")
+            moved = now_passed > passed[idx]
+            rows, lo, hi = idx[moved], passed[idx[moved]], now_passed[moved]
+            cols = np.arange(grid.size)
+            block = crossing[rows]
+            block[(cols >= lo[:, None]) & (cols < hi[:, None])] = step * dt_min
+            crossing[rows] = block
+            passed[rows] = hi
         alive[idx[at_caps]] = False
 
     steps = int(np.ceil(horizon_min / dt_min))

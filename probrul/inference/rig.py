@@ -9,7 +9,7 @@ The defect's path. The modes a healthy spectrum shows are those the broadband ex
 a defect's impacts may ring others (a mode of the housing the healthy rig barely drives, or a
 sensor mounted elsewhere). So where the record shows what the defect added, the excess of its
 mean PSD after the healthy start over the healthy PSD (by more than ``VISIBLE_EXCESS`` of the
-healthy power), the path is identified from that excess over the spectrum of the 5-DOF model's
+healthy power; both less the shaft lines, ``probrul.models.rig.without_shaft_lines``), the path is identified from that excess over the spectrum of the 5-DOF model's
 own defect excitation (a ``REFERENCE_SPALL_UM`` spall on the race of the model at hand,
 ``path_for_race``, ``probrul.models.rig.refined_defect_path_taps``: the path is corrected until that excitation
 through it has the excess spectrum). The spall's width is identified too: the path fixes
@@ -32,7 +32,8 @@ from probrul.errors import DataError
 from dataclasses import replace
 
 from probrul.models.dynamics import simulate_batch
-from probrul.models.rig import MIN_HEALTHY, RigModel, healthy_psd, identify_rig, refined_defect_path_taps, transmit
+from probrul.models.rig import (MIN_HEALTHY, RigModel, healthy_psd, identify_rig, refined_defect_path_taps, transmit,
+                                without_shaft_lines)
 from probrul.signal import kurtosis, rms
 
 # A healthy start whose RMS rises monotonically (rank correlation with time over this) by more
@@ -85,9 +86,15 @@ def learn_rig(record: BearingRecord, until_s: float, *, defect_path: bool = True
     later = np.arange(idx[-1] + 1, record.h.shape[0])
     if defect_path and later.size:
         later = later[np.unique(np.linspace(0, later.size - 1, min(later.size, MAX_EXCESS_SNAPSHOTS)).astype(int))]
-        excess = np.stack([healthy_psd(np.asarray(x[later], dtype=float), record.fs_hz)[1] for x in (record.h, record.v)]) - path.psd
+        # What the impacts add, without the shaft lines: a growing 1x or 2x would otherwise give
+        # the defect path a low-frequency gain and the reference spall a sine's low kurtosis.
+        def impacts(x, rows):
+            return without_shaft_lines(np.asarray(x[rows], dtype=float), record.fs_hz, record.rpm)
+
+        excess = (np.stack([healthy_psd(impacts(x, later), record.fs_hz)[1] for x in (record.h, record.v)])
+                  - np.stack([healthy_psd(impacts(x, idx), record.fs_hz)[1] for x in (record.h, record.v)]))
         if np.sum(np.clip(excess, 0, None)) > VISIBLE_EXCESS * np.sum(path.psd):
-            target = defect_kurtosis(np.asarray(record.v[later], dtype=float), v)
+            target = defect_kurtosis(impacts(record.v, later), impacts(record.v, idx))
             path = path_for_race(record, replace(path, defect_excess=excess, defect_log_kurtosis=target), "outer")
     return RigModel(path=path, pool_h=h, pool_v=v)
 

@@ -95,6 +95,7 @@ class Effect:
     walked: tuple[str, ...] = ()  # sites that may take a log random walk in a filter (site_walk)
     regularized: tuple[str, ...] = ()  # sites the filter's Liu-West kernel may jitter
     searched: tuple[str, ...] = ()  # sites criticism locates by a first, exploring pass
+    at_sensor = False  # its postprocess acts on what the sensors read, after a learned rig's path
 
     def priors(self, horizon_min: tuple[float, float]) -> dict[str, Prior]:
         """Default priors of the extra sites; ``horizon_min`` = (first, last) snapshot time."""
@@ -343,19 +344,26 @@ DORMANT = 1e-6  # rate factor of a dormant defect: not 0, as the filter divides 
 class ShaftModulation(Effect):
     """Shaft-synchronous vibration: 1x and 2x lines of unbalance, misalignment or looseness.
 
-    Adds ``shaft_1x_g sin(2 pi f_r t + phi_1) + shaft_2x_g sin(4 pi f_r t + phi_2)`` (g) to the
-    sensors' input, with f_r the shaft rate; phases per row from ``SHAFT_PHASE_SEED`` (the lines'
-    phase is not a summary's business). The amplitudes are sites, LogUniform(1e-3, 2) g, walked,
-    so a line that grows through the life can be followed.
+    Adds ``shaft_1x_g sin(2 pi f_r t + phi_1) + shaft_2x_g sin(4 pi f_r t + phi_2)`` (g) to what
+    the vertical sensor reads, ``shaft_gain_h`` times that to the horizontal one, with f_r the
+    shaft rate; phases per row from ``SHAFT_PHASE_SEED`` (the lines' phase is not a summary's
+    business). At the sensors, not through a learned rig's defect path (``at_sensor``): that
+    path is identified from the impacts' ringing above the shaft harmonics, and its gain at 1x
+    and 2x says nothing of how an unbalance force reaches the sensors. The amplitudes are sites,
+    LogUniform(1e-3, 2) g, walked, so a line that grows through the life can be followed; the
+    horizontal share is LogUniform(0.1, 10), a decade either way (the sensors are off the
+    force's axis).
     """
 
     name = "shaft_modulation"
-    sites: tuple[str, ...] = ("shaft_1x_g", "shaft_2x_g")
+    sites: tuple[str, ...] = ("shaft_1x_g", "shaft_2x_g", "shaft_gain_h")
     walked: tuple[str, ...] = ("shaft_1x_g", "shaft_2x_g")
-    regularized: tuple[str, ...] = ("shaft_1x_g", "shaft_2x_g")
+    regularized: tuple[str, ...] = ("shaft_1x_g", "shaft_2x_g", "shaft_gain_h")
+    at_sensor = True
 
     def priors(self, horizon_min):
-        return {"shaft_1x_g": log_uniform(1e-3, 2.0), "shaft_2x_g": log_uniform(1e-3, 2.0)}
+        return {"shaft_1x_g": log_uniform(1e-3, 2.0), "shaft_2x_g": log_uniform(1e-3, 2.0),
+                "shaft_gain_h": log_uniform(0.1, 10.0)}
 
     def postprocess(self, x, state, fs_hz, rpm=None):
         if rpm is None:
@@ -367,7 +375,10 @@ class ShaftModulation(Effect):
         fr = rpm / 60.0
         tone = (_numpy(state["shaft_1x_g"])[:, None] * np.sin(2 * np.pi * fr * t[None] + phase[0][:, None])
                 + _numpy(state["shaft_2x_g"])[:, None] * np.sin(4 * np.pi * fr * t[None] + phase[1][:, None]))
-        return x + tone.reshape((rows,) + (1,) * (x.ndim - 2) + (n,))
+        tone = tone.reshape((rows,) + (1,) * (x.ndim - 2) + (n,))
+        share = np.ones((rows,) + (1,) * (x.ndim - 3) + (2, 1))
+        share[..., 0, :] = _numpy(state["shaft_gain_h"]).reshape((rows,) + (1,) * (x.ndim - 3) + (1,))
+        return x + share * tone
 
 
 SHAFT_PHASE_SEED = 11
@@ -449,11 +460,12 @@ class ModelVariant:
 
     def on_rig(self, rig) -> ModelVariant:
         """This variant seen through a learned rig (``probrul.models.rig.LearnedRig``): its
-        effects, then :class:`LearnedPath` to the sensors."""
+        effects, :class:`LearnedPath` to the sensors, then the effects that act there."""
         # A defect path identified from the record's excess spectrum carries each channel's
         # level already; only the healthy modes' path leaves the horizontal gain to the data.
         path = LearnedPath(rig=rig) if rig.defect_taps is None else LearnedPath(rig=rig, sites=(), walked=(), regularized=())
-        return ModelVariant(self.name, (*self.effects, path), self.description)
+        inside = tuple(e for e in self.effects if not e.at_sensor)
+        return ModelVariant(self.name, (*inside, path, *(e for e in self.effects if e.at_sensor)), self.description)
 
     @property
     def kinematic(self) -> bool:
@@ -733,7 +745,8 @@ def parse_effects(items: Sequence[str]) -> EffectSpec:
 
     ``slip=S[,J]`` (slip ratio in [0, 0.5), optional per-snapshot jitter sd), ``inner_race=1``
     and ``ball=1`` (0: no effect; not both), ``extra_resonance=F,Z`` (Hz >= 100, damping ratio in
-    (0, 0.5)), ``growth_change=TAU,K`` (minute >= 0, factor > 0); ``probrul simulate --help``
+    (0, 0.5)), ``growth_change=TAU,K`` (minute >= 0, factor > 0), ``shaft_modulation=A1,A2[,H]``
+    (g >= 0; H > 0 the horizontal share, 1 by default); ``probrul simulate --help``
     shows the same.
     """
     effects: list[Effect] = []
@@ -756,7 +769,7 @@ def parse_effects(items: Sequence[str]) -> EffectSpec:
         if not all(math.isfinite(v) for v in values):
             raise ConfigError(f"--effect {item!r}: values must be finite")
         want = {"slip": (1, 2), "inner_race": (1, 1), "ball": (1, 1), "extra_resonance": (2, 2),
-                "growth_change": (2, 2), "dormant_onset": (1, 1), "shaft_modulation": (2, 2)}[name]
+                "growth_change": (2, 2), "dormant_onset": (1, 1), "shaft_modulation": (2, 3)}[name]
         if not want[0] <= len(values) <= want[1]:
             raise ConfigError(f"--effect {item!r}: {name} takes {want[0]}{'-' + str(want[1]) if want[1] > want[0] else ''} value(s); see --help")
         if name == "slip":
@@ -783,10 +796,12 @@ def parse_effects(items: Sequence[str]) -> EffectSpec:
             effects.append(DormantOnset())
             fixed["onset_time_min"] = values[0]
         elif name == "shaft_modulation":
-            if not all(v >= 0 for v in values):
-                raise ConfigError(f"--effect {item!r}: the 1x and 2x amplitudes must be >= 0 g, were {values}")
+            a1, a2, share = (*values, 1.0)[:3]
+            if not (a1 >= 0 and a2 >= 0 and share > 0):
+                raise ConfigError(f"--effect {item!r}: the 1x and 2x amplitudes must be >= 0 g and the horizontal "
+                                  f"share > 0, were {values}")
             effects.append(ShaftModulation())
-            fixed.update(shaft_1x_g=values[0], shaft_2x_g=values[1])
+            fixed.update(shaft_1x_g=a1, shaft_2x_g=a2, shaft_gain_h=share)
         else:
             tau, kappa = values
             if not (tau >= 0 and kappa > 0):

@@ -260,6 +260,20 @@ def shaft_lines(x: np.ndarray, fs_hz: float, rpm: float) -> np.ndarray:
     return np.array([float(spec[..., np.argmin(np.abs(freqs - k * fr))].mean()) for k in (1, 2)])
 
 
+def without_shaft_lines(x: np.ndarray, fs_hz: float, rpm: float, harmonics=(1, 2)) -> np.ndarray:
+    """Snapshots x (n, n_samples) g less their shaft-synchronous sinusoids (``harmonics`` of the
+    shaft rate), each snapshot's least-squares fit of a sine and a cosine per harmonic and a
+    mean: the lines of unbalance or looseness, which the rig keeps as ``shaft_g`` and a model
+    as ``shaft_modulation``, not as the ringing of the defect's impacts."""
+    x = np.asarray(x, dtype=float)
+    t = np.arange(x.shape[-1]) / fs_hz
+    w = 2 * np.pi * (rpm / 60.0) * np.asarray(harmonics, dtype=float)[:, None] * t[None]
+    basis = np.concatenate([np.ones((1, t.size)), np.sin(w), np.cos(w)])  # (1 + 2K, n_samples)
+    coef, *_ = np.linalg.lstsq(basis.T, x.reshape(-1, t.size).T, rcond=None)
+    lines = (coef[1:].T @ basis[1:]).reshape(x.shape)
+    return x - lines
+
+
 def identify_rig(h: np.ndarray, v: np.ndarray, *, fs_hz: float, rpm: float, healthy=None, max_modes: int = MAX_MODES) -> LearnedRig:
     """Learn the rig from healthy snapshots h, v (H, n_samples) in g (module docstring).
 

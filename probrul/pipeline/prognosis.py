@@ -129,7 +129,7 @@ class PredictorPool:
         self._end_peaks: dict[BearingRef, float] = {}
         self._held_out: dict = {}
         self._life_models: dict = {}
-        self._peaks: dict[BearingRef, tuple[np.ndarray, np.ndarray, float | None]] = {}
+        self._peaks: dict[BearingRef, tuple[np.ndarray, np.ndarray]] = {}
         self._trend_priors: dict = {}
         self._level_refs: dict = {}
         self._record_levels: dict[BearingRef, np.ndarray] = {}
@@ -156,8 +156,7 @@ class PredictorPool:
             self._facts[ref] = BearingFacts(ref, self.paths[ref], float(record.rpm), float(record.load_n),
                                             float(record.life_min), fpt, dt_min, t_min[idx], known, exact, threshold)
             # The trend's inputs come from the same read of the record.
-            self._peaks[ref] = (t_min + dt_min, log_peak(record.h, record.v),
-                                None if threshold is None else float(np.log(threshold)))
+            self._peaks[ref] = (t_min + dt_min, log_peak(record.h, record.v))
         return self._facts[ref]
 
     def fpt_by(self, ref: BearingRef, now: float) -> float | None:
@@ -293,8 +292,8 @@ class PredictorPool:
                 out[:, j] = model.rul_draws(60.0 * (now - fpt), me.rpm, me.load_n, self.num_samples, rng) / 60.0
         return out
 
-    def peaks(self, ref: BearingRef) -> tuple[np.ndarray, np.ndarray, float | None]:
-        """``ref``'s snapshot end times (min), their log peaks (log g), and its rig's criterion (log g, or None)."""
+    def peaks(self, ref: BearingRef) -> tuple[np.ndarray, np.ndarray]:
+        """``ref``'s snapshot end times (min) and their log peaks (log g)."""
         self.facts(ref)
         return self._peaks[ref]
 
@@ -315,13 +314,13 @@ class PredictorPool:
         if key not in self._trend_priors:
             taus, ys, ends = [], [], []
             for f, post, scale in self._post_fpt_sources(target, sources):
-                t, y, _ = self.peaks(f.ref)
+                t, y = self.peaks(f.ref)
                 taus.append((t[post] - f.snapshot_min - f.fpt_min) * scale)
                 ys.append(y[post])
                 ends.append(y[-1])
-            threshold = self.peaks(target)[2]
+            threshold = self.facts(target).threshold_g
             prior = fit_trend_prior(taus, ys)
-            self._trend_priors[key] = (prior, float(np.median(ends)) if threshold is None else threshold)
+            self._trend_priors[key] = (prior, float(np.median(ends)) if threshold is None else float(np.log(threshold)))
         return self._trend_priors[key]
 
     def trend(self, ref: BearingRef, nows: np.ndarray, sources: tuple[BearingRef, ...]) -> np.ndarray:
@@ -332,7 +331,7 @@ class PredictorPool:
             prior, threshold = self.trend_prior(ref, sources)
         except TrendError:
             return out
-        ends, y, _ = self.peaks(ref)
+        ends, y = self.peaks(ref)
         snapshot = self.facts(ref).snapshot_min
         rng = np.random.default_rng([self.task.seed, 8])
         for j, now in enumerate(nows):

@@ -42,12 +42,13 @@ def main(argv=None) -> int:
     p.add_argument("--particles", type=int, default=30)
     p.add_argument("--replicates", type=int, default=1000)
     p.add_argument("--max-steps", type=int, default=1)
+    p.add_argument("--restarts", type=int, default=1)
     p.add_argument("--work", default="out/independent")
     p.add_argument("--out", required=True)
     p.add_argument("--from-json", default=None, metavar="FILE", help="only re-render the report of an earlier run's JSON")
     args = p.parse_args(argv)
     config = CriticismConfig(calibration=criticism_calibration(particles=args.particles), replicates=args.replicates,
-                             max_steps=args.max_steps)
+                             max_steps=args.max_steps, restarts=args.restarts)
     command = " ".join(sys.argv[1:] if argv is None else argv)
     if args.from_json:
         rows = json.loads(Path(args.from_json).read_text())
@@ -69,7 +70,7 @@ def main(argv=None) -> int:
             "case": case.name, "effect": case.effect, "cause": d.cause, "baseline": baseline,
             "right": right(case.effect, d.cause), "baseline_right": right(case.effect, baseline),
             "base_failing": len(d.misfits), "selected_failing": len(d.selected.failing), "checks": len(d.base.checks),
-            "estimate": d.to_json()["estimate"], "truth": case.truth, "seconds": seconds,
+            "estimate": d.to_json()["estimate"], "misfits": [c.name for c in d.misfits], "steps": d.to_json()["steps"], "truth": case.truth, "seconds": seconds,
             "baseline_seconds": time.perf_counter() - start,
         })
         print(json.dumps({k: rows[-1][k] for k in ("case", "cause", "baseline", "base_failing", "selected_failing", "seconds")}), flush=True)
@@ -82,12 +83,12 @@ def write_report(rows: list[dict], out: Path, *, command: str, config) -> None:
     lines = [
         "# diagnose on independent cases",
         "",
-        f"Regenerate: `python -m tests.independent.evaluate {command}` (about 25 min on 2 cores)",
+        f"Regenerate: `python -m tests.independent.evaluate {command}` (on 2 cores about 1 min per case and filter per model)",
         "",
         f"Cases: `tests/independent/generator.py` (impulse trains through modes probrul is not told, on real healthy "
         f"PRONOSTIA snapshots; not probrul's simulator). diagnose: rig `{config.calibration.rig}`, "
         f"{config.calibration.particles} particles, {config.replicates} replicates, forward selection of at most "
-        f"{config.max_steps} step(s). Baseline: `tests/independent/envelope_baseline.py` (fixed thresholds).",
+        f"{config.max_steps} step(s), {config.restarts} filter(s) per model. Baseline: `tests/independent/envelope_baseline.py` (fixed thresholds).",
         "",
         f"**Right: diagnose {sum(r['right'] for r in rows)} of {n}, baseline {sum(r['baseline_right'] for r in rows)} of {n}.** "
         f"Nulls answered none: diagnose {sum(r['cause'] == 'none' for r in rows if r['effect'] == 'none')} of "

@@ -90,6 +90,19 @@ def test_a_state_already_over_the_criterion_has_failed_and_age_counts_from_now()
     np.testing.assert_allclose(run.aged(30.0).rul(20.0).draws_min, run.rul(20.0).draws_min - 30.0)
 
 
+def test_each_thresholds_first_passage_on_a_noisy_grid_is_what_a_run_for_it_alone_finds():
+    """The grid run keeps one count of passed thresholds per path: on noisy paths (same seed,
+    same noise) every threshold's first passage equals that of a run with that threshold only."""
+    damage = DamageStateModel(noise_scale=0.5, ball_diameter_um=3500.0, max_width_um=1e5, max_depth_um=1e5)
+    grid = [2.5, 3.0, 4.0, 6.0, 9.0]
+    kwargs = dict(dt_min=1.0, horizon_min=120, seed=3)
+    joint = passage_times(_state(64, rate=5.0), damage, _linear_response(), thresholds_g=grid, **kwargs)
+    assert np.isfinite(joint.crossing_min).any() and np.isnan(joint.crossing_min).any()
+    for k, g in enumerate(grid):
+        alone = passage_times(_state(64, rate=5.0), damage, _linear_response(), thresholds_g=[g], **kwargs)
+        np.testing.assert_array_equal(joint.crossing_min[:, k], alone.crossing_min[:, 0])
+
+
 def test_passage_times_refuse_a_grid_that_is_not_increasing():
     damage = DamageStateModel(noise_scale=1e-9, ball_diameter_um=3500.0)
     with pytest.raises(ConfigError, match="increasing"):

@@ -288,7 +288,25 @@ def test_shaft_lines_appear_at_1x_and_2x():
     life = simulate_life(minutes=4, cadence_s=120, n_samples=2560, seed=2, effects=["shaft_modulation=0.5,0.2"],
                          noise_g=0.05, progress=False)
     assert shaft_lines(life.v, life.fs_hz, life.rpm) == pytest.approx([0.5, 0.2], rel=0.1)
+    halved = simulate_life(minutes=4, cadence_s=120, n_samples=2560, seed=2, effects=["shaft_modulation=0.2,0.1,0.5"],
+                           noise_g=0.05, progress=False)
+    assert shaft_lines(halved.h, halved.fs_hz, halved.rpm) == pytest.approx([0.1, 0.05], rel=0.15)
     with pytest.raises(ConfigError, match="joins distinct"):
         get_variant("slip+slip")
     with pytest.raises(ConfigError, match="not 'base'"):
         get_variant("slip+base")
+
+
+def test_shaft_lines_are_added_at_the_sensors_after_a_learned_path_with_their_own_horizontal_share():
+    """A learned rig's path is identified from the impacts' ringing above the shaft harmonics,
+    so the 1x and 2x lines join what the sensors read, not the path's input."""
+    from types import SimpleNamespace
+
+    from probrul.models.extensions import LearnedPath, ShaftModulation
+
+    seen = get_variant("slip+shaft_modulation").on_rig(SimpleNamespace(defect_taps=None))
+    assert [type(e) for e in seen.effects][-2:] == [LearnedPath, ShaftModulation]
+    state = {"shaft_1x_g": np.array([0.5, 0.1]), "shaft_2x_g": np.array([0.0, 0.2]), "shaft_gain_h": np.array([3.0, 0.5])}
+    y = ShaftModulation().postprocess(np.zeros((2, 2, 2560)), state, 25600.0, rpm=1800.0)
+    np.testing.assert_allclose(y[:, 0], np.array([3.0, 0.5])[:, None] * y[:, 1])
+    np.testing.assert_allclose(np.sqrt(2) * y[0, 1].std(), 0.5, rtol=0.02)  # a 0.5 g sine at the vertical sensor

@@ -19,6 +19,7 @@ from probrul.models.rig import (
     path_response,
     refined_defect_path_taps,
     transmit,
+    without_shaft_lines,
 )
 
 FS, N = 25600.0, 2560
@@ -155,6 +156,22 @@ def test_learned_rig_identifies_the_defect_path_only_when_the_record_shows_one()
     back = LearnedRig.from_dataset(rig.path.to_dataset())
     assert back.defect_taps.shape == rig.path.defect_taps.shape
     assert back.defect_width_um == rig.path.defect_width_um
+
+
+def test_shaft_lines_are_not_taken_for_a_defect():
+    """A record whose only change is a growing 1x line (unbalance) shows no defect to identify a
+    path from: the lines are the rig's and the shaft extension's, not the ringing of impacts."""
+    rng = np.random.default_rng(4)
+    h = _healthy(40, rng)
+    t = np.arange(N) / FS
+    grown = h.copy()
+    grown[20:] += 0.5 * np.sin(2 * np.pi * 30.0 * t + rng.uniform(0, 2 * np.pi, (20, 1)))  # 10x the healthy 1x
+    assert learn_rig(_record(grown, grown.copy()), until_s=100.0).path.defect_taps is None
+    lines = 0.3 * np.sin(2 * np.pi * 30.0 * t + 1.0) + 0.1 * np.cos(2 * np.pi * 60.0 * t)
+    noise = rng.standard_normal((3, N))
+    cleaned = without_shaft_lines(noise + lines, FS, 1800.0)
+    np.testing.assert_allclose(cleaned, without_shaft_lines(noise, FS, 1800.0), atol=1e-9)
+    assert np.std(cleaned - noise) < 0.1 * np.std(noise)  # of the noise only its own few 1x and 2x components go
 
 
 @pytest.mark.needs_data

@@ -54,6 +54,26 @@ def test_diagnose_json_lists_forward_steps(life):
     json.dumps(out)
 
 
+def test_restarts_keep_the_island_of_the_largest_evidence(life):
+    """Independent filters per model (``restarts``): the fit is the one whose evidence is the
+    largest of the seeds' own single fits, its checks and pointwise increments included."""
+    from dataclasses import replace
+
+    from probrul.inference.criticism import fit_model
+
+    one = CriticismConfig(calibration=criticism_calibration(particles=8, ensemble=2, max_snapshots=14, seed=5),
+                          extensions=(), replicates=200, line_replicates=0)
+    singles = [fit_model(life, "base", replace(one, calibration=replace(one.calibration, seed=s))) for s in (5, 6, 7)]
+    pooled = fit_model(life, "base", replace(one, restarts=3))
+    best = max(singles, key=lambda f: f.elpd)
+    assert len({round(f.elpd, 6) for f in singles}) == 3  # the islands differ
+    assert pooled.elpd == pytest.approx(best.elpd)
+    np.testing.assert_allclose(pooled.elpd_pointwise, best.elpd_pointwise)
+    assert pooled.failing == best.failing
+    with pytest.raises(Exception, match="restarts"):
+        CriticismConfig(restarts=0)
+
+
 def test_cli_no_healthy_start_exits_2(tmp_path, capsys):
     rising = simulate_life(**{**LIFE, "fixed": {**LIFE["fixed"], "initial_width_um": 150.0,
                                                  "width_rate": [20.0, 40.0], "depth_rate": [10.0, 20.0]}})
