@@ -9,7 +9,8 @@ The defect's path. The modes a healthy spectrum shows are those the broadband ex
 a defect's impacts may ring others (a mode of the housing the healthy rig barely drives, or a
 sensor mounted elsewhere). So where the record shows what the defect added, the excess of its
 mean PSD after the healthy start over the healthy PSD (by more than ``VISIBLE_EXCESS`` of the
-healthy power; both less the shaft lines, ``probrul.models.rig.without_shaft_lines``), the path is identified from that excess over the spectrum of the 5-DOF model's
+healthy power; both less the shaft lines, ``probrul.models.rig.without_shaft_lines``), the path
+is identified from that excess over the spectrum of the 5-DOF model's
 own defect excitation (a ``REFERENCE_SPALL_UM`` spall on the race of the model at hand,
 ``path_for_race``, ``probrul.models.rig.refined_defect_path_taps``: the path is corrected until that excitation
 through it has the excess spectrum). The spall's width is identified too: the path fixes
@@ -88,13 +89,12 @@ def learn_rig(record: BearingRecord, until_s: float, *, defect_path: bool = True
         later = later[np.unique(np.linspace(0, later.size - 1, min(later.size, MAX_EXCESS_SNAPSHOTS)).astype(int))]
         # What the impacts add, without the shaft lines: a growing 1x or 2x would otherwise give
         # the defect path a low-frequency gain and the reference spall a sine's low kurtosis.
-        def impacts(x, rows):
-            return without_shaft_lines(np.asarray(x[rows], dtype=float), record.fs_hz, record.rpm)
-
-        excess = (np.stack([healthy_psd(impacts(x, later), record.fs_hz)[1] for x in (record.h, record.v)])
-                  - np.stack([healthy_psd(impacts(x, idx), record.fs_hz)[1] for x in (record.h, record.v)]))
+        late_h, late_v, calm_h, calm_v = (without_shaft_lines(np.asarray(x, dtype=float), record.fs_hz, record.rpm)
+                                          for x in (record.h[later], record.v[later], h, v))
+        excess = np.stack([healthy_psd(late, record.fs_hz)[1] - healthy_psd(calm, record.fs_hz)[1]
+                           for late, calm in ((late_h, calm_h), (late_v, calm_v))])
         if np.sum(np.clip(excess, 0, None)) > VISIBLE_EXCESS * np.sum(path.psd):
-            target = defect_kurtosis(impacts(record.v, later), impacts(record.v, idx))
+            target = defect_kurtosis(late_v, calm_v)
             path = path_for_race(record, replace(path, defect_excess=excess, defect_log_kurtosis=target), "outer")
     return RigModel(path=path, pool_h=h, pool_v=v)
 
