@@ -5,8 +5,11 @@ All functions take signals of shape (..., n_samples) and reduce the last axis.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
-from scipy.signal import butter, hilbert, sosfiltfilt
+import scipy.fft
+from scipy.signal import butter, sosfiltfilt
 
 
 def rms(x: np.ndarray) -> np.ndarray:
@@ -26,7 +29,12 @@ def kurtosis(x: np.ndarray) -> np.ndarray:
 
 
 def envelope_spectrum(
-    x: np.ndarray, fs_hz: float, *, band_hz: tuple[float, float] | None = None, pad_to: int | None = None
+    x: np.ndarray,
+    fs_hz: float,
+    *,
+    band_hz: tuple[float, float] | None = None,
+    pad_to: int | None = None,
+    range_hz: tuple[float, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Amplitude spectrum of the Hilbert envelope of x, optionally band-passed first.
 
@@ -36,6 +44,8 @@ def envelope_spectrum(
         band_hz: (low, high) band-pass before demodulation, the usual way to isolate the
             resonance that defect impacts excite; None uses the raw signal.
         pad_to: zero-pad the envelope to this length for a finer frequency grid.
+        range_hz: (low, high): only the bins of the padded grid within it, the same values as
+            the full spectrum's there (``zoom_bins``); None keeps every bin.
 
     Returns:
         (freqs (m,), amplitude (..., m)): one-sided spectrum of the mean-removed envelope.
@@ -44,12 +54,60 @@ def envelope_spectrum(
     if band_hz is not None:
         sos = butter(4, band_hz, btype="bandpass", fs=fs_hz, output="sos")
         x = sosfiltfilt(sos, x, axis=-1)
-    env = np.abs(hilbert(x, axis=-1))
+    env = np.abs(analytic_signal(x))
     env = env - env.mean(axis=-1, keepdims=True)
     n = x.shape[-1]
     nfft = max(n, pad_to or n)
-    spec = np.abs(np.fft.rfft(env * np.hanning(n), n=nfft, axis=-1)) * 2.0 / n
-    return np.fft.rfftfreq(nfft, 1.0 / fs_hz), spec
+    freqs = np.fft.rfftfreq(nfft, 1.0 / fs_hz)
+    windowed = env * np.hanning(n)
+    if range_hz is None:
+        return freqs, np.abs(scipy.fft.rfft(windowed, n=nfft, axis=-1)) * 2.0 / n
+    first, stop = np.searchsorted(freqs, range_hz[0]), np.searchsorted(freqs, range_hz[1], side="right")
+    return freqs[first:stop], np.abs(zoom_bins(windowed, nfft, first, stop)) * 2.0 / n
+
+
+# A matrix product runs near the machine's peak and an FFT far from it: the direct sum is the
+# cheaper way to a few hundred bins of a long zero-padded transform (8x on PRONOSTIA's 2560
+# samples padded 8-fold, 170 bins), the FFT to thousands (XJTU-SY's 32768 samples).
+_DIRECT_DFT_SPEEDUP = 8.0
+
+
+def zoom_bins(x: np.ndarray, nfft: int, first: int, stop: int) -> np.ndarray:
+    """(..., stop - first) complex bins ``first..stop-1`` of ``np.fft.rfft(x, n=nfft)``, x (..., n).
+
+    By the direct sum over the n samples where that costs less than the whole transform, else
+    by the FFT: the same numbers either way, to rounding.
+    """
+    n = x.shape[-1]
+    if (stop - first) * n > _DIRECT_DFT_SPEEDUP * nfft * np.log2(max(nfft, 2)):
+        return scipy.fft.rfft(x, n=nfft, axis=-1)[..., first:stop]
+    k = stop - first
+    # one 2-D product: numpy runs a stacked (3-D) matmul as many small ones, 9x slower here
+    both = (x.reshape(-1, n) @ _dft_matrix(n, nfft, first, stop)).reshape(*x.shape[:-1], 2 * k)
+    return both[..., :k] - 1j * both[..., k:]
+
+
+@functools.lru_cache(maxsize=8)
+def _dft_matrix(n: int, nfft: int, first: int, stop: int) -> np.ndarray:
+    """(n, 2K) [cos | sin] of the DFT kernel ``exp(-2 pi i m j / nfft)``, j = first..stop-1; the
+    phase is reduced modulo nfft in integers, so it keeps its precision for large m j."""
+    phase = (np.arange(n, dtype=np.int64)[:, None] * np.arange(first, stop, dtype=np.int64)[None, :]) % nfft
+    angle = (2.0 * np.pi / nfft) * phase
+    return np.ascontiguousarray(np.concatenate([np.cos(angle), np.sin(angle)], axis=1))
+
+
+def analytic_signal(x: np.ndarray) -> np.ndarray:
+    """(..., n) complex analytic signal of real x (..., n): ``scipy.signal.hilbert``'s numbers,
+    from a real FFT (half the work of its complex one; 2.5x faster on a batch of snapshots)."""
+    n = x.shape[-1]
+    spec = scipy.fft.rfft(x, axis=-1)
+    full = np.zeros(x.shape[:-1] + (n,), dtype=complex)
+    positive = (n + 1) // 2
+    full[..., 0] = spec[..., 0]
+    full[..., 1:positive] = 2 * spec[..., 1:positive]
+    if n % 2 == 0:
+        full[..., n // 2] = spec[..., n // 2]
+    return scipy.fft.ifft(full, axis=-1, overwrite_x=True)
 
 
 def peak_frequency(freqs: np.ndarray, spec: np.ndarray, near_hz: float, rel_window: float = 0.1) -> float:

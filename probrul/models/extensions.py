@@ -68,7 +68,7 @@ import numpy as np
 import pyro
 import pyro.distributions as dist
 import torch
-from numba import njit
+from numba import njit, prange
 
 from probrul.errors import ConfigError, SimulationError
 from probrul.models.damage import RATE_SITES, DamageStateModel, trajectory
@@ -96,6 +96,9 @@ class Effect:
     regularized: tuple[str, ...] = ()  # sites the filter's Liu-West kernel may jitter
     searched: tuple[str, ...] = ()  # sites criticism locates by a first, exploring pass
     at_sensor = False  # its postprocess acts on what the sensors read, after a learned rig's path
+    # its postprocess is linear and time-invariant on each row from rest (a factor, a filter), so
+    # it commutes with a learned rig's path, a convolution (an effect without one does too)
+    commutes_with_path = False
 
     def priors(self, horizon_min: tuple[float, float]) -> dict[str, Prior]:
         """Default priors of the extra sites; ``horizon_min`` = (first, last) snapshot time."""
@@ -193,6 +196,7 @@ class ExtraResonance(Effect):
     regularized: tuple[str, ...] = ("resonance_hz", "resonance_damping")
     # A weak early signal lets a larger defect mimic a mode, so the filter must search f_n.
     searched: tuple[str, ...] = ("resonance_hz", "resonance_damping")
+    commutes_with_path = True
 
     def priors(self, horizon_min):
         return {"resonance_hz": log_uniform(1000.0, 12000.0), "resonance_damping": log_uniform(0.01, 0.1)}
@@ -304,6 +308,7 @@ class DormantOnset(Effect):
 
     name = "dormant_onset"
     state_sites: tuple[str, ...] = ("active", "onset_time_min")
+    commutes_with_path = True
     onsets_per_life: float = 1.0
 
     def initial(self, like: torch.Tensor) -> dict:
@@ -373,8 +378,12 @@ class ShaftModulation(Effect):
         rows = x.shape[0]
         phase = np.random.default_rng(SHAFT_PHASE_SEED).uniform(0, 2 * np.pi, size=(2, rows))
         fr = rpm / 60.0
-        tone = (_numpy(state["shaft_1x_g"])[:, None] * np.sin(2 * np.pi * fr * t[None] + phase[0][:, None])
-                + _numpy(state["shaft_2x_g"])[:, None] * np.sin(4 * np.pi * fr * t[None] + phase[1][:, None]))
+        # sin(w t + phi) = cos(phi) sin(w t) + sin(phi) cos(w t): two sines of t, not one per row
+        tone = np.zeros((rows, n))
+        for harmonic, site in ((1, "shaft_1x_g"), (2, "shaft_2x_g")):
+            amp, wt = _numpy(state[site]), 2 * np.pi * harmonic * fr * t
+            tone += np.outer(amp * np.cos(phase[harmonic - 1]), np.sin(wt))
+            tone += np.outer(amp * np.sin(phase[harmonic - 1]), np.cos(wt))
         tone = tone.reshape((rows,) + (1,) * (x.ndim - 2) + (n,))
         share = np.ones((rows,) + (1,) * (x.ndim - 3) + (2, 1))
         share[..., 0, :] = _numpy(state["shaft_gain_h"]).reshape((rows,) + (1,) * (x.ndim - 3) + (1,))
@@ -496,6 +505,9 @@ class ModelVariant:
         """
         if response is not None:
             rows = len(gain) if gain is not None else len(next(iter(state.values())))
+            path = None if self.kinematic else self._path_after_commuting()
+            if path is not None:
+                return self._through_path_once(path, response, rows, gain, state, fs_hz, simulate_kwargs.get("rpm"))
             x = np.tile(response, (rows // len(response), 1, 1))
             if self.kinematic:
                 x = time_scaled(x, self.cage_speed_factor(state, rng))
@@ -510,6 +522,34 @@ class ModelVariant:
                 raise SimulationError("a gain on the defect response needs the defect-free reference runs")
             x *= np.asarray(gain, dtype=x.dtype)[:, None, None]
         return self.postprocess(x, state, fs_hz, simulate_kwargs.get("rpm")) if self.effects else x
+
+
+    def _path_after_commuting(self) -> int | None:
+        """Index of the :class:`LearnedPath` if every effect before it commutes with it, else None."""
+        for i, e in enumerate(self.effects):
+            if isinstance(e, LearnedPath):
+                return i
+            if not (e.commutes_with_path or type(e).postprocess is Effect.postprocess):
+                return None
+        return None
+
+    def _through_path_once(self, at: int, response, rows: int, gain, state, fs_hz, rpm) -> np.ndarray:
+        """:meth:`simulate` of a response whose rows differ by a gain and by effects that
+        commute with the learned path: the path, the same for every row, carries the T
+        responses once (not once per particle: most of an update's time), then the rows get
+        their gains and those effects, the same numbers to rounding."""
+        path = self.effects[at]
+        y = path.through(response)
+        if gain is None:
+            y = np.tile(y, (rows // len(y), 1, 1))
+        else:
+            y = (np.asarray(gain, dtype=y.dtype).reshape(-1, len(y), 1, 1) * y).reshape(rows, *y.shape[1:])
+        for e in self.effects[:at]:
+            y = e.postprocess(y, state, fs_hz, rpm)
+        y = path.channel_gains(y, state)
+        for e in self.effects[at + 1:]:
+            y = e.postprocess(y, state, fs_hz, rpm)
+        return y
 
 
 @dataclass(frozen=True, eq=False)
@@ -535,9 +575,16 @@ class LearnedPath(Effect):
         return {"channel_gain_h": log_uniform(0.1, 10.0)}
 
     def postprocess(self, x, state, fs_hz, rpm=None):
+        return self.channel_gains(self.through(x), state)
+
+    def through(self, x: np.ndarray) -> np.ndarray:
+        """x (..., 2, n_samples) pedestal accelerations -> (..., 2, n_samples) at the sensors."""
         from probrul.models.rig import transmit
 
-        y = transmit(x[..., 1, :], self.rig)
+        return transmit(x[..., 1, :], self.rig)
+
+    def channel_gains(self, y: np.ndarray, state) -> np.ndarray:
+        """y (n, 2, n_samples) with each row's horizontal gain ``channel_gain_h``, if a site."""
         if self.sites:
             y[..., 0, :] *= _numpy(state["channel_gain_h"]).reshape((-1,) + (1,) * (y.ndim - 2))
         return y
@@ -827,12 +874,25 @@ def time_scaled(x: np.ndarray, factor: np.ndarray) -> np.ndarray:
     above 1) it wraps around, as a steady train does."""
     x = np.asarray(x)
     n = x.shape[-1]
-    t = np.arange(n, dtype=float)
-    factor = np.broadcast_to(np.asarray(factor, dtype=float), (x.shape[0],))
+    factor = np.ascontiguousarray(np.broadcast_to(np.asarray(factor, dtype=float), (x.shape[0],)))
+    rows = np.ascontiguousarray(x.reshape(x.shape[0], -1, n), dtype=float)  # np.interp works in float64
+    return _time_scaled_rows(rows, factor).reshape(x.shape).astype(x.dtype, copy=False)
+
+
+@njit(cache=True, parallel=True)
+def _time_scaled_rows(x, factor):
+    """x (N, m, n), factor (N,): ``np.interp(t * f, t, row, period=n)`` of every row, by its formula
+    (the slope to the next sample, wrapping, times the offset from the sample below, plus it)."""
     out = np.empty_like(x)
-    for i, f in enumerate(factor):
-        rows = x[i].reshape(-1, n)
-        out[i] = np.stack([np.interp(t * f, t, r, period=n) for r in rows]).reshape(x[i].shape)
+    n = x.shape[2]
+    for i in prange(x.shape[0]):
+        for k in range(n):
+            at = (k * factor[i]) % n
+            below = min(int(np.floor(at)), n - 1)
+            above = below + 1 if below + 1 < n else 0
+            offset = at - below
+            for r in range(x.shape[1]):
+                out[i, r, k] = (x[i, r, above] - x[i, r, below]) * offset + x[i, r, below]
     return out
 
 
@@ -864,11 +924,11 @@ def base_excited_response(x: np.ndarray, f_hz, zeta, fs_hz: float) -> np.ndarray
     return out.reshape(x.shape)
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _biquad_rows(x, b, a):
     """Direct-form II transposed biquad; x (n, m, L), coefficients b, a (n, 3) per leading row."""
     out = np.empty_like(x)
-    for i in range(x.shape[0]):
+    for i in prange(x.shape[0]):
         b0, b1, b2 = b[i, 0], b[i, 1], b[i, 2]
         a1, a2 = a[i, 1], a[i, 2]
         for j in range(x.shape[1]):

@@ -64,6 +64,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft
 from scipy.special import gammaln
 
 from probrul.bearings import BearingGeometry, fault_frequencies
@@ -142,7 +143,7 @@ def snapshot_summaries(
     }
     out = {n: cols[n]() for n in names if n in cols}
     if any(n.startswith("band_") for n in names):
-        spec = np.abs(np.fft.rfft(v - v.mean(axis=-1, keepdims=True), axis=-1)) ** 2
+        spec = np.abs(scipy.fft.rfft(v - v.mean(axis=-1, keepdims=True), axis=-1)) ** 2
         edges = np.linspace(0, spec.shape[-1], N_BANDS + 1).astype(int)
         total = v.shape[-1] ** 2
         for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
@@ -158,7 +159,7 @@ def snapshot_summaries(
                 amp = amp + env[..., idx].max(axis=-1)
             out[name] = np.log(amp + tiny)
     if any(n.startswith(("bandfrac_", "bandlog_")) for n in names):
-        spec = np.abs(np.fft.rfft(v - v.mean(axis=-1, keepdims=True), axis=-1)) ** 2
+        spec = np.abs(scipy.fft.rfft(v - v.mean(axis=-1, keepdims=True), axis=-1)) ** 2
         total = spec.sum(axis=-1) + tiny
         edges = np.linspace(0, spec.shape[-1], N_FRACTION_BANDS + 1).astype(int)
         for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
@@ -167,20 +168,32 @@ def snapshot_summaries(
         for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
             out[f"bandlog_{k}_v"] = np.log(spec[..., a:b].sum(axis=-1) / v.shape[-1] ** 2 + tiny)
     if any(n in names for n in (*_ENVELOPE_ORDER_NAMES, "env_ratio_v", "env_sideband_v")):
-        out.update(_envelope_order_summaries(v, fs_hz, rpm, geometry))
+        lines = {k for k in ORDER_WINDOWS if f"env_order_{k}_v" in names}
+        if "env_ratio_v" in names or "env_sideband_v" in names:
+            lines |= {"bpfo", "bpfi"}
+        out.update(_envelope_order_summaries(v, fs_hz, rpm, geometry, lines))
     return np.stack([out[n] for n in names], axis=-1)
 
 
-def _envelope_order_summaries(v: np.ndarray, fs_hz: float, rpm: float, geometry: BearingGeometry) -> dict:
-    """The ``env_order_*``, ``env_ratio_v`` and ``env_sideband_v`` columns, each (...,)."""
+def _envelope_order_summaries(v: np.ndarray, fs_hz: float, rpm: float, geometry: BearingGeometry,
+                              lines: set[str]) -> dict:
+    """The ``env_order_<line>_v`` columns of ``lines`` (keys of ``ORDER_WINDOWS``), each (...,),
+    and ``env_ratio_v`` and ``env_sideband_v`` if ``lines`` holds BPFO and BPFI."""
     ff = fault_frequencies(geometry, rpm)
     shaft = ff.shaft
     n = v.shape[-1]
-    freqs, env = envelope_spectrum(v, fs_hz, pad_to=ENVELOPE_PAD * n)
+    half = max(1, ENVELOPE_PAD // 2)  # +- half a bin of the unpadded spectrum
+    windows = {key: ORDER_WINDOWS[key] for key in ORDER_WINDOWS if key in lines}
+    # Every bin read below (windows, their neighbours, the BPFI line's sidebands) lies in this
+    # range, with margin, so the zoomed spectrum gives the numbers of the whole one.
+    margin = (half + 2) * fs_hz / (ENVELOPE_PAD * n)
+    lows = [lo * getattr(ff, key) - (key == "bpfi") * shaft for key, (lo, _) in windows.items()]
+    highs = [hi * getattr(ff, key) + (key == "bpfi") * shaft for key, (_, hi) in windows.items()]
+    freqs, env = envelope_spectrum(v, fs_hz, pad_to=ENVELOPE_PAD * n, range_hz=(min(lows) - margin, max(highs) + margin))
     df = freqs[1] - freqs[0]
     log_env = np.log(env + 1e-300)
     out, peaks = {}, {}
-    for key, (lo, hi) in ORDER_WINDOWS.items():
+    for key, (lo, hi) in windows.items():
         f0 = getattr(ff, key)
         idx = np.nonzero((freqs >= lo * f0) & (freqs <= hi * f0))[0]
         k = idx[0] + np.argmax(env[..., idx], axis=-1)
@@ -192,16 +205,16 @@ def _envelope_order_summaries(v: np.ndarray, fs_hz: float, rpm: float, geometry:
             shift = np.where(denom < 0, 0.5 * (a - c) / denom, 0.0)
         out[f"env_order_{key}_v"] = (freqs[k] + np.clip(shift, -0.5, 0.5) * df) / shaft
         peaks[key] = (k, b)
+    if not {"bpfo", "bpfi"} <= lines:
+        return out
     out["env_ratio_v"] = peaks["bpfi"][1] - peaks["bpfo"][1]
     k, line = peaks["bpfi"]
     step = int(round(shaft / df))
-    half = max(1, ENVELOPE_PAD // 2)  # +- half a bin of the unpadded spectrum
     side = 0.0
     for centre in (k - step, k + step):
         lo = np.clip(centre - half, 0, env.shape[-1] - 1)
-        window = np.stack([np.take_along_axis(env, np.clip(lo + j, 0, env.shape[-1] - 1)[..., None], -1)[..., 0]
-                           for j in range(2 * half + 1)], axis=-1)
-        side = side + 0.5 * window.max(axis=-1)
+        idx = np.clip(lo[..., None] + np.arange(2 * half + 1), 0, env.shape[-1] - 1)
+        side = side + 0.5 * np.take_along_axis(env, idx, -1).max(axis=-1)
     out["env_sideband_v"] = np.log(side + 1e-12) - line
     return out
 

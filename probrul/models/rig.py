@@ -351,13 +351,14 @@ def healthy_background(pool_h: np.ndarray, pool_v: np.ndarray, shape: tuple[int,
     """(*shape, 2, n_samples) measured healthy snapshots, drawn with replacement from the pool
     (H, n_samples) and circularly shifted by a random lag each, so two draws of one snapshot do
     not repeat its impulses at the same times."""
+    n = pool_h.shape[-1]
     pool = np.stack([pool_h, pool_v], axis=1).astype(float)  # (H, 2, n)
     count = int(np.prod(shape))
     pick = rng.integers(0, pool.shape[0], size=count)
-    lag = rng.integers(0, pool.shape[-1], size=count)
-    idx = (np.arange(pool.shape[-1])[None, :] + lag[:, None]) % pool.shape[-1]
-    x = np.take_along_axis(pool[pick], idx[:, None, :], axis=-1)
-    return x.reshape(*shape, 2, pool.shape[-1])
+    lag = rng.integers(0, n, size=count)
+    # the circular shift by lag is the window [lag, lag + n) of the snapshot written twice
+    windows = np.lib.stride_tricks.sliding_window_view(np.concatenate([pool, pool], axis=-1), n, axis=-1)
+    return windows[pick, :, lag].reshape(*shape, 2, n)
 
 
 @dataclass(frozen=True)

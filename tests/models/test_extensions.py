@@ -13,6 +13,7 @@ from probrul.models.extensions import (
     EFFECTS,
     EXTENSIONS,
     VARIANTS,
+    Effect,
     ExtendedDamageModel,
     base_excited_response,
     get_variant,
@@ -310,3 +311,42 @@ def test_shaft_lines_are_added_at_the_sensors_after_a_learned_path_with_their_ow
     y = ShaftModulation().postprocess(np.zeros((2, 2, 2560)), state, 25600.0, rpm=1800.0)
     np.testing.assert_allclose(y[:, 0], np.array([3.0, 0.5])[:, None] * y[:, 1])
     np.testing.assert_allclose(np.sqrt(2) * y[0, 1].std(), 0.5, rtol=0.02)  # a 0.5 g sine at the vertical sensor
+
+
+class _Squared(Effect):
+    """An inside effect that does not commute with a path (it squares the waveform)."""
+
+    name = "squared"
+
+    def postprocess(self, x, state, fs_hz, rpm=None):
+        return x * x
+
+
+@pytest.mark.parametrize("name", ["base", "dormant_onset", "extra_resonance", "shaft_modulation", "inner_race", "squared"])
+def test_a_response_through_the_learned_path_once_equals_every_row_through_it(name):
+    """The linear response's rows are gains on T responses; a path and the effects that commute
+    with it carry the T responses once. The numbers are those of every row through the chain."""
+    from types import SimpleNamespace
+
+    from probrul.models.extensions import ModelVariant
+
+    rng = np.random.default_rng(3)
+    taps = rng.standard_normal((2, 301)) * np.exp(-np.arange(301) / 40.0)
+    rig = SimpleNamespace(defect_taps=taps)
+    if name == "squared":
+        variant = ModelVariant("squared", (_Squared(),)).on_rig(rig)
+    else:
+        variant = get_variant(name).on_rig(rig)
+    T, N, n = 2, 6, 1024
+    response = rng.standard_normal((T, 2, n))
+    gain = rng.uniform(0.1, 3.0, N * T)
+    state = {
+        "resonance_hz": rng.uniform(2000, 9000, N * T), "resonance_damping": rng.uniform(0.02, 0.08, N * T),
+        "shaft_1x_g": rng.uniform(0, 1, N * T), "shaft_2x_g": rng.uniform(0, 1, N * T),
+        "shaft_gain_h": rng.uniform(0.2, 5, N * T), "active": (rng.uniform(size=N * T) > 0.5).astype(float),
+    }
+    got = variant.simulate(GEOM, state, location="outer", rng=np.random.default_rng(0), fs_hz=FS, gain=gain,
+                           response=response, rpm=1800.0)
+    rows = np.tile(response, (N, 1, 1)) * gain[:, None, None]
+    want = variant.postprocess(rows, state, FS, 1800.0)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * np.abs(want).max())

@@ -105,3 +105,44 @@ def test_student_t_matches_scipy_and_forgives_outliers():
     t_gap = np.ptp(student_t_log_likelihood(sim, far, noise, dof=4.0))
     g_gap = np.ptp(gaussian_log_likelihood(sim, far, noise))
     assert t_gap < 0.05 * g_gap
+
+
+@pytest.mark.parametrize("n", [2560, 32768])
+def test_a_zoomed_envelope_spectrum_is_the_full_one_in_its_range(n):
+    """PRONOSTIA's snapshots take the direct sum, XJTU-SY's the FFT: the same bins either way."""
+    from probrul.signal import envelope_spectrum
+
+    x = np.random.default_rng(1).standard_normal((3, n))
+    freqs, full = envelope_spectrum(x, 25600.0, pad_to=8 * n)
+    f, zoom = envelope_spectrum(x, 25600.0, pad_to=8 * n, range_hz=(11.0, 280.0))
+    keep = (freqs >= 11.0) & (freqs <= 280.0)
+    np.testing.assert_array_equal(f, freqs[keep])
+    np.testing.assert_allclose(zoom, full[..., keep], rtol=1e-9, atol=1e-12 * full.max())
+
+
+@pytest.mark.parametrize("rpm", [1500.0, 1800.0, 2400.0])
+def test_envelope_orders_read_only_the_zoomed_range(monkeypatch, rpm):
+    """The peak orders, line ratio and sidebands from the zoomed spectrum equal those from the
+    whole one: every bin they read (neighbours and sidebands included) lies in the range."""
+    import probrul.models.likelihood as likelihood
+    from probrul.signal import envelope_spectrum
+
+    # noisy rows put the window peaks anywhere, their edges included
+    x = simulate_batch(GEOM, **{**SPALL, "rpm": rpm})[0] + 0.5 * np.random.default_rng(2).standard_normal((100, 2, 2560))
+    x = np.moveaxis(x, 1, 0)
+    names = SUMMARY_SETS["criticism_checks"]
+    zoomed = snapshot_summaries(x[0], x[1], fs_hz=25600.0, rpm=rpm, geometry=GEOM, summary_set="criticism_checks")
+    monkeypatch.setattr(likelihood, "envelope_spectrum",
+                        lambda v, fs, pad_to=None, range_hz=None: envelope_spectrum(v, fs, pad_to=pad_to))
+    whole = snapshot_summaries(x[0], x[1], fs_hz=25600.0, rpm=rpm, geometry=GEOM, summary_set="criticism_checks")
+    np.testing.assert_allclose(zoomed, whole, rtol=1e-9, atol=1e-9, err_msg=str(names))
+
+
+@pytest.mark.parametrize("n", [2560, 2561])
+def test_the_analytic_signal_is_scipys(n):
+    from scipy.signal import hilbert
+
+    from probrul.signal import analytic_signal
+
+    x = np.random.default_rng(4).standard_normal((3, 2, n))
+    np.testing.assert_allclose(analytic_signal(x), hilbert(x, axis=-1), rtol=1e-12, atol=1e-12)
