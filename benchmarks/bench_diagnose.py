@@ -54,7 +54,9 @@ def main(argv=None) -> int:
         goal = goals[label]
         lines.append(f"| {label} | {base:.0f} s | {full:.0f} s | {full / base:.1f}x | {cause} | <= {goal:.0f} s: "
                      f"{'met' if full <= goal else 'missed'} |")
-    lines += ["", f"Load average {os.getloadavg()[0]:.1f} when measured; 2 cores, 100 particles, 2 members."]
+    cal = config.calibration
+    lines += ["", f"Load average {os.getloadavg()[0]:.1f} when measured; 2 cores, {cal.particles} particles, "
+              f"{cal.ensemble} members (diagnose's defaults)."]
     from benchmarks_common import publish
 
     publish("\n".join(lines), args.write, "Diagnose", "bench_diagnose.py")

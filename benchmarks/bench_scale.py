@@ -1,7 +1,7 @@
 """Short calibrations run serially in this process against `--scheduler local` with 2 workers.
 
     python benchmarks/bench_scale.py [--units 8] [--workers 2] [--minutes 12] [--particles 8] [--ensemble 2]
-        [--updates 12] [--write reports/benchmarks.md]
+        [--updates 12] [--samples 1280] [--preset criticism] [--write reports/benchmarks.md]
 
 The baseline, in the same process, is ``--scheduler serial`` (today's in-process path, numba on
 every core), after one warm-up calibration so that neither side pays for imports or JIT loads
@@ -9,6 +9,9 @@ inside its timing. Prints the speed-up over the baseline of a cold ``local`` job
 workers importing probrul, shutdown: what one `probrul calibrate` pays) and of a job on a warm
 cluster; the overhead per unit (worker-seconds of the warm job not spent inside a unit, per unit);
 the bytes each unit ships (its pickled task); and the peak resident memory of each worker.
+``--preset criticism`` calibrates as a task's ``[calibration] preset = "criticism"`` does (diagnose's
+settings: the learned rig, the linear response), whose time goes to single-threaded summaries
+rather than to numba's threaded kernel.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ def main(argv=None) -> int:
     from distributed import Client
 
     from probrul.config import CalibrationConfig
+    from probrul.config.calibration import PRESETS
     from probrul.data.readers import bearing_targets
     from probrul.data.record import write_npz
     from probrul.pipeline import calibrate as story
@@ -45,16 +49,22 @@ def main(argv=None) -> int:
     parser.add_argument("--particles", type=int, default=8)
     parser.add_argument("--ensemble", type=int, default=2, help="reference models per particle")
     parser.add_argument("--updates", type=int, default=12, help="snapshots calibrated per life")
+    parser.add_argument("--samples", type=int, default=1280, help="samples per snapshot")
+    parser.add_argument("--preset", choices=("default", "criticism"), default="default",
+                        help="the calibration settings: CalibrationConfig's defaults, or diagnose's")
     parser.add_argument("--write", default=None)
     args = parser.parse_args(argv)
 
     root = Path(tempfile.mkdtemp(prefix="bench_scale-"))
     for k in range(args.units + 1):  # one more for the warm-up
-        life = simulate_life(minutes=args.minutes, n_samples=1280, seed=k, progress=False)
+        # a learned rig is learned from a healthy start: there, each defect initiates at half its life
+        effects = [f"dormant_onset={args.minutes / 2:g}"] if args.preset == "criticism" else None
+        life = simulate_life(minutes=args.minutes, n_samples=args.samples, seed=k, effects=effects, progress=False)
         write_npz(dataclasses.replace(life, bearing=f"Bearing1_{k + 1}"), root / "data" / f"Bearing1_{k + 1}.npz")
     targets = bearing_targets([root / "data"])
     warm, targets = targets[:1], targets[1:]
-    config = CalibrationConfig(particles=args.particles, ensemble=args.ensemble, max_snapshots=args.updates)
+    settings = dict(particles=args.particles, ensemble=args.ensemble, max_snapshots=args.updates)
+    config = PRESETS["criticism"](**settings) if args.preset == "criticism" else CalibrationConfig(**settings)
 
     def job(name: str, scheduler: str, **options):
         # the units `probrul calibrate` runs, timed without its table of the netCDFs read back at the end
@@ -94,7 +104,8 @@ def main(argv=None) -> int:
     rss = ", ".join(f"{mb:.0f}" for mb in sorted(summary.peak_rss_mb.values()))
     lines = [
         f"| path | {args.units} calibrations ({args.minutes:g}-min lives, {config.particles} particles x "
-        f"{config.ensemble} members, {config.max_snapshots} updates) | speed-up |",
+        f"{config.ensemble} members, {config.max_snapshots} updates of {args.samples} samples"
+        f"{', diagnose settings' if args.preset == 'criticism' else ''}) | speed-up |",
         "|---|---|---|",
         f"| `--scheduler serial` (this process, numba on {threads} threads) | {serial:.1f} s | 1x |",
         f"| `--scheduler serial`, on one core (numba on 1 thread, the process pinned to one CPU) | {one_core:.1f} s | "
@@ -111,14 +122,15 @@ def main(argv=None) -> int:
         f"process alone on one core ({one_core_unit_s:.2f} s there): what this machine's {workers} cores give "
         "together. "
         f"Against one core per unit the warm cluster runs {one_core / warm_wall:.2f}x faster: the executor's "
-        f"scaling over {workers} workers. Against the threaded serial path it gains {serial / warm_wall:.2f}x "
-        f"only, because numba's threads already keep both cores busy there ({one_core / serial:.2f}x from "
-        "threads); what is left to win is the unit's single-threaded part.",
+        f"scaling over {workers} workers. Against the threaded serial path it gains {serial / warm_wall:.2f}x: "
+        f"numba's threads already give that path {one_core / serial:.2f}x over one core, and the cluster wins "
+        "only on the unit's single-threaded part.",
         f"Load average {os.getloadavg()[0]:.1f} when measured (the machine is shared; timings may be disturbed).",
     ]
     from benchmarks_common import publish
 
-    publish("\n".join(lines), args.write, "Many bearings on a Dask cluster", "bench_scale.py")
+    title = "Many bearings on a Dask cluster" + (", diagnose's calibrations" if args.preset == "criticism" else "")
+    publish("\n".join(lines), args.write, title, "bench_scale.py")
     return 0
 
 

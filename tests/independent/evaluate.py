@@ -83,7 +83,7 @@ def write_report(rows: list[dict], out: Path, *, command: str, config) -> None:
     lines = [
         "# diagnose on independent cases",
         "",
-        f"Regenerate: `python -m tests.independent.evaluate {command}` (on 2 cores about 1 min per case and filter per model)",
+        f"Regenerate: `python -m tests.independent.evaluate {command}` (on 2 cores 60-100 s a case at 300 particles and one filter per model)",
         "",
         f"Cases: `tests/independent/generator.py` (impulse trains through modes probrul is not told, on real healthy "
         f"PRONOSTIA snapshots; not probrul's simulator). diagnose: rig `{config.calibration.rig}`, "
