@@ -61,14 +61,14 @@ def envelope_spectrum(
     freqs = np.fft.rfftfreq(nfft, 1.0 / fs_hz)
     windowed = env * np.hanning(n)
     if range_hz is None:
-        return freqs, np.abs(scipy.fft.rfft(windowed, n=nfft, axis=-1)) * 2.0 / n
+        return freqs, np.abs(np.fft.rfft(windowed, n=nfft, axis=-1)) * 2.0 / n
     first, stop = np.searchsorted(freqs, range_hz[0]), np.searchsorted(freqs, range_hz[1], side="right")
     return freqs[first:stop], np.abs(zoom_bins(windowed, nfft, first, stop)) * 2.0 / n
 
 
 # A matrix product runs near the machine's peak and an FFT far from it: the direct sum is the
-# cheaper way to a few hundred bins of a long zero-padded transform (8x on PRONOSTIA's 2560
-# samples padded 8-fold, 170 bins), the FFT to thousands (XJTU-SY's 32768 samples).
+# cheaper way to a few hundred bins of a long zero-padded transform (PRONOSTIA's 2560 samples
+# padded 8-fold, about 200 bins: 5x), the FFT to thousands (XJTU-SY's 32768 samples).
 _DIRECT_DFT_SPEEDUP = 8.0
 
 
@@ -80,7 +80,7 @@ def zoom_bins(x: np.ndarray, nfft: int, first: int, stop: int) -> np.ndarray:
     """
     n = x.shape[-1]
     if (stop - first) * n > _DIRECT_DFT_SPEEDUP * nfft * np.log2(max(nfft, 2)):
-        return scipy.fft.rfft(x, n=nfft, axis=-1)[..., first:stop]
+        return np.fft.rfft(x, n=nfft, axis=-1)[..., first:stop]
     k = stop - first
     # one 2-D product: numpy runs a stacked (3-D) matmul as many small ones, 9x slower here
     both = (x.reshape(-1, n) @ _dft_matrix(n, nfft, first, stop)).reshape(*x.shape[:-1], 2 * k)

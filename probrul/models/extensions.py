@@ -523,7 +523,6 @@ class ModelVariant:
             x *= np.asarray(gain, dtype=x.dtype)[:, None, None]
         return self.postprocess(x, state, fs_hz, simulate_kwargs.get("rpm")) if self.effects else x
 
-
     def _path_after_commuting(self) -> int | None:
         """Index of the :class:`LearnedPath` if every effect before it commutes with it, else None."""
         for i, e in enumerate(self.effects):

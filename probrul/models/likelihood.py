@@ -64,7 +64,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.fft
 from scipy.special import gammaln
 
 from probrul.bearings import BearingGeometry, fault_frequencies
@@ -143,7 +142,7 @@ def snapshot_summaries(
     }
     out = {n: cols[n]() for n in names if n in cols}
     if any(n.startswith("band_") for n in names):
-        spec = np.abs(scipy.fft.rfft(v - v.mean(axis=-1, keepdims=True), axis=-1)) ** 2
+        spec = np.abs(np.fft.rfft(v - v.mean(axis=-1, keepdims=True), axis=-1)) ** 2
         edges = np.linspace(0, spec.shape[-1], N_BANDS + 1).astype(int)
         total = v.shape[-1] ** 2
         for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
@@ -159,7 +158,7 @@ def snapshot_summaries(
                 amp = amp + env[..., idx].max(axis=-1)
             out[name] = np.log(amp + tiny)
     if any(n.startswith(("bandfrac_", "bandlog_")) for n in names):
-        spec = np.abs(scipy.fft.rfft(v - v.mean(axis=-1, keepdims=True), axis=-1)) ** 2
+        spec = np.abs(np.fft.rfft(v - v.mean(axis=-1, keepdims=True), axis=-1)) ** 2
         total = spec.sum(axis=-1) + tiny
         edges = np.linspace(0, spec.shape[-1], N_FRACTION_BANDS + 1).astype(int)
         for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
@@ -196,6 +195,10 @@ def _envelope_order_summaries(v: np.ndarray, fs_hz: float, rpm: float, geometry:
     for key, (lo, hi) in windows.items():
         f0 = getattr(ff, key)
         idx = np.nonzero((freqs >= lo * f0) & (freqs <= hi * f0))[0]
+        if idx.size == 0:
+            raise ConfigError(
+                f"summary env_order_{key}_v: its window {lo * f0:.2f}-{hi * f0:.2f} Hz holds no bin of the envelope "
+                f"spectrum of a {n / fs_hz:.3g} s snapshot at {rpm:g} rpm; leave it out or use longer snapshots")
         k = idx[0] + np.argmax(env[..., idx], axis=-1)
         a = np.take_along_axis(log_env, (k - 1)[..., None], -1)[..., 0]
         b = np.take_along_axis(log_env, k[..., None], -1)[..., 0]

@@ -43,7 +43,7 @@ def main(argv=None) -> int:
         "# The base model on independent nulls",
         "",
         f"Regenerate: `python -m tests.independent.nulls --seeds {' '.join(map(str, args.seeds))} --out {args.out}` "
-        "(about 30 s per null on 2 cores)",
+        "(about 7 s per null on 2 cores)",
         "",
         f"Base model at `diagnose`'s defaults ({config.calibration.particles} particles, rig "
         f"`{config.calibration.rig}`, response `{config.calibration.response}`, {config.replicates} replicates) on "

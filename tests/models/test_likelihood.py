@@ -146,3 +146,14 @@ def test_the_analytic_signal_is_scipys(n):
 
     x = np.random.default_rng(4).standard_normal((3, 2, n))
     np.testing.assert_allclose(analytic_signal(x), hilbert(x, axis=-1), rtol=1e-12, atol=1e-12)
+
+
+def test_an_envelope_order_whose_window_holds_no_bin_is_refused_by_name(monkeypatch):
+    """At 300 rpm FTF is 2.2 Hz: its window holds no bin of a 0.1 s snapshot's spectrum."""
+    monkeypatch.setitem(SUMMARY_SETS, "with_ftf", ("log_rms_v", "env_order_ftf_v"))
+    x = np.random.default_rng(5).standard_normal((2, 2560))
+    with pytest.raises(ConfigError, match="env_order_ftf_v"):
+        snapshot_summaries(x, x, fs_hz=25600.0, rpm=300.0, geometry=GEOM, summary_set="with_ftf")
+    # the checks' set leaves FTF out and works at that speed
+    assert np.isfinite(snapshot_summaries(x, x, fs_hz=25600.0, rpm=300.0, geometry=GEOM,
+                                          summary_set="criticism_checks")).all()
