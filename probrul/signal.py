@@ -9,23 +9,71 @@ import functools
 
 import numpy as np
 import scipy.fft
+from numba import get_num_threads, njit, prange
 from scipy.signal import butter, sosfiltfilt
+
+
+def fft_workers() -> int:
+    """Threads for the FFTs of a batch of snapshots: numba's count in the calling thread (all
+    cores, or the one a cluster's worker pins), so one setting governs both pools. Each row's
+    numbers do not depend on how the rows are split."""
+    return get_num_threads()
 
 
 def rms(x: np.ndarray) -> np.ndarray:
     """Root mean square over the last axis (same unit as x)."""
-    x = np.asarray(x, dtype=float)
-    return np.sqrt(np.mean(x * x, axis=-1))
+    return rms_and_kurtosis(x)[0]
 
 
 def kurtosis(x: np.ndarray) -> np.ndarray:
-    """Non-excess kurtosis E[(x - mean)^4] / var^2 over the last axis (3 for a Gaussian)."""
+    """Non-excess kurtosis E[(x - mean)^4] / var^2 over the last axis (3 for a Gaussian; 0 for a
+    constant)."""
+    return rms_and_kurtosis(x)[1]
+
+
+def rms_and_kurtosis(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rms, kurtosis) over the last axis of x (..., n), each (...,): two passes over each row
+    (numpy's temporaries made them ten, a fifth of a criticism fit)."""
     x = np.asarray(x, dtype=float)
-    d = x - x.mean(axis=-1, keepdims=True)
-    d *= d  # squared deviations in place: d**4 would go through pow, several times slower
-    var = np.mean(d, axis=-1)
-    d *= d
-    return np.mean(d, axis=-1) / np.where(var > 0, var * var, np.inf)
+    rows = np.ascontiguousarray(x.reshape(-1, x.shape[-1]))
+    r, k = _row_moments(rows)
+    return r.reshape(x.shape[:-1]), k.reshape(x.shape[:-1])
+
+
+@njit(parallel=True, cache=True)
+def _row_moments(x):
+    m, n = x.shape
+    r, k = np.empty(m), np.empty(m)
+    for i in prange(m):
+        total, square = 0.0, 0.0
+        for j in range(n):
+            total += x[i, j]
+            square += x[i, j] * x[i, j]
+        mean = total / n
+        m2, m4 = 0.0, 0.0
+        for j in range(n):
+            d2 = (x[i, j] - mean) ** 2
+            m2 += d2
+            m4 += d2 * d2
+        m2 /= n
+        r[i] = np.sqrt(square / n)
+        k[i] = 0.0 if m2 == 0.0 else (m4 / n) / (m2 * m2)  # a NaN row stays NaN
+    return r, k
+
+
+def spectrum(x: np.ndarray) -> np.ndarray:
+    """(..., n // 2 + 1) complex ``rfft`` of x (..., n) over the last axis, on every core: what
+    :func:`power_spectrum` and :func:`envelope` share when a caller wants both."""
+    return scipy.fft.rfft(np.asarray(x, dtype=float), axis=-1, workers=fft_workers())
+
+
+def power_spectrum(x: np.ndarray, spec: np.ndarray | None = None) -> np.ndarray:
+    """(..., n // 2 + 1) |rfft(x - mean)|^2 of x (..., n), unnormalised (x's unit squared);
+    ``spec``: x's :func:`spectrum`, if the caller has it."""
+    spec = spectrum(x) if spec is None else spec
+    power = spec.real**2 + spec.imag**2
+    power[..., 0] = 0.0  # the mean's bin: removing the mean only zeroes it
+    return power
 
 
 def envelope_spectrum(
@@ -35,6 +83,7 @@ def envelope_spectrum(
     band_hz: tuple[float, float] | None = None,
     pad_to: int | None = None,
     range_hz: tuple[float, float] | None = None,
+    spec: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Amplitude spectrum of the Hilbert envelope of x, optionally band-passed first.
 
@@ -46,20 +95,21 @@ def envelope_spectrum(
         pad_to: zero-pad the envelope to this length for a finer frequency grid.
         range_hz: (low, high): only the bins of the padded grid within it, the same values as
             the full spectrum's there (``zoom_bins``); None keeps every bin.
+        spec: x's :func:`spectrum`, if the caller has it (not with ``band_hz``).
 
     Returns:
         (freqs (m,), amplitude (..., m)): one-sided spectrum of the mean-removed envelope.
     """
     x = np.asarray(x, dtype=float)
     if band_hz is not None:
+        if spec is not None:
+            raise ValueError("envelope_spectrum: spec is the unfiltered signal's; give band_hz or spec, not both")
         sos = butter(4, band_hz, btype="bandpass", fs=fs_hz, output="sos")
         x = sosfiltfilt(sos, x, axis=-1)
-    env = np.abs(analytic_signal(x))
-    env = env - env.mean(axis=-1, keepdims=True)
     n = x.shape[-1]
     nfft = max(n, pad_to or n)
     freqs = np.fft.rfftfreq(nfft, 1.0 / fs_hz)
-    windowed = env * np.hanning(n)
+    windowed = _centred_windowed(envelope(x, spec), _hanning(n))
     if range_hz is None:
         return freqs, np.abs(np.fft.rfft(windowed, n=nfft, axis=-1)) * 2.0 / n
     first, stop = np.searchsorted(freqs, range_hz[0]), np.searchsorted(freqs, range_hz[1], side="right")
@@ -96,18 +146,40 @@ def _dft_matrix(n: int, nfft: int, first: int, stop: int) -> np.ndarray:
     return np.ascontiguousarray(np.concatenate([np.cos(angle), np.sin(angle)], axis=1))
 
 
-def analytic_signal(x: np.ndarray) -> np.ndarray:
-    """(..., n) complex analytic signal of real x (..., n): ``scipy.signal.hilbert``'s numbers,
-    from a real FFT (half the work of its complex one; 2.5x faster on a batch of snapshots)."""
+def envelope(x: np.ndarray, spec: np.ndarray | None = None) -> np.ndarray:
+    """(..., n) Hilbert envelope |x + i H(x)| of real x (..., n): ``|scipy.signal.hilbert(x)|`` to
+    rounding. H(x) is a real inverse FFT of the quarter-turned spectrum, so the whole envelope
+    costs one real FFT each way (scipy's complex inverse is twice that); ``spec``: x's
+    :func:`spectrum`, if the caller has it (left as it is)."""
+    x = np.asarray(x, dtype=float)
     n = x.shape[-1]
-    spec = scipy.fft.rfft(x, axis=-1)
-    full = np.zeros(x.shape[:-1] + (n,), dtype=complex)
-    positive = (n + 1) // 2
-    full[..., 0] = spec[..., 0]
-    full[..., 1:positive] = 2 * spec[..., 1:positive]
+    turned = (spectrum(x) if spec is None else spec) * -1j
+    turned[..., 0] = 0.0  # H leaves out the mean and, for even n, the Nyquist bin
     if n % 2 == 0:
-        full[..., n // 2] = spec[..., n // 2]
-    return scipy.fft.ifft(full, axis=-1, overwrite_x=True)
+        turned[..., n // 2] = 0.0
+    # (not overwrite_x: pocketfft's in-place real inverse is 4x slower here)
+    quadrature = scipy.fft.irfft(turned, n=n, axis=-1, workers=fft_workers())
+    quadrature *= quadrature
+    quadrature += x * x
+    return np.sqrt(quadrature, out=quadrature)  # np.hypot guards overflow, at twice the cost
+
+
+@functools.lru_cache(maxsize=4)
+def _hanning(n: int) -> np.ndarray:
+    return np.hanning(n)
+
+
+@njit(parallel=True, cache=True)
+def _centred_windowed(env, window):
+    """(env - its row mean) * window, env (..., n) and window (n,), in one pass a row."""
+    rows = env.reshape(-1, env.shape[-1])
+    out = np.empty_like(rows)
+    n = rows.shape[1]
+    for i in prange(rows.shape[0]):
+        mean = rows[i].mean()
+        for j in range(n):
+            out[i, j] = (rows[i, j] - mean) * window[j]
+    return out.reshape(env.shape)
 
 
 def peak_frequency(freqs: np.ndarray, spec: np.ndarray, near_hz: float, rel_window: float = 0.1) -> float:

@@ -205,8 +205,8 @@ class SimulatorLikelihood:
             noise *= np.asarray(self.noise_g)[None, None, :, None]
             x += noise
             return x
-        x = x[..., self.n_run - self.n_samples:]
-        return x.reshape(n, T, 2, self.n_samples) + healthy_background(self.rig.pool_h, self.rig.pool_v, (n, T), rng)
+        x = x[..., self.n_run - self.n_samples:].reshape(n, T, 2, self.n_samples)
+        return healthy_background(self.rig.pool_h, self.rig.pool_v, (n, T), rng, onto=x)
 
     @property
     def reference_spall_um(self) -> tuple[float, float]:

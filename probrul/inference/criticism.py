@@ -379,7 +379,8 @@ def fit_model(record: BearingRecord, model: str, config: CriticismConfig, *, pro
         if variant.walked == ("slip_ratio",):
             cal_config = replace(cal_config, site_walk=0.0)
     if searched:
-        first = calibrate(record, replace(cal_config, site_walk=config.search_walk), progress=progress)
+        # the first pass only places the search: the checks' summaries (record_set) are not kept
+        first = calibrate(record, replace(cal_config, site_walk=config.search_walk, record_set=None), progress=progress)
         r = first.result
         w = r.weights[-1]
         priors = dict(priors or {})

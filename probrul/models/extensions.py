@@ -508,9 +508,10 @@ class ModelVariant:
             path = None if self.kinematic else self._path_after_commuting()
             if path is not None:
                 return self._through_path_once(path, response, rows, gain, state, fs_hz, simulate_kwargs.get("rpm"))
-            x = np.tile(response, (rows // len(response), 1, 1))
-            if self.kinematic:
-                x = time_scaled(x, self.cage_speed_factor(state, rng))
+            if self.kinematic:  # row i plays response i mod T at its own speed, read in place
+                x = time_scaled(response, np.broadcast_to(self.cage_speed_factor(state, rng), (rows,)))
+            else:
+                x = np.tile(response, (rows // len(response), 1, 1))
         else:
             factor = self.cage_speed_factor(state, rng) if self.sites else None
             x = simulate_batch(geometry, location=self.race(location), fs_hz=fs_hz, cage_speed_factor=factor,
@@ -870,28 +871,35 @@ def time_scaled(x: np.ndarray, factor: np.ndarray) -> np.ndarray:
     ``y_i(t) = x_i(factor_i t)``, linearly interpolated, so every rate in row i (the defect's
     impacts) is scaled by factor_i. A slip of 1-2 % also scales the 5-DOF excitation's own
     resonance by as much, well inside a mode's half-power band; past the end of a row (a factor
-    above 1) it wraps around, as a steady train does."""
+    above 1) it wraps around, as a steady train does. ``x`` may also have fewer rows, T, that
+    stand for N // T repeats each: row i is then played from row i mod T."""
     x = np.asarray(x)
     n = x.shape[-1]
-    factor = np.ascontiguousarray(np.broadcast_to(np.asarray(factor, dtype=float), (x.shape[0],)))
+    factor = np.ascontiguousarray(factor, dtype=float)
+    if factor.ndim != 1 or factor.shape[0] % x.shape[0]:
+        raise SimulationError(f"time_scaled: {factor.shape} factors for {x.shape[0]} rows; give one a row, or a "
+                              "multiple of the rows")
     rows = np.ascontiguousarray(x.reshape(x.shape[0], -1, n), dtype=float)  # np.interp works in float64
-    return _time_scaled_rows(rows, factor).reshape(x.shape).astype(x.dtype, copy=False)
+    out = _time_scaled_rows(rows, factor)
+    return out.reshape(factor.shape[0], *x.shape[1:]).astype(x.dtype, copy=False)
 
 
 @njit(cache=True, parallel=True)
 def _time_scaled_rows(x, factor):
-    """x (N, m, n), factor (N,): ``np.interp(t * f, t, row, period=n)`` of every row, by its formula
-    (the slope to the next sample, wrapping, times the offset from the sample below, plus it)."""
-    out = np.empty_like(x)
+    """x (T, m, n), factor (N,), N a multiple of T: ``np.interp(t * f, t, row, period=n)`` of row
+    i mod T at factor i, by its formula (the slope to the next sample, wrapping, times the offset
+    from the sample below, plus it)."""
+    out = np.empty((factor.shape[0], x.shape[1], x.shape[2]))
     n = x.shape[2]
-    for i in prange(x.shape[0]):
+    for i in prange(factor.shape[0]):
+        row = x[i % x.shape[0]]
         for k in range(n):
             at = (k * factor[i]) % n
             below = min(int(np.floor(at)), n - 1)
             above = below + 1 if below + 1 < n else 0
             offset = at - below
             for r in range(x.shape[1]):
-                out[i, r, k] = (x[i, r, above] - x[i, r, below]) * offset + x[i, r, below]
+                out[i, r, k] = (row[r, above] - row[r, below]) * offset + row[r, below]
     return out
 
 

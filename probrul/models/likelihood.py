@@ -61,6 +61,7 @@ is the matching estimate of ``summary_sd`` (see there).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,7 +70,7 @@ from scipy.special import gammaln
 from probrul.bearings import BearingGeometry, fault_frequencies
 from probrul.errors import ConfigError
 from probrul.models.dynamics import MECH_FIELDS
-from probrul.signal import envelope_spectrum, kurtosis, rms
+from probrul.signal import envelope_spectrum, power_spectrum, rms_and_kurtosis, spectrum
 
 SUMMARY_SETS: dict[str, tuple[str, ...]] = {
     "rms_kurtosis": ("log_rms_h", "log_rms_v", "kurtosis_h", "kurtosis_v"),
@@ -134,15 +135,16 @@ def snapshot_summaries(
     h = np.asarray(h, dtype=float)
     v = np.asarray(v, dtype=float)
     tiny = 1e-12
-    cols = {
-        "log_rms_h": lambda: np.log(rms(h) + tiny),
-        "log_rms_v": lambda: np.log(rms(v) + tiny),
-        "kurtosis_h": lambda: np.log(kurtosis(h) + tiny),
-        "kurtosis_v": lambda: np.log(kurtosis(v) + tiny),
-    }
-    out = {n: cols[n]() for n in names if n in cols}
+    out = {}
+    for channel, x in (("h", h), ("v", v)):
+        if f"log_rms_{channel}" in names or f"kurtosis_{channel}" in names:
+            level, kurt = rms_and_kurtosis(x)
+            out[f"log_rms_{channel}"] = np.log(level + tiny)
+            out[f"kurtosis_{channel}"] = np.log(kurt + tiny)
+    # the band powers and the envelope orders share v's FFT
+    v_spectrum = functools.cache(lambda: spectrum(v))
     if any(n.startswith("band_") for n in names):
-        spec = np.abs(np.fft.rfft(v - v.mean(axis=-1, keepdims=True), axis=-1)) ** 2
+        spec = power_spectrum(v, v_spectrum())
         edges = np.linspace(0, spec.shape[-1], N_BANDS + 1).astype(int)
         total = v.shape[-1] ** 2
         for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
@@ -158,7 +160,7 @@ def snapshot_summaries(
                 amp = amp + env[..., idx].max(axis=-1)
             out[name] = np.log(amp + tiny)
     if any(n.startswith(("bandfrac_", "bandlog_")) for n in names):
-        spec = np.abs(np.fft.rfft(v - v.mean(axis=-1, keepdims=True), axis=-1)) ** 2
+        spec = power_spectrum(v, v_spectrum())
         total = spec.sum(axis=-1) + tiny
         edges = np.linspace(0, spec.shape[-1], N_FRACTION_BANDS + 1).astype(int)
         for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
@@ -170,14 +172,15 @@ def snapshot_summaries(
         lines = {k for k in ORDER_WINDOWS if f"env_order_{k}_v" in names}
         if "env_ratio_v" in names or "env_sideband_v" in names:
             lines |= {"bpfo", "bpfi"}
-        out.update(_envelope_order_summaries(v, fs_hz, rpm, geometry, lines))
+        out.update(_envelope_order_summaries(v, fs_hz, rpm, geometry, lines, v_spectrum()))
     return np.stack([out[n] for n in names], axis=-1)
 
 
 def _envelope_order_summaries(v: np.ndarray, fs_hz: float, rpm: float, geometry: BearingGeometry,
-                              lines: set[str]) -> dict:
+                              lines: set[str], v_spectrum: np.ndarray | None = None) -> dict:
     """The ``env_order_<line>_v`` columns of ``lines`` (keys of ``ORDER_WINDOWS``), each (...,),
-    and ``env_ratio_v`` and ``env_sideband_v`` if ``lines`` holds BPFO and BPFI."""
+    and ``env_ratio_v`` and ``env_sideband_v`` if ``lines`` holds BPFO and BPFI; ``v_spectrum``:
+    v's ``probrul.signal.spectrum``, if already computed."""
     ff = fault_frequencies(geometry, rpm)
     shaft = ff.shaft
     n = v.shape[-1]
@@ -188,7 +191,8 @@ def _envelope_order_summaries(v: np.ndarray, fs_hz: float, rpm: float, geometry:
     margin = (half + 2) * fs_hz / (ENVELOPE_PAD * n)
     lows = [lo * getattr(ff, key) - (key == "bpfi") * shaft for key, (lo, _) in windows.items()]
     highs = [hi * getattr(ff, key) + (key == "bpfi") * shaft for key, (_, hi) in windows.items()]
-    freqs, env = envelope_spectrum(v, fs_hz, pad_to=ENVELOPE_PAD * n, range_hz=(min(lows) - margin, max(highs) + margin))
+    freqs, env = envelope_spectrum(v, fs_hz, pad_to=ENVELOPE_PAD * n, range_hz=(min(lows) - margin, max(highs) + margin),
+                                   spec=v_spectrum)
     df = freqs[1] - freqs[0]
     log_env = np.log(env + 1e-300)
     out, peaks = {}, {}

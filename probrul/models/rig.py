@@ -49,10 +49,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft
+from numba import njit, prange
 from scipy.ndimage import minimum_filter1d, uniform_filter1d
 from scipy.signal import bilinear, fftconvolve, find_peaks, lfilter, minimum_phase, welch
 
 from probrul.errors import DataError
+from probrul.signal import fft_workers
 
 NPERSEG = 512  # 50 Hz bins at 25.6 kHz: a mode with 1 % damping at 2.5 kHz is 50 Hz wide
 MIN_MODE_HZ = 500.0  # below it the PSD holds the shaft harmonics, not structural modes
@@ -335,8 +338,11 @@ def transmit(excitation: np.ndarray, rig: LearnedRig) -> np.ndarray:
     per channel, the defect path's FIR if the rig has one (``defect_path_taps``), else
     ``broadband * (e + sum_m gain_m * mode_m(e))``, the path the healthy modes imply."""
     if rig.defect_taps is not None:
+        # fftconvolve's products, with the excitation's transform shared by both channels' taps
         n = excitation.shape[-1]
-        return np.stack([fftconvolve(excitation, taps.reshape((1,) * (excitation.ndim - 1) + (-1,)), axes=-1)[..., :n]
+        nfft = scipy.fft.next_fast_len(n + rig.defect_taps.shape[-1] - 1, real=True)
+        spec = scipy.fft.rfft(excitation, nfft, axis=-1, workers=fft_workers())
+        return np.stack([scipy.fft.irfft(spec * scipy.fft.rfft(taps, nfft), nfft, axis=-1, workers=fft_workers())[..., :n]
                          for taps in rig.defect_taps], axis=-2)
     out = []
     for c in range(2):
@@ -347,18 +353,35 @@ def transmit(excitation: np.ndarray, rig: LearnedRig) -> np.ndarray:
     return np.stack(out, axis=-2)
 
 
-def healthy_background(pool_h: np.ndarray, pool_v: np.ndarray, shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
+def healthy_background(pool_h: np.ndarray, pool_v: np.ndarray, shape: tuple[int, ...], rng: np.random.Generator,
+                       onto: np.ndarray | None = None) -> np.ndarray:
     """(*shape, 2, n_samples) measured healthy snapshots, drawn with replacement from the pool
     (H, n_samples) and circularly shifted by a random lag each, so two draws of one snapshot do
-    not repeat its impulses at the same times."""
+    not repeat its impulses at the same times; added to ``onto`` (*shape, 2, n_samples), if given
+    (a view will do), in the same pass."""
     n = pool_h.shape[-1]
-    pool = np.stack([pool_h, pool_v], axis=1).astype(float)  # (H, 2, n)
     count = int(np.prod(shape))
-    pick = rng.integers(0, pool.shape[0], size=count)
+    pick = rng.integers(0, pool_h.shape[0], size=count)
     lag = rng.integers(0, n, size=count)
-    # the circular shift by lag is the window [lag, lag + n) of the snapshot written twice
-    windows = np.lib.stride_tricks.sliding_window_view(np.concatenate([pool, pool], axis=-1), n, axis=-1)
-    return windows[pick, :, lag].reshape(*shape, 2, n)
+    out = np.empty((count, 2, n))
+    base = np.zeros((1, 2, n)) if onto is None else onto.reshape(count, 2, n)
+    _shifted_onto(np.asarray(pool_h, dtype=float), np.asarray(pool_v, dtype=float), pick, lag, base, out)
+    return out.reshape(*shape, 2, n)
+
+
+@njit(parallel=True, cache=True)
+def _shifted_onto(pool_h, pool_v, pick, lag, base, out):
+    """out[i, c] = base[i] + pool_c[pick[i]] circularly shifted left by lag[i] (base (1 or m, 2, n))."""
+    n = pool_h.shape[1]
+    for i in prange(out.shape[0]):
+        b = base[i] if base.shape[0] > 1 else base[0]
+        for c in range(2):
+            row = pool_h[pick[i]] if c == 0 else pool_v[pick[i]]
+            head = n - lag[i]
+            for j in range(head):
+                out[i, c, j] = b[c, j] + row[lag[i] + j]
+            for j in range(head, n):
+                out[i, c, j] = b[c, j] + row[j - head]
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from scipy.signal import iirpeak, lfilter
 from probrul.bearings import get_bearing
 from probrul.config.calibration import CalibrationConfig
 from probrul.data.record import BearingRecord
-from probrul.errors import ConfigError
+from probrul.errors import ConfigError, SimulationError
 from probrul.inference import calibrate as calibrate_module
 from probrul.inference.calibrate import SimulatorLikelihood, select_snapshots
 from probrul.inference.criticism import criticism_calibration
@@ -130,3 +130,13 @@ def test_time_scaled_plays_each_row_at_its_speed():
     y = time_scaled(x, np.array([1.0, 0.95]))
     np.testing.assert_allclose(y[0], x[0])
     np.testing.assert_allclose(y[1, 0, :1500], np.sin(2 * np.pi * 9.5 * t[:1500]), atol=1e-3)
+
+
+def test_time_scaled_from_fewer_rows_plays_the_tiled_rows():
+    from probrul.models.extensions import time_scaled
+
+    x = np.random.default_rng(3).standard_normal((2, 2, 300))
+    factor = np.array([1.0, 0.97, 1.02, 0.99, 1.01, 0.98])
+    np.testing.assert_array_equal(time_scaled(x, factor), time_scaled(np.tile(x, (3, 1, 1)), factor))
+    with pytest.raises(SimulationError, match="multiple of the rows"):
+        time_scaled(x, factor[:5])

@@ -133,19 +133,35 @@ def test_envelope_orders_read_only_the_zoomed_range(monkeypatch, rpm):
     names = SUMMARY_SETS["criticism_checks"]
     zoomed = snapshot_summaries(x[0], x[1], fs_hz=25600.0, rpm=rpm, geometry=GEOM, summary_set="criticism_checks")
     monkeypatch.setattr(likelihood, "envelope_spectrum",
-                        lambda v, fs, pad_to=None, range_hz=None: envelope_spectrum(v, fs, pad_to=pad_to))
+                        lambda v, fs, pad_to=None, range_hz=None, spec=None: envelope_spectrum(v, fs, pad_to=pad_to))
     whole = snapshot_summaries(x[0], x[1], fs_hz=25600.0, rpm=rpm, geometry=GEOM, summary_set="criticism_checks")
     np.testing.assert_allclose(zoomed, whole, rtol=1e-9, atol=1e-9, err_msg=str(names))
 
 
 @pytest.mark.parametrize("n", [2560, 2561])
-def test_the_analytic_signal_is_scipys(n):
+def test_the_envelope_is_that_of_scipys_analytic_signal(n):
     from scipy.signal import hilbert
 
-    from probrul.signal import analytic_signal
+    from probrul.signal import envelope
 
     x = np.random.default_rng(4).standard_normal((3, 2, n))
-    np.testing.assert_allclose(analytic_signal(x), hilbert(x, axis=-1), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(envelope(x), np.abs(hilbert(x, axis=-1)), rtol=1e-12, atol=1e-12)
+
+
+def test_rms_and_kurtosis_are_the_moment_formulas():
+    from probrul.signal import rms_and_kurtosis
+
+    x = np.random.default_rng(5).standard_normal((4, 3, 257)) * 3.0 + 1.0
+    x[0, 0] = 2.5  # a constant row: kurtosis 0, not a division by zero
+    x[0, 1, 7] = np.nan
+    level, kurt = rms_and_kurtosis(x)
+    d = x - x.mean(axis=-1, keepdims=True)
+    var = (d**2).mean(axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        expect = np.where(var > 0, (d**4).mean(axis=-1) / var**2, 0.0)
+    np.testing.assert_allclose(level, np.sqrt((x**2).mean(axis=-1)), rtol=1e-12)
+    np.testing.assert_allclose(kurt, np.where(np.isnan(var), np.nan, expect), rtol=1e-12)
+    assert kurt[0, 0] == 0.0 and np.isnan(kurt[0, 1]) and np.isnan(level[0, 1])
 
 
 def test_an_envelope_order_whose_window_holds_no_bin_is_refused_by_name(monkeypatch):

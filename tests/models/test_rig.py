@@ -89,6 +89,9 @@ def test_background_is_the_pool_shifted():
         matches = [(i, s) for i in range(4) for s in range(64)
                    if np.allclose(np.roll(pool_h[i], -s), snap[0]) and np.allclose(np.roll(pool_v[i], -s), snap[1])]
         assert matches
+    onto = np.random.default_rng(6).standard_normal((3, 2, 2, 80))[..., 8:72]  # a view, as a calibration passes
+    both = healthy_background(pool_h, pool_v, (3, 2), np.random.default_rng(0), onto=onto)
+    np.testing.assert_array_equal(both, onto + x)
 
 
 def test_dataset_round_trip():
