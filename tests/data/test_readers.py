@@ -40,12 +40,18 @@ def pronostia_folder(parent: Path, name: str = "Bearing1_1", numbers=(1, 2, 3), 
     return folder
 
 
+def write_xjtu_snapshot(path: Path, h: np.ndarray, v: np.ndarray, fmt: str = "%.3f") -> None:
+    """One native XJTU-SY minute file: the header, then h and v in g, a sample a row; np.savetxt's
+    text, from one %-format of the whole file (savetxt formats row by row, ~10x slower)."""
+    rows = f"{fmt},{fmt}\n" * len(h)
+    path.write_text(f"{XJTU_HEADER}\n" + rows % tuple(np.column_stack([h, v]).ravel().tolist()))
+
+
 def xjtu_folder(root: Path, condition: str = "35Hz12kN", name: str = "Bearing1_1", minutes=(1, 2, 10)) -> Path:
     folder = root / condition / name
     folder.mkdir(parents=True)
     for m in minutes:
-        table = np.column_stack([np.arange(32768) % 7 * 0.01 + m, -np.arange(32768) % 5 * 0.01])
-        np.savetxt(folder / f"{m}.csv", table, fmt="%.3f", delimiter=",", header=XJTU_HEADER, comments="")
+        write_xjtu_snapshot(folder / f"{m}.csv", np.arange(32768) % 7 * 0.01 + m, -np.arange(32768) % 5 * 0.01)
     return folder
 
 

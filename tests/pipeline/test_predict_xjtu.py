@@ -12,7 +12,7 @@ from probrul.config import BearingRef, load_task
 from probrul.data.readers import data_info
 from probrul.pipeline.predict import predict_bearing
 from probrul.pipeline.simulate import simulate_life
-from tests.data.test_readers import XJTU_HEADER
+from tests.data.test_readers import write_xjtu_snapshot
 
 # name: (minutes, crack width rate um/min per mm); each grows through a spall to its end
 LIVES = {"Bearing1_1": (30, 100.0), "Bearing1_2": (36, 70.0), "Bearing1_3": (26, 130.0), "Bearing1_4": (32, 90.0)}
@@ -29,8 +29,7 @@ def xjtu_root(tmp_path_factory):
         folder = root / "xjtu" / "35Hz12kN" / name
         folder.mkdir(parents=True)
         for minute, (h, v) in enumerate(zip(life.h, life.v), start=1):
-            np.savetxt(folder / f"{minute}.csv", np.column_stack([h, v]), fmt="%.5f", delimiter=",",
-                       header=XJTU_HEADER, comments="")
+            write_xjtu_snapshot(folder / f"{minute}.csv", h, v, fmt="%.5f")
     return root
 
 
