@@ -11,9 +11,9 @@ __version__ = "0.1.0"
 import os as _os
 
 # A batch of snapshots passes, in turn, through numba's OpenMP threads, OpenBLAS's and the FFT's.
-# By default an idle OpenMP thread spins, and an OpenBLAS one spins for 2^28 cycles (~0.1 s,
-# about one whole calibration update), so each pool took the second core from the next: on 2
-# cores, a criticism fit ran 1.4x slower. These settings are read when the libraries load, so
-# they hold where probrul is imported before numpy; a user's own values win.
-for _name, _value in (("OMP_WAIT_POLICY", "PASSIVE"), ("OPENBLAS_THREAD_TIMEOUT", "4")):
-    _os.environ.setdefault(_name, _value)
+# An idle OpenBLAS thread spins for 2^28 cycles (~0.1 s, about one whole calibration update)
+# before it sleeps, so it took the second core from the pools after it: on 2 cores a criticism
+# fit ran 1.3x slower. The setting is read when OpenBLAS loads, so it holds where probrul is
+# imported before numpy; a user's own value wins. (OpenMP's wait policy PASSIVE would gain
+# another 1.2x there, but costs the network's training 1.6x: torch's pool needs its spin.)
+_os.environ.setdefault("OPENBLAS_THREAD_TIMEOUT", "4")
