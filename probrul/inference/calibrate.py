@@ -35,7 +35,9 @@ defect-free twin, times the particle's defect area
 spall rates the data never saw before the switch. It trades the 5-DOF's size dependence of the waveform for a monotone amplitude (see
 ``probrul.inference.criticism``), and simulates the reference once per ensemble member instead of
 once per particle; a variant that changes the kinematics (``slip``) plays it at each particle's
-cage speed (``probrul.models.extensions.time_scaled``).
+cage speed (``probrul.models.extensions.time_scaled``), through a defect path identified against
+the excitation at the slip the record's own lines show (``probrul.inference.line_spectrum.located_slip``;
+at the kinematic speed, the path would carry the model's comb, not the record's bands).
 ``noise_g`` gives the measurement noise when it is known (a simulated record's, a sensor's
 datasheet) instead of reading it from a baseline that may already carry defect signal.
 ``record_set`` keeps every particle's and member's summaries of that set at every snapshot, as
@@ -56,6 +58,7 @@ from probrul.bearings import damage_caps_um
 from probrul.config.calibration import CalibrationConfig
 from probrul.data.record import BearingRecord
 from probrul.errors import ConfigError, DataError
+from probrul.inference.line_spectrum import located_slip
 from probrul.inference.rig import PATH_LEAD_SAMPLES, REFERENCE_SPALL_UM, learn_rig, path_for_race
 from probrul.inference.smc import FilterResult, StepSummary, run_filter
 from probrul.models.damage import SPALL, DamageStateModel, ObservedDamageModel
@@ -135,10 +138,15 @@ class SimulatorLikelihood:
     def __init__(self, record: BearingRecord, config: CalibrationConfig, noise_g, summary_sd, raw_v=None, rig=None):
         self.record = record
         self.config = config
-        race = get_variant(config.model).race(config.location)
-        if rig is not None and race != "outer":
-            rig = replace(rig, path=path_for_race(record, rig.path, race))
-        self.variant = get_variant(config.model) if rig is None else get_variant(config.model).on_rig(rig.path)
+        variant = get_variant(config.model)
+        race = variant.race(config.location)
+        if rig is not None:
+            # A slipping variant's path is identified against the comb the record shows
+            # (``path_for_race``); its particles' slips then spread about that one.
+            slip = (located_slip(record) or 0.0) if variant.kinematic and rig.path.defect_excess is not None else 0.0
+            if race != "outer" or slip != rig.path.defect_slip_ratio:
+                rig = replace(rig, path=path_for_race(record, rig.path, race, slip_ratio=slip))
+        self.variant = variant if rig is None else variant.on_rig(rig.path)
         self.recorded: list[np.ndarray] = []
         self.noise_g = noise_g
         self.noise = SummaryNoise(sd=np.asarray(summary_sd))
@@ -389,7 +397,7 @@ def calibrate(
             "state_bounds": states.state_bounds,
             "diagnosed_sites": regularized,
             "model": config.model,
-            "rig": rig,
+            "rig": likelihood.rig,  # with the path the model's race and slip were simulated through
             **(
                 {"recorded": np.stack(likelihood.recorded), "record_names": summary_names(config.record_set)}
                 if config.record_set is not None

@@ -125,7 +125,8 @@ from probrul.data.record import BearingRecord
 from probrul.errors import ConfigError
 from probrul.config.calibration import CHECK_SET, LIKELIHOOD_SET, criticism_calibration
 from probrul.inference.calibrate import Calibration, CalibrationConfig, SimulatorLikelihood, calibrate
-from probrul.inference.fault_lines import LINE_NAMES, ONE_SIDED_LINES, LineReplicates, located_slip, record_lines
+from probrul.inference.fault_lines import ONE_SIDED_LINES, LineReplicates, record_lines
+from probrul.inference.line_spectrum import LINE_NAMES, located_slip
 from probrul.models.extensions import EXTENSIONS, get_variant
 from probrul.models.priors import prior_bounds
 from probrul.models.likelihood import robust_summary_sd, snapshot_summaries, summary_floors, summary_names
@@ -350,7 +351,7 @@ def fit_model(record: BearingRecord, model: str, config: CriticismConfig, *, pro
     nat per searched site (see ``gain``).
 
     A variant with ``slip_ratio`` takes its prior from the record's own lines where they show it
-    (``probrul.inference.fault_lines.located_slip``: the outer-race comb 0.05 % fine, where one
+    (``probrul.inference.line_spectrum.located_slip``: the outer-race comb 0.05 % fine, where one
     snapshot's envelope peak moves by a 10 Hz bin): LogUniform within 3 ``line_order_bias_sd``
     of it (at least half of it), charged one nat like a searched site, and not walked where it is
     the variant's only walked site: the lines hold it, and one snapshot's envelope peak in a

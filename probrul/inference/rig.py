@@ -33,6 +33,7 @@ from probrul.errors import DataError
 from dataclasses import replace
 
 from probrul.models.dynamics import simulate_batch
+from probrul.models.extensions import time_scaled
 from probrul.models.rig import (MIN_HEALTHY, RigModel, healthy_psd, identify_rig, refined_defect_path_taps, transmit,
                                 without_shaft_lines)
 from probrul.signal import kurtosis, rms
@@ -99,15 +100,17 @@ def learn_rig(record: BearingRecord, until_s: float, *, defect_path: bool = True
     return RigModel(path=path, pool_h=h, pool_v=v)
 
 
-def path_for_race(record: BearingRecord, path, location: str):
+def path_for_race(record: BearingRecord, path, location: str, *, slip_ratio: float = 0.0):
     """``path`` (a ``LearnedRig`` holding the record's ``defect_excess``) with the defect's path
-    and reference width identified against a defect on ``location`` ("outer", "inner", "ball"):
-    each race excites its own spectrum, so a path identified against the outer race's would not
-    reproduce the excess for a defect elsewhere. ``path`` itself if it holds no excess."""
+    and reference width identified against a defect on ``location`` ("outer", "inner", "ball")
+    whose cage runs ``slip_ratio`` slow: each race and each cage speed excites its own
+    spectrum, so a path identified against the outer race's at the kinematic speed would not
+    reproduce the excess for another defect. ``path`` itself if it holds no excess."""
     if path.defect_excess is None:
         return path
-    width, taps = identify_defect_width(record, path.defect_excess, path, path.defect_log_kurtosis, location=location)
-    return replace(path, defect_taps=taps, defect_width_um=width)
+    width, taps = identify_defect_width(record, path.defect_excess, path, path.defect_log_kurtosis, location=location,
+                                        slip_ratio=slip_ratio)
+    return replace(path, defect_taps=taps, defect_width_um=width, defect_slip_ratio=float(slip_ratio))
 
 
 def defect_kurtosis(late: np.ndarray, healthy: np.ndarray) -> float | None:
@@ -131,7 +134,7 @@ def defect_kurtosis(late: np.ndarray, healthy: np.ndarray) -> float | None:
 
 
 def identify_defect_width(record: BearingRecord, excess: np.ndarray, path, target_log_kurtosis: float | None, *,
-                          location: str = "outer"):
+                          location: str = "outer", slip_ratio: float = 0.0):
     """(width_um, taps): the reference spall of ``REFERENCE_WIDTHS_UM`` whose response through its
     own defect path (``refined_defect_path_taps``) has the log kurtosis nearest the defect's
     (``defect_kurtosis``), and that path. A narrow spall strikes sharply and a wide one rings:
@@ -141,7 +144,8 @@ def identify_defect_width(record: BearingRecord, excess: np.ndarray, path, targe
     n = record.h.shape[1]
     best = None
     for width in widths:
-        excitation = reference_excitation(record, width, n_samples=n + PATH_LEAD_SAMPLES, location=location)
+        excitation = reference_excitation(record, width, n_samples=n + PATH_LEAD_SAMPLES, location=location,
+                                          slip_ratio=slip_ratio)
         taps = refined_defect_path_taps(excess, excitation[:, :n], record.fs_hz)
         if target_log_kurtosis is None:
             return float(width), taps
@@ -153,13 +157,17 @@ def identify_defect_width(record: BearingRecord, excess: np.ndarray, path, targe
 
 
 def reference_excitation(record: BearingRecord, width_um: float = REFERENCE_SPALL_UM[0], *,
-                         n_samples: int | None = None, location: str = "outer") -> np.ndarray:
+                         n_samples: int | None = None, location: str = "outer", slip_ratio: float = 0.0) -> np.ndarray:
     """(1, n_samples) g: the 5-DOF model's defect excitation at the record's operating point, the
     pedestal's vertical acceleration with a ``width_um`` x ``REFERENCE_SPALL_UM[1]`` spall on
-    ``location``, less its defect-free twin. ``n_samples`` defaults to the record's snapshot length."""
+    ``location``, less its defect-free twin, played ``slip_ratio`` slower
+    (``probrul.models.extensions.time_scaled``): the very excitation a slipping variant simulates
+    (a 5-DOF run at the slipped cage speed would keep the model's own resonances where they
+    were, which the played response moves). ``n_samples`` defaults to the record's snapshot
+    length."""
     n = record.h.shape[1] if n_samples is None else int(n_samples)
     kw = dict(rpm=record.rpm, load_n=record.load_n, n_samples=n, fs_hz=record.fs_hz, sensor="pedestal")
     x = simulate_batch(record.geometry, location=location, stage="spall", width_m=width_um * 1e-6,
                        depth_m=REFERENCE_SPALL_UM[1] * 1e-6, **kw)
-    x = x - simulate_batch(record.geometry, location="none", **kw)
-    return x[:, 1]
+    x = (x - simulate_batch(record.geometry, location="none", **kw))[:, 1]
+    return time_scaled(x, np.array([1.0 - slip_ratio])) if slip_ratio else x

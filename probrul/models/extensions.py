@@ -868,38 +868,76 @@ def parse_effects(items: Sequence[str]) -> EffectSpec:
 
 def time_scaled(x: np.ndarray, factor: np.ndarray) -> np.ndarray:
     """(N, ..., n) rows of ``x`` (N, ..., n) played at ``factor`` (N,) times their speed:
-    ``y_i(t) = x_i(factor_i t)``, linearly interpolated, so every rate in row i (the defect's
-    impacts) is scaled by factor_i. A slip of 1-2 % also scales the 5-DOF excitation's own
-    resonance by as much, well inside a mode's half-power band; past the end of a row (a factor
-    above 1) it wraps around, as a steady train does. ``x`` may also have fewer rows, T, that
-    stand for N // T repeats each: row i is then played from row i mod T."""
+    ``y_i(t) = x_i(factor_i t)``, band-limited (:func:`_interpolation_kernels`), so every rate in
+    row i (the defect's impacts) is scaled by factor_i and the spectrum keeps its level: a
+    linear interpolation would take 26-50 % of the power between 5 and 9 kHz at 25.6 kHz, where
+    a rig's modes ring, for any factor but 1. A slip of 1-2 % also scales the 5-DOF
+    excitation's own resonance by as much, well inside a mode's half-power band; past the end
+    of a row (a factor above 1) it wraps around, as a steady train does. ``x`` may also have
+    fewer rows, T, that stand for N // T repeats each: row i is then played from row i mod T."""
     x = np.asarray(x)
     n = x.shape[-1]
     factor = np.ascontiguousarray(factor, dtype=float)
     if factor.ndim != 1 or factor.shape[0] % x.shape[0]:
         raise SimulationError(f"time_scaled: {factor.shape} factors for {x.shape[0]} rows; give one a row, or a "
                               "multiple of the rows")
-    rows = np.ascontiguousarray(x.reshape(x.shape[0], -1, n), dtype=float)  # np.interp works in float64
-    out = _time_scaled_rows(rows, factor)
+    rows = np.ascontiguousarray(x.reshape(x.shape[0], -1, n), dtype=float)
+    out = _time_scaled_rows(rows, factor, _INTERPOLATION_KERNELS)
     return out.reshape(factor.shape[0], *x.shape[1:]).astype(x.dtype, copy=False)
 
 
+def _interpolation_kernels(half_width: int = 16, beta: float = 8.0, phases: int = 512) -> np.ndarray:
+    """(phases + 1, 2 half_width) Kaiser-windowed sinc weights of samples ``floor(t) - half_width
+    + 1 .. floor(t) + half_width`` for a point a fraction p / phases past ``floor(t)``, each row
+    summing to 1. At 16 taps and beta 8 a tone at 0.31 fs comes back within 3e-5 of its
+    amplitude; frequencies scaled up past Nyquist (factors above 1) alias, where a defect
+    response carries next to nothing."""
+    taps = np.arange(-half_width + 1, half_width + 1)
+    u = taps[None, :] - (np.arange(phases + 1) / phases)[:, None]
+    window = np.i0(beta * np.sqrt(np.clip(1.0 - (u / half_width) ** 2, 0.0, None))) / np.i0(beta)
+    kernels = np.sinc(u) * window
+    kernels /= kernels.sum(axis=1, keepdims=True)
+    kernels[[0, -1]] = 0.0  # on a sample, that sample: exactly, not to rounding
+    kernels[0, half_width - 1] = kernels[-1, half_width] = 1.0
+    return kernels
+
+
+_INTERPOLATION_KERNELS = _interpolation_kernels()
+
+
 @njit(cache=True, parallel=True)
-def _time_scaled_rows(x, factor):
-    """x (T, m, n), factor (N,), N a multiple of T: ``np.interp(t * f, t, row, period=n)`` of row
-    i mod T at factor i, by its formula (the slope to the next sample, wrapping, times the offset
-    from the sample below, plus it)."""
+def _time_scaled_rows(x, factor, kernels):
+    """x (T, m, n), factor (N,), N a multiple of T: row i mod T read at ``k factor_i`` (mod n)
+    through ``kernels`` (:func:`_interpolation_kernels`), the weights of a point between two
+    tabulated phases interpolated linearly (an error near 1e-5 of the weight)."""
     out = np.empty((factor.shape[0], x.shape[1], x.shape[2]))
     n = x.shape[2]
+    phases = kernels.shape[0] - 1
+    taps = kernels.shape[1]
+    first = 1 - taps // 2
     for i in prange(factor.shape[0]):
         row = x[i % x.shape[0]]
+        w = np.empty(taps)
         for k in range(n):
-            at = (k * factor[i]) % n
-            below = min(int(np.floor(at)), n - 1)
-            above = below + 1 if below + 1 < n else 0
-            offset = at - below
+            at = k * factor[i]
+            at -= n * np.floor(at / n)
+            below = int(at)
+            phase = (at - below) * phases
+            p = min(int(phase), phases - 1)
+            e = phase - p
+            for j in range(taps):
+                w[j] = kernels[p, j] + e * (kernels[p + 1, j] - kernels[p, j])
+            start = below + first
+            inside = start >= 0 and start + taps <= n
             for r in range(x.shape[1]):
-                out[i, r, k] = (row[r, above] - row[r, below]) * offset + row[r, below]
+                acc = 0.0
+                if inside:
+                    for j in range(taps):
+                        acc += w[j] * row[r, start + j]
+                else:  # the kernel reaches over the row's end: it wraps
+                    for j in range(taps):
+                        acc += w[j] * row[r, (start + j) % n]
+                out[i, r, k] = acc
     return out
 
 

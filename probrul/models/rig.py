@@ -90,6 +90,8 @@ class LearnedRig:
         defect_excess: (2, F) what the record adds after its healthy start (g^2/Hz), from which
             the path is identified (again for a defect on another race), or None.
         defect_log_kurtosis: log kurtosis of what the defect adds (``defect_kurtosis``), or None.
+        defect_slip_ratio: how much slower than eq. 9 the cage of the excitation ran that the
+            defect path was identified against (``probrul.inference.rig.path_for_race``).
     """
 
     fs_hz: float
@@ -108,6 +110,7 @@ class LearnedRig:
     defect_width_um: float | None = None
     defect_excess: np.ndarray | None = None
     defect_log_kurtosis: float | None = None
+    defect_slip_ratio: float = 0.0
 
     def n_modes(self, channel: int) -> int:
         return int(self.modes_hz[channel].size)
@@ -131,6 +134,8 @@ class LearnedRig:
         out["defect_path"] = "excess spectrum" if self.defect_taps is not None else "healthy modes"
         if self.defect_width_um is not None:
             out["defect_width_um"] = float(self.defect_width_um)
+        if self.defect_slip_ratio:
+            out["defect_slip_ratio"] = float(self.defect_slip_ratio)
         return out
 
     def to_dataset(self):
@@ -160,6 +165,8 @@ class LearnedRig:
             attrs["defect_width_um"] = float(self.defect_width_um)  # the reference spall's width, um
         if self.defect_log_kurtosis is not None:
             attrs["defect_log_kurtosis"] = float(self.defect_log_kurtosis)
+        if self.defect_taps is not None:
+            attrs["defect_slip_ratio"] = float(self.defect_slip_ratio)
         return xr.Dataset(
             data,
             coords={"channel": ["horizontal", "vertical"], "freq_hz": self.freqs_hz, "harmonic": [1, 2]},
@@ -185,6 +192,7 @@ class LearnedRig:
             defect_width_um=float(ds.attrs["defect_width_um"]) if "defect_width_um" in ds.attrs else None,
             defect_excess=ds["defect_excess"].values if "defect_excess" in ds else None,
             defect_log_kurtosis=float(ds.attrs["defect_log_kurtosis"]) if "defect_log_kurtosis" in ds.attrs else None,
+            defect_slip_ratio=float(ds.attrs.get("defect_slip_ratio", 0.0)),
         )
 
 
@@ -415,14 +423,23 @@ def model_psd(rig: LearnedRig) -> np.ndarray:
 def defect_path_taps(excess_psd: np.ndarray, excitation_psd: np.ndarray) -> np.ndarray:
     """(2, 2F - 3) minimum-phase FIR taps of the defect path, from the measured excess PSD
     (2, F) (what the defect added to each channel, g^2/Hz) over the simulated excitation's PSD
-    (F,) on the same grid: ``|H| = sqrt(excess / excitation)``, so the simulated defect response
-    lands where the measured one does, whatever modes carry it; the simulation keeps its timing
-    (ball passes, modulation) and its growth. Minimum phase: a mode rings after the impact, not
-    before it."""
+    (F,) on the same grid, both as band powers over ``PATH_SMOOTH_BINS``:
+    ``|H| = sqrt(excess / excitation)``, so the simulated defect response lands where the
+    measured one does, whatever modes carry it; the simulation keeps its timing (ball passes,
+    modulation) and its growth. Both are line spectra whose combs need not align (a slipping
+    race puts its 50th harmonic 2.5 bins off the model's), and a ratio taken line by line would
+    lift the bins between the model's lines by decades: a slipped excitation through that path
+    came out 1.8x too loud, up to 4.5x in a band, on an independent case. Minimum phase: a mode
+    rings after the impact, not before it."""
     tiny = 1e-30
     out = []
+
+    def band_power(psd):  # a running mean over five decades may round a bin below zero
+        return np.maximum(uniform_filter1d(np.asarray(psd, dtype=float), PATH_SMOOTH_BINS), tiny)
+
+    excitation_band = band_power(excitation_psd)
     for excess in np.atleast_2d(excess_psd):
-        mag = np.sqrt(np.maximum(excess, tiny) / np.maximum(excitation_psd, tiny))
+        mag = np.sqrt(band_power(excess) / excitation_band)
         mag[0] = 0.0  # no DC path: an accelerometer does not read a static force
         h = np.roll(np.fft.irfft(mag), mag.size - 1)[1:]  # linear phase, odd length
         out.append(minimum_phase(h * np.hanning(h.size), method="homomorphic", half=False))

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from probrul.bearings import fault_families, get_bearing
-from probrul.inference.fault_lines import LINE_NAMES, family_grids, line_statistics
+from probrul.inference.line_spectrum import LINE_NAMES, family_grids, line_statistics
 from probrul.signal import harmonic_comb, impulsive_band, squared_envelope_spectrum
 
 FS = 25600.0
@@ -152,7 +152,7 @@ def test_located_slip_reads_the_records_own_lines(slip, level, expected):
     """A slipped outer-race train (1 % jitter per impact) gives its slip to 0.2 %; a train at BPFO and a
     record with no line give none (nothing to locate a slip from)."""
     from probrul.data.record import BearingRecord
-    from probrul.inference.fault_lines import located_slip
+    from probrul.inference.line_spectrum import located_slip
 
     rng = np.random.default_rng(6)
     bpfo = fault_families(get_bearing("femto"), 1800.0)["bpfo"][0]

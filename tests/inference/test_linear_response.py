@@ -132,6 +132,43 @@ def test_time_scaled_plays_each_row_at_its_speed():
     np.testing.assert_allclose(y[1, 0, :1500], np.sin(2 * np.pi * 9.5 * t[:1500]), atol=1e-3)
 
 
+def test_time_scaled_keeps_the_power_where_a_rig_rings():
+    """White noise played 1 % slower keeps its power band by band up to 0.4 fs (a linear
+    interpolation kept 74 % at 5 kHz and 50 % at 8 kHz, at 25.6 kHz), and a tone at 0.31 fs
+    comes back at the scaled frequency within 1e-4."""
+    from probrul.models.extensions import time_scaled
+
+    x = np.random.default_rng(5).standard_normal((40, 1, N))
+    y = time_scaled(x, np.full(40, 0.99))
+    freqs = np.fft.rfftfreq(N, 1 / FS)
+    px, py = (np.abs(np.fft.rfft(z[:, 0], axis=-1)) ** 2 for z in (x, y))
+    edges = np.arange(0.0, 0.4 * FS + 1, 800.0)
+    ratio = np.array([py[:, m].sum() / px[:, m].sum() for m in ((freqs >= lo) & (freqs < hi) for lo, hi in zip(edges[:-1], edges[1:]))])
+    assert np.all(np.abs(ratio - 1) < 0.05), ratio.round(3)
+    t = np.arange(N) / FS
+    tone = time_scaled(np.sin(2 * np.pi * 8000.0 * t)[None, None], np.array([0.99]))[0, 0]
+    np.testing.assert_allclose(tone[16:-40], np.sin(2 * np.pi * 8000.0 * 0.99 * t)[16:-40], atol=1e-4)
+
+
+def test_a_slipping_variant_is_simulated_through_a_path_identified_at_the_records_slip(monkeypatch):
+    """The slip the record's lines show is the slip of the excitation the path is identified
+    against (``path_for_race``); the base model's path stays the kinematic one, and a rig that
+    already carries that slip (a calibration's, rebuilt) is not identified again."""
+    monkeypatch.setattr(calibrate_module, "located_slip", lambda record: 0.012)
+    record = _record()
+    base, _ = _likelihood(record)
+    slip, _ = _likelihood(record, "slip")
+    assert base.rig.path.defect_taps is not None and base.rig.path.defect_slip_ratio == 0.0
+    assert slip.rig.path.defect_slip_ratio == 0.012
+    assert not np.allclose(slip.rig.path.defect_taps, base.rig.path.defect_taps)
+    calls = []
+    original = calibrate_module.path_for_race
+    monkeypatch.setattr(calibrate_module, "path_for_race", lambda *a, **k: calls.append(1) or original(*a, **k))
+    cfg = criticism_calibration(particles=4, model="slip")
+    again = SimulatorLikelihood(record, cfg, (0.1, 0.1), np.ones(len(summary_names(cfg.summary_set))), rig=slip.rig)
+    assert not calls and again.rig.path is slip.rig.path
+
+
 def test_time_scaled_from_fewer_rows_plays_the_tiled_rows():
     from probrul.models.extensions import time_scaled
 

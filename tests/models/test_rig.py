@@ -99,6 +99,10 @@ def test_dataset_round_trip():
     back = LearnedRig.from_dataset(rig.to_dataset())
     assert back.summary() == rig.summary()
     assert np.array_equal(back.psd, rig.psd)
+    from dataclasses import replace
+
+    slipped = replace(rig, defect_taps=np.ones((2, 511)), defect_slip_ratio=0.012)
+    assert LearnedRig.from_dataset(slipped.to_dataset()).defect_slip_ratio == 0.012
 
 
 def _record(h, v, dt_s=10.0):
@@ -215,6 +219,31 @@ def test_refined_defect_path_reproduces_the_excess_band_by_band():
     plain = worst_band(defect_path_taps(excess, ex_psd))
     refined = worst_band(refined_defect_path_taps(excess, excitation, FS))
     assert refined < 0.15 and plain > 0.3, (refined, plain)
+
+
+def test_a_defect_path_from_combs_that_do_not_align_carries_bands_not_lines():
+    """The model's comb at 168 Hz, the record's 1.5 % slower through a 6 kHz mode: the path from
+    their band powers carries the slower comb to the excess band by band (a ratio taken line by
+    line lifted the bins between the model's lines, and the slower comb through it came out
+    several times too loud where the two combs part)."""
+    from scipy.signal import butter
+
+    t = np.arange(8 * N)
+
+    def comb(period):  # impacts every ``period`` samples through a 1.5 kHz low-pass
+        b, a = butter(3, 1500.0, fs=FS)
+        return lfilter(b, a, (np.mod(t, period) < 1).astype(float))
+
+    model, slipped = comb(152.0), comb(152.0 / 0.985)
+    bp, ap = iirpeak(6000.0, 20.0, fs=FS)
+    freqs, excess = healthy_psd(lfilter(bp, ap, slipped).reshape(8, N), FS)
+    _, model_psd_ = healthy_psd(model.reshape(8, N), FS)
+    taps = defect_path_taps(np.stack([excess, excess]), model_psd_)
+    y = np.convolve(slipped, taps[1])[: t.size].reshape(8, N)[1:]
+    got = healthy_psd(y, FS)[1]
+    edges = np.arange(3000.0, 9001.0, 800.0)
+    ratio = np.array([got[m].sum() / excess[m].sum() for m in ((freqs >= lo) & (freqs < hi) for lo, hi in zip(edges[:-1], edges[1:]))])
+    assert np.all(np.abs(np.log(ratio)) < np.log(1.5)), ratio.round(2)
 
 
 def test_defect_kurtosis_sees_through_the_background():
