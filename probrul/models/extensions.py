@@ -889,7 +889,7 @@ def time_scaled(x: np.ndarray, factor: np.ndarray) -> np.ndarray:
 def _interpolation_kernels(half_width: int = 16, beta: float = 8.0, phases: int = 512) -> np.ndarray:
     """(phases + 1, 2 half_width) Kaiser-windowed sinc weights of samples ``floor(t) - half_width
     + 1 .. floor(t) + half_width`` for a point a fraction p / phases past ``floor(t)``, each row
-    summing to 1. At 16 taps and beta 8 a tone at 0.31 fs comes back within 3e-5 of its
+    summing to 1. At 32 taps (half-width 16) and beta 8 a tone at 0.31 fs comes back within 5e-5 of its
     amplitude; frequencies scaled up past Nyquist (factors above 1) alias, where a defect
     response carries next to nothing."""
     taps = np.arange(-half_width + 1, half_width + 1)
