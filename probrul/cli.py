@@ -70,9 +70,10 @@ model extensions of `probrul diagnose`, with their sites fixed):
                           the structure and the sensor
   growth_change=TAU,K     the eq. 14 growth rates multiply by K (> 0) from minute TAU on
   dormant_onset=TAU       no defect (no growth, no signal) until minute TAU (>= 0), then eq. 14
-  shaft_modulation=A1,A2[,H]
+  shaft_modulation=A1,A2[,H[,G]]
                           1x and 2x shaft lines of A1 and A2 g at the vertical sensor, H (> 0,
-                          default 1) times that at the horizontal one (unbalance, looseness)
+                          default 1) times that at the horizontal one (unbalance, looseness),
+                          growing as exp(G t) with G >= 0 per minute (default 0: steady)
 """
 
 EPILOG_CALIBRATE = """examples:

@@ -75,7 +75,6 @@ from probrul.models.likelihood import (
     summary_floors,
     summary_names,
 )
-from probrul.models.rig import healthy_background
 
 REGULARIZED_SITES = ("width_um", "depth_um", "width_rate", "depth_rate")
 
@@ -214,7 +213,7 @@ class SimulatorLikelihood:
             x += noise
             return x
         x = x[..., self.n_run - self.n_samples:].reshape(n, T, 2, self.n_samples)
-        return healthy_background(self.rig.pool_h, self.rig.pool_v, (n, T), rng, onto=x)
+        return self.rig.background((n, T), rng, onto=x)
 
     @property
     def reference_spall_um(self) -> tuple[float, float]:

@@ -24,7 +24,8 @@ with the (1 + count) / (1 + R) correction), over the snapshots after the noise b
 
 - ``mean:<summary>`` for every summary of ``criticism_checks``: envelope peak orders near
   BPFO/BPFI/BSF (FTF: see ``probrul.models.likelihood``), BPFI/BPFO line ratio, shaft-rate
-  sidebands, band energies over 0-12.8 kHz, RMS and kurtosis of both channels;
+  sidebands, band energies over 0-12.8 kHz, the 1x and 2x shaft lines over the half orders,
+  RMS and kurtosis of both channels;
 - ``acf1:<summary>``: lag-1 autocovariance ``mean_t z_t z_{t-1}`` of the standardised one-step
   residuals z of the RMS and kurtosis trajectories (a growth the model cannot follow leaves runs
   of one sign). Not the autocorrelation: with the sd floor the predictive is wider than the
@@ -58,6 +59,10 @@ a real background is not stationary, and over the first hour of the healthy part
 PRONOSTIA bearings the mean log band energy drifts by a median 0.20 from that of its first ten
 snapshots (RMS 0.06, kurtosis 0.03, envelope ratios 0.07: near the 5 % they keep); a learned rig draws its background from those
 first snapshots (``tests/independent/background_drift.py``, ``reports/background-drift.md``).
+The shaft lines ``shaft_*`` take ``shaft_bias_sd`` (0.5): a real rig's 1x and 2x lines wander
+over minutes; beyond the noise of its snapshots the median drift of a shared bearing's healthy
+background over ten minutes is 0.38 (the band energies' 0.15), and a learned rig's shifted
+background reads a further 0.05-0.15 off its pool (``probrul.models.rig.steady_part``).
 
 Multiple testing: Benjamini-Hochberg at ``alpha`` (false discovery rate) over the checks of
 one model. A check that fails after it is a misfit.
@@ -115,6 +120,7 @@ estimates, kept or not) and the misfits the selected model leaves.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -124,9 +130,10 @@ from scipy.stats import norm
 from probrul.data.record import BearingRecord
 from probrul.errors import ConfigError
 from probrul.config.calibration import CHECK_SET, LIKELIHOOD_SET, criticism_calibration
-from probrul.inference.calibrate import Calibration, CalibrationConfig, SimulatorLikelihood, calibrate
+from probrul.inference.calibrate import Calibration, CalibrationConfig, SimulatorLikelihood, calibrate, select_snapshots
 from probrul.inference.fault_lines import ONE_SIDED_LINES, LineReplicates, record_lines
 from probrul.inference.line_spectrum import LINE_NAMES, located_slip
+from probrul.inference.shaft_lines import located_shaft_lines
 from probrul.models.extensions import EXTENSIONS, get_variant
 from probrul.models.priors import prior_bounds
 from probrul.models.likelihood import robust_summary_sd, snapshot_summaries, summary_floors, summary_names
@@ -139,6 +146,8 @@ ONE_SIDED = ("resid:dispersion", "resid:tail")
 # A base misfit still failing under an extension counts as removed if its discrepancy (distance
 # of the observed statistic from the replicated median, in replicated sds) shrank this much.
 REDUCTION = 4.0
+# The located shaft lines' amplitudes are known within this factor (``_located_shaft_priors``).
+SHAFT_PRIOR_FACTOR = 2.0
 
 
 @dataclass(frozen=True)
@@ -153,6 +162,7 @@ class CriticismConfig:
         check_floor: sd floor of the checks' predictive (log units; orders x 0.1).
         bias_sd: sd of the persistent bias of each replicate (log units; orders x 0.1).
         band_bias_sd: the same for the band energies ``bandlog_*`` (log units).
+        shaft_bias_sd: the same for the shaft lines ``shaft_*`` (log units).
         line_replicates: replicated records of the fault-line checks ``line:*``
             (``probrul.inference.fault_lines``); 0 leaves those checks out.
         line_bias_sd: persistent model-form bias of the log line contrasts ``line:*_over_bpfo``.
@@ -174,6 +184,7 @@ class CriticismConfig:
     check_floor: float = 0.05
     bias_sd: float = 0.05
     band_bias_sd: float = 0.2
+    shaft_bias_sd: float = 0.5
     line_replicates: int = 100
     line_bias_sd: float = 0.2
     line_order_bias_sd: float = 0.001
@@ -359,6 +370,13 @@ def fit_model(record: BearingRecord, model: str, config: CriticismConfig, *, pro
     independent case). Where no outer-race line stands out, or it sits at or above BPFO, the
     variant keeps its own prior.
 
+    A variant with ``shaft_modulation`` takes its priors the same way from the record's own 1x
+    and 2x lines where they rise over the healthy start's (``_located_shaft_priors``,
+    ``probrul.inference.shaft_lines``): start amplitudes, growth rate and horizontal share, a
+    nat charged for each, and the start amplitudes not walked where they are the variant's
+    only walked sites: the filter then need not find a line's start, growth and share in one
+    snapshot's scatter beside the defect's own state.
+
     With ``restarts`` R > 1 the scored pass runs R independent filters (islands). A filter of a
     few hundred particles now and then loses the track for good (every later snapshot scored
     thousands of nats lower; on an independent null at 100 particles one seed of three failed
@@ -378,6 +396,11 @@ def fit_model(record: BearingRecord, model: str, config: CriticismConfig, *, pro
         priors = {"slip_ratio": located}
         informed.append("slip_ratio")
         if variant.walked == ("slip_ratio",):
+            cal_config = replace(cal_config, site_walk=0.0)
+    if (lines := _located_shaft_priors(record, variant, config)) is not None:
+        priors = {**(priors or {}), **lines}
+        informed.extend(lines)
+        if set(variant.walked) <= set(lines):
             cal_config = replace(cal_config, site_walk=0.0)
     if searched:
         # the first pass only places the search: the checks' summaries (record_set) are not kept
@@ -402,7 +425,7 @@ def fit_model(record: BearingRecord, model: str, config: CriticismConfig, *, pro
     rng = np.random.default_rng([cal_config.seed, 7])
     pred = predictive(
         cal, record, replicates=config.replicates, rng=rng, check_floor=config.check_floor, bias_sd=config.bias_sd,
-        band_bias_sd=config.band_bias_sd,
+        band_bias_sd=config.band_bias_sd, shaft_bias_sd=config.shaft_bias_sd,
     )
     lines = None
     if config.line_replicates:
@@ -423,6 +446,41 @@ def _located_slip_prior(record: BearingRecord, variant, config: CriticismConfig)
     return {"dist": "LogUniform", "low": float(low), "high": float(high)} if low < high else None
 
 
+def _located_shaft_priors(record: BearingRecord, variant, config: CriticismConfig) -> dict | None:
+    """Priors (TOML form) of the ``shaft_modulation`` sites the record's own lines place
+    (``probrul.inference.shaft_lines``, ``fit_model``), or None: no such sites, or no line
+    stands out. Amplitudes within a factor ``SHAFT_PRIOR_FACTOR`` of the located ones, the
+    horizontal share within its square root, the growth within its 95 % interval (at least
+    +-25 % of it), each cut to the variant's own range."""
+    if "shaft_1x_g" not in variant.sites:
+        return None
+    cal = config.calibration
+    idx = select_snapshots(record, cal.cadence_s, cal.max_snapshots)
+    lines = located_shaft_lines(record, cal.baseline_snapshots, idx)
+    if lines is None:
+        return None
+    t_min = np.asarray(record.t_s, dtype=float)[idx] / 60.0
+    support = {site: prior_bounds(p) for site, p in variant.priors((float(t_min[0]), float(t_min[-1]))).items()}
+
+    def around(site: str, value: float, factor: float) -> dict:
+        lo, hi = support[site]
+        low, high = max(value / factor, lo), min(value * factor, hi)
+        return {"dist": "LogUniform", "low": float(low), "high": float(high)} if low < high else None
+
+    out = {"shaft_1x_g": around("shaft_1x_g", lines.start_1x_g, SHAFT_PRIOR_FACTOR)}
+    if lines.ratio_2x is not None:
+        out["shaft_2x_g"] = around("shaft_2x_g", lines.ratio_2x * lines.start_1x_g, SHAFT_PRIOR_FACTOR)
+    if lines.gain_h is not None:
+        out["shaft_gain_h"] = around("shaft_gain_h", lines.gain_h, math.sqrt(SHAFT_PRIOR_FACTOR))
+    g, (g_lo, g_hi) = lines.growth_per_min, lines.growth_interval
+    _, top = support["shaft_growth_per_min"]
+    low, high = max(min(g_lo, 0.75 * g), 0.0), min(max(g_hi, 1.25 * g), top)
+    if low < high:
+        out["shaft_growth_per_min"] = {"dist": "Uniform", "low": float(low), "high": float(high)}
+    out = {site: prior for site, prior in out.items() if prior is not None}
+    return out or None
+
+
 def predictive(
     cal: Calibration,
     record: BearingRecord,
@@ -432,13 +490,14 @@ def predictive(
     check_floor: float | None = None,
     bias_sd: float = 0.05,
     band_bias_sd: float | None = None,
+    shaft_bias_sd: float | None = None,
 ) -> Predictive:
     """The one-step-ahead predictive of the check summaries (module docstring).
 
     ``check_floor`` (default: the calibration's sd floor) floors the robust baseline sd of the
     checked summaries; ``bias_sd`` is the sd of each replicate's persistent bias (both in log
-    units, scaled for orders by ``summary_floors``), ``band_bias_sd`` (default ``bias_sd``) that
-    of the band energies.
+    units, scaled for orders by ``summary_floors``), ``band_bias_sd`` and ``shaft_bias_sd``
+    (default ``bias_sd``) those of the band energies and of the shaft lines.
     """
     if "recorded" not in cal.extra:
         raise ConfigError("the calibration kept no predictions; calibrate with record_set set")
@@ -475,6 +534,8 @@ def predictive(
     bias = summary_floors(names, bias_sd)
     if band_bias_sd is not None:
         bias = np.where([n.startswith("bandlog_") for n in names], band_bias_sd, bias)
+    if shaft_bias_sd is not None:
+        bias = np.where([n.startswith("shaft_") for n in names], shaft_bias_sd, bias)
     draws += bias * rng.standard_normal((replicates, 1, sims.shape[-1]))
     return Predictive(
         names=names,

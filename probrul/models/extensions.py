@@ -349,26 +349,47 @@ DORMANT = 1e-6  # rate factor of a dormant defect: not 0, as the filter divides 
 class ShaftModulation(Effect):
     """Shaft-synchronous vibration: 1x and 2x lines of unbalance, misalignment or looseness.
 
-    Adds ``shaft_1x_g sin(2 pi f_r t + phi_1) + shaft_2x_g sin(4 pi f_r t + phi_2)`` (g) to what
-    the vertical sensor reads, ``shaft_gain_h`` times that to the horizontal one, with f_r the
+    Adds ``shaft_scale (shaft_1x_g sin(2 pi f_r t + phi_1) + shaft_2x_g sin(4 pi f_r t + phi_2))``
+    (g) to what the vertical sensor reads, ``shaft_gain_h`` times that to the horizontal one, with f_r the
     shaft rate; phases per row from ``SHAFT_PHASE_SEED`` (the lines' phase is not a summary's
     business). At the sensors, not through a learned rig's defect path (``at_sensor``): that
     path is identified from the impacts' ringing above the shaft harmonics, and its gain at 1x
-    and 2x says nothing of how an unbalance force reaches the sensors. The amplitudes are sites,
-    LogUniform(1e-3, 2) g, walked, so a line that grows through the life can be followed; the
-    horizontal share is LogUniform(0.1, 10), a decade either way (the sensors are off the
-    force's axis).
+    and 2x says nothing of how an unbalance force reaches the sensors. The amplitudes at the
+    first snapshot are sites, LogUniform(1e-3, 2) g; they grow as exp(``shaft_growth_per_min``
+    t) (the state ``shaft_scale``), the looseness a wearing bearing develops (eq. 14's law, on
+    the lines), Uniform(0, ln 1000 / the record's span): at most a thousandfold over the
+    record, 0 a steady unbalance. The start amplitudes are walked too, so a line that departs
+    from that law can still be followed; a walk alone (log-sd 0.03 per sqrt(min)) cannot
+    follow a line that grows tenfold in half an hour, and the filter then settles on no line
+    at all. The horizontal share is LogUniform(0.1, 10), a decade either way (the sensors are
+    off the force's axis).
     """
 
     name = "shaft_modulation"
-    sites: tuple[str, ...] = ("shaft_1x_g", "shaft_2x_g", "shaft_gain_h")
+    sites: tuple[str, ...] = ("shaft_1x_g", "shaft_2x_g", "shaft_gain_h", "shaft_growth_per_min")
     walked: tuple[str, ...] = ("shaft_1x_g", "shaft_2x_g")
-    regularized: tuple[str, ...] = ("shaft_1x_g", "shaft_2x_g", "shaft_gain_h")
+    regularized: tuple[str, ...] = ("shaft_1x_g", "shaft_2x_g", "shaft_gain_h", "shaft_growth_per_min")
+    state_sites: tuple[str, ...] = ("shaft_scale",)
     at_sensor = True
 
     def priors(self, horizon_min):
+        span = max(float(horizon_min[1] - horizon_min[0]), 1.0)
         return {"shaft_1x_g": log_uniform(1e-3, 2.0), "shaft_2x_g": log_uniform(1e-3, 2.0),
-                "shaft_gain_h": log_uniform(0.1, 10.0)}
+                "shaft_gain_h": log_uniform(0.1, 10.0), "shaft_growth_per_min": _uniform(0.0, math.log(1e3) / span)}
+
+    def initial(self, like):
+        return {"shaft_scale": torch.ones_like(like)}
+
+    def jump(self, state, t, times_min, priors, horizon_min) -> dict:
+        """The lines' growth over the step from snapshot t-1 to t."""
+        grow = torch.exp(state["shaft_growth_per_min"] * float(times_min[t] - times_min[t - 1]))
+        return {**state, "shaft_scale": state["shaft_scale"] * grow}
+
+    def estimate(self, particles, weights):
+        out = super().estimate(particles, weights)
+        for site in ("shaft_1x_g", "shaft_2x_g"):  # what the last snapshot carries
+            out[site.replace("_g", "_final_g")] = float(np.sum(weights * particles[site] * particles["shaft_scale"]))
+        return out
 
     def postprocess(self, x, state, fs_hz, rpm=None):
         if rpm is None:
@@ -378,10 +399,11 @@ class ShaftModulation(Effect):
         rows = x.shape[0]
         phase = np.random.default_rng(SHAFT_PHASE_SEED).uniform(0, 2 * np.pi, size=(2, rows))
         fr = rpm / 60.0
+        scale = _numpy(state["shaft_scale"]) if "shaft_scale" in state else 1.0
         # sin(w t + phi) = cos(phi) sin(w t) + sin(phi) cos(w t): two sines of t, not one per row
         tone = np.zeros((rows, n))
         for harmonic, site in ((1, "shaft_1x_g"), (2, "shaft_2x_g")):
-            amp, wt = _numpy(state[site]), 2 * np.pi * harmonic * fr * t
+            amp, wt = _numpy(state[site]) * scale, 2 * np.pi * harmonic * fr * t
             tone += np.outer(amp * np.cos(phase[harmonic - 1]), np.sin(wt))
             tone += np.outer(amp * np.sin(phase[harmonic - 1]), np.cos(wt))
         tone = tone.reshape((rows,) + (1,) * (x.ndim - 2) + (n,))
@@ -792,8 +814,9 @@ def parse_effects(items: Sequence[str]) -> EffectSpec:
 
     ``slip=S[,J]`` (slip ratio in [0, 0.5), optional per-snapshot jitter sd), ``inner_race=1``
     and ``ball=1`` (0: no effect; not both), ``extra_resonance=F,Z`` (Hz >= 100, damping ratio in
-    (0, 0.5)), ``growth_change=TAU,K`` (minute >= 0, factor > 0), ``shaft_modulation=A1,A2[,H]``
-    (g >= 0; H > 0 the horizontal share, 1 by default); ``probrul simulate --help``
+    (0, 0.5)), ``growth_change=TAU,K`` (minute >= 0, factor > 0), ``shaft_modulation=A1,A2[,H[,G]]``
+    (g >= 0 at the start; H > 0 the horizontal share, 1 by default; G >= 0 their growth per
+    minute, 0 by default); ``probrul simulate --help``
     shows the same.
     """
     effects: list[Effect] = []
@@ -816,7 +839,7 @@ def parse_effects(items: Sequence[str]) -> EffectSpec:
         if not all(math.isfinite(v) for v in values):
             raise ConfigError(f"--effect {item!r}: values must be finite")
         want = {"slip": (1, 2), "inner_race": (1, 1), "ball": (1, 1), "extra_resonance": (2, 2),
-                "growth_change": (2, 2), "dormant_onset": (1, 1), "shaft_modulation": (2, 3)}[name]
+                "growth_change": (2, 2), "dormant_onset": (1, 1), "shaft_modulation": (2, 4)}[name]
         if not want[0] <= len(values) <= want[1]:
             raise ConfigError(f"--effect {item!r}: {name} takes {want[0]}{'-' + str(want[1]) if want[1] > want[0] else ''} value(s); see --help")
         if name == "slip":
@@ -843,12 +866,12 @@ def parse_effects(items: Sequence[str]) -> EffectSpec:
             effects.append(DormantOnset())
             fixed["onset_time_min"] = values[0]
         elif name == "shaft_modulation":
-            a1, a2, share = (*values, 1.0)[:3]
-            if not (a1 >= 0 and a2 >= 0 and share > 0):
-                raise ConfigError(f"--effect {item!r}: the 1x and 2x amplitudes must be >= 0 g and the horizontal "
-                                  f"share > 0, were {values}")
+            a1, a2, share, growth = [*values, *(1.0, 0.0)[len(values) - 2:]]
+            if not (a1 >= 0 and a2 >= 0 and share > 0 and growth >= 0):
+                raise ConfigError(f"--effect {item!r}: the 1x and 2x amplitudes must be >= 0 g, the horizontal "
+                                  f"share > 0 and the growth >= 0 per minute, were {values}")
             effects.append(ShaftModulation())
-            fixed.update(shaft_1x_g=a1, shaft_2x_g=a2, shaft_gain_h=share)
+            fixed.update(shaft_1x_g=a1, shaft_2x_g=a2, shaft_gain_h=share, shaft_growth_per_min=growth)
         else:
             tau, kappa = values
             if not (tau >= 0 and kappa > 0):

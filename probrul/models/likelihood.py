@@ -30,7 +30,14 @@ model's horizontal pedestal response is a few hundredths of a g, below any senso
 - ``env_ratio_v``: log of the largest envelope line in the BPFI window over that in the BPFO
   window (which race carries the defect);
 - ``env_sideband_v``: log of the mean envelope amplitude at the located BPFI line +- the shaft
-  rate over the line's own amplitude (an inner-race defect is modulated once per revolution).
+  rate over the line's own amplitude (an inner-race defect is modulated once per revolution);
+- ``shaft_1x_v``, ``shaft_2x_v``: log power of the 1x (2x) shaft line over the mean power at
+  the half orders beside them (1.5x, 2.5x), from one least-squares fit of a sine and a cosine
+  at each of the four orders and a mean (unbalance and looseness put lines at 1x and 2x). A
+  contrast, not an absolute level: low-frequency broadband energy (a late PRONOSTIA snapshot
+  has 70x its healthy level at 1.37x) lifts line and half orders alike. A snapshot shorter
+  than ``SHAFT_MIN_REVOLUTIONS`` revolutions cannot part the orders: both are 0 there, in
+  data and simulation alike, and weigh nothing.
 
 The set ``criticism_checks`` adds what the checks test but the likelihood leaves out: log RMS
 and kurtosis of the horizontal channel and the BSF order (a peak frequency with no line under
@@ -93,6 +100,8 @@ N_FINE_BANDS = 16
 ENVELOPE_PAD = 8
 # Search windows of the envelope peak orders, relative to the nominal fault order.
 ORDER_WINDOWS = {"bpfo": (0.86, 1.05), "bpfi": (0.95, 1.12), "bsf": (0.9, 1.1), "ftf": (0.85, 1.15)}
+SHAFT_ORDERS = (1.0, 1.5, 2.0, 2.5)  # the lines and the half orders they are read against
+SHAFT_MIN_REVOLUTIONS = 2.0  # orders half a revolution apart are a full cycle apart over two
 _ENVELOPE_ORDER_NAMES = tuple(f"env_order_{k}_v" for k in ORDER_WINDOWS)
 # log_rms_v and kurtosis_v sit in columns 1 and 3, as in every set.
 SUMMARY_SETS["criticism"] = (
@@ -103,6 +112,8 @@ SUMMARY_SETS["criticism"] = (
     "env_order_bpfo_v",
     "env_order_bpfi_v",
     *(f"bandlog_{k}_v" for k in range(N_FINE_BANDS)),
+    "shaft_1x_v",
+    "shaft_2x_v",
 )
 SUMMARY_SETS["criticism_checks"] = (
     "log_rms_h",
@@ -173,7 +184,32 @@ def snapshot_summaries(
         if "env_ratio_v" in names or "env_sideband_v" in names:
             lines |= {"bpfo", "bpfi"}
         out.update(_envelope_order_summaries(v, fs_hz, rpm, geometry, lines, v_spectrum()))
+    if "shaft_1x_v" in names or "shaft_2x_v" in names:
+        out.update(_shaft_line_summaries(v, fs_hz, rpm))
     return np.stack([out[n] for n in names], axis=-1)
+
+
+def _shaft_line_summaries(v: np.ndarray, fs_hz: float, rpm: float) -> dict:
+    """``shaft_1x_v`` and ``shaft_2x_v`` (each (...,)) of snapshots v (..., n_samples) in g."""
+    n = v.shape[-1]
+    if n / fs_hz * rpm / 60.0 < SHAFT_MIN_REVOLUTIONS:
+        zero = np.zeros(v.shape[:-1])
+        return {"shaft_1x_v": zero, "shaft_2x_v": zero}
+    coef = v @ shaft_projector(n, float(fs_hz), float(rpm))  # (..., 1 + 2 K)
+    power = coef[..., 1::2] ** 2 + coef[..., 2::2] ** 2  # (..., K) per order of SHAFT_ORDERS
+    log_half = np.log(0.5 * (power[..., 1] + power[..., 3]) + 1e-30)
+    return {"shaft_1x_v": np.log(power[..., 0] + 1e-30) - log_half,
+            "shaft_2x_v": np.log(power[..., 2] + 1e-30) - log_half}
+
+
+@functools.lru_cache(maxsize=16)
+def shaft_projector(n: int, fs_hz: float, rpm: float) -> np.ndarray:
+    """(n, 1 + 2 K) least-squares projector onto a mean and a sine and cosine per shaft order."""
+    t = np.arange(n) / fs_hz
+    w = 2 * np.pi * (rpm / 60.0) * np.asarray(SHAFT_ORDERS)[:, None] * t
+    basis = np.empty((1 + 2 * len(SHAFT_ORDERS), n))
+    basis[0], basis[1::2], basis[2::2] = 1.0, np.sin(w), np.cos(w)
+    return np.linalg.pinv(basis)
 
 
 def _envelope_order_summaries(v: np.ndarray, fs_hz: float, rpm: float, geometry: BearingGeometry,

@@ -46,6 +46,7 @@ group ``rig``); ``healthy_psd``, ``simulated_psd`` feed the report's spectrum fi
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,6 +58,7 @@ from scipy.signal import bilinear, fftconvolve, find_peaks, lfilter, minimum_pha
 from probrul.errors import DataError
 from probrul.signal import fft_workers
 
+STEADY_BELOW_HZ = 1000.0  # a shifted background keeps its content below this in place (steady_part)
 NPERSEG = 512  # 50 Hz bins at 25.6 kHz: a mode with 1 % damping at 2.5 kHz is 50 Hz wide
 MIN_MODE_HZ = 500.0  # below it the PSD holds the shaft harmonics, not structural modes
 FLOOR_WINDOW_HZ = 2000.0  # the floor follows the excitation, not a mode 2 x zeta f_n wide
@@ -362,24 +364,28 @@ def transmit(excitation: np.ndarray, rig: LearnedRig) -> np.ndarray:
 
 
 def healthy_background(pool_h: np.ndarray, pool_v: np.ndarray, shape: tuple[int, ...], rng: np.random.Generator,
-                       onto: np.ndarray | None = None) -> np.ndarray:
+                       onto: np.ndarray | None = None, steady: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(*shape, 2, n_samples) measured healthy snapshots, drawn with replacement from the pool
     (H, n_samples) and circularly shifted by a random lag each, so two draws of one snapshot do
     not repeat its impulses at the same times; added to ``onto`` (*shape, 2, n_samples), if given
-    (a view will do), in the same pass."""
+    (a view will do), in the same pass. ``steady``: (H, n_samples) per channel, the part of each
+    pool snapshot drawn in place, unshifted (:func:`steady_part`); the pool then holds the rest."""
     n = pool_h.shape[-1]
     count = int(np.prod(shape))
     pick = rng.integers(0, pool_h.shape[0], size=count)
     lag = rng.integers(0, n, size=count)
     out = np.empty((count, 2, n))
     base = np.zeros((1, 2, n)) if onto is None else onto.reshape(count, 2, n)
-    _shifted_onto(np.asarray(pool_h, dtype=float), np.asarray(pool_v, dtype=float), pick, lag, base, out)
+    steady_h, steady_v = (np.zeros((0, n)), np.zeros((0, n))) if steady is None else steady
+    _shifted_onto(np.asarray(pool_h, dtype=float), np.asarray(pool_v, dtype=float), np.asarray(steady_h, dtype=float),
+                  np.asarray(steady_v, dtype=float), pick, lag, base, out)
     return out.reshape(*shape, 2, n)
 
 
 @njit(parallel=True, cache=True)
-def _shifted_onto(pool_h, pool_v, pick, lag, base, out):
-    """out[i, c] = base[i] + pool_c[pick[i]] circularly shifted left by lag[i] (base (1 or m, 2, n))."""
+def _shifted_onto(pool_h, pool_v, steady_h, steady_v, pick, lag, base, out):
+    """out[i, c] = base[i] + pool_c[pick[i]] circularly shifted left by lag[i] (base (1 or m, 2, n))
+    + steady_c[pick[i]] in place (steady (H or 0, n))."""
     n = pool_h.shape[1]
     for i in prange(out.shape[0]):
         b = base[i] if base.shape[0] > 1 else base[0]
@@ -390,6 +396,22 @@ def _shifted_onto(pool_h, pool_v, pick, lag, base, out):
                 out[i, c, j] = b[c, j] + row[lag[i] + j]
             for j in range(head, n):
                 out[i, c, j] = b[c, j] + row[j - head]
+            if steady_h.shape[0]:
+                keep = steady_h[pick[i]] if c == 0 else steady_v[pick[i]]
+                for j in range(n):
+                    out[i, c, j] += keep[j]
+
+
+def steady_part(x: np.ndarray, fs_hz: float, below_hz: float = STEADY_BELOW_HZ) -> np.ndarray:
+    """(..., n_samples) the content of snapshots x below ``below_hz`` (an FFT low-pass): what a
+    shifted background draws in place. Shaft lines rarely fit a snapshot a whole number of
+    times, and a circular shift splices them (and any slow drift) mid-snapshot: on the shared
+    bearings that lifted the half shaft orders 3-6x and took 0.6-1.9 off ``shaft_1x_v``; with
+    the content below 1 kHz in place the shifted pool reads within 0.15 of the unshifted one."""
+    x = np.asarray(x, dtype=float)
+    spec = scipy.fft.rfft(x, axis=-1, workers=fft_workers())
+    spec[..., np.fft.rfftfreq(x.shape[-1], 1.0 / fs_hz) > below_hz] = 0.0
+    return scipy.fft.irfft(spec, n=x.shape[-1], axis=-1, workers=fft_workers())
 
 
 @dataclass(frozen=True)
@@ -400,6 +422,17 @@ class RigModel:
     path: LearnedRig
     pool_h: np.ndarray
     pool_v: np.ndarray
+
+    @functools.cached_property
+    def _split(self) -> tuple[np.ndarray, ...]:
+        """(steady_h, steady_v, rest_h, rest_v) of the pool (:func:`steady_part`)."""
+        steady = [steady_part(p, self.path.fs_hz) for p in (self.pool_h, self.pool_v)]
+        return (*steady, self.pool_h - steady[0], self.pool_v - steady[1])
+
+    def background(self, shape: tuple[int, ...], rng: np.random.Generator, onto: np.ndarray | None = None) -> np.ndarray:
+        """:func:`healthy_background` of the pool, its content below ``STEADY_BELOW_HZ`` in place."""
+        steady_h, steady_v, rest_h, rest_v = self._split
+        return healthy_background(rest_h, rest_v, shape, rng, onto=onto, steady=(steady_h, steady_v))
 
 
 def path_response(rig: LearnedRig, channel: int, freqs_hz: np.ndarray | None = None) -> np.ndarray:

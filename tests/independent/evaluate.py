@@ -25,7 +25,9 @@ from tests.independent.generator import standard_cases
 
 # The effect each case hides, in diagnose's vocabulary; "ball" has no model extension yet.
 ESTIMATES = {"slip": ("slip_ratio", "slip_ratio"), "extra_resonance": ("resonance_hz", "resonance_hz"),
-             "growth_change": ("growth_factor", "growth_factor"), "dormant_onset": ("onset_time_min", "onset_time_min")}
+             "growth_change": ("growth_factor", "growth_factor"), "dormant_onset": ("onset_time_min", "onset_time_min"),
+             # the generator's shaft_1x_g is the line's amplitude at the last snapshot
+             "shaft_modulation": ("shaft_1x_final_g", "shaft_1x_g")}
 
 
 def right(effect: str, cause: str) -> bool:

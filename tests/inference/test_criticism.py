@@ -145,18 +145,25 @@ def test_calibration_options_criticism_relies_on(tmp_path):
             CalibrationConfig(**bad)
 
 
-def test_band_energies_carry_the_drift_of_a_real_background():
-    """``band_bias_sd`` widens the replicated band energies, and only them."""
+def test_band_energies_and_shaft_lines_carry_the_drift_of_a_real_background():
+    """``band_bias_sd`` widens the replicated band energies, ``shaft_bias_sd`` the shaft lines,
+    and each only them: the persistent bias adds its variance to each replicate's mean."""
     life = simulate_life(minutes=14, fixed=SCENARIO["fixed"], seed=1)
     cal = calibrate(life, criticism_calibration(particles=6, ensemble=2, max_snapshots=14, noise_g=(0.4, 0.4),
                                                 rig="paper"), progress=False)
     spread = {}
-    for band_bias in (None, 0.2):
-        pred = predictive(cal, life, replicates=2000, rng=np.random.default_rng(0), band_bias_sd=band_bias)
-        spread[band_bias] = pred.draws.mean(axis=1).std(axis=0)  # of each replicate's mean over snapshots
+    for biases in ((None, None), (0.2, None), (None, 0.5)):
+        pred = predictive(cal, life, replicates=2000, rng=np.random.default_rng(0), band_bias_sd=biases[0],
+                          shaft_bias_sd=biases[1])
+        spread[biases] = pred.draws.mean(axis=1).std(axis=0)  # of each replicate's mean over snapshots
     bands = np.array([n.startswith("bandlog_") for n in pred.names])
-    assert np.all(spread[0.2][bands] > 1.5 * spread[None][bands])
-    np.testing.assert_allclose(spread[0.2][~bands], spread[None][~bands], rtol=1e-12)
+    shafts = np.array([n.startswith("shaft_") for n in pred.names])
+    assert bands.sum() == 16 and shafts.sum() == 2
+    for key, cols, bias in (((0.2, None), bands, 0.2), ((None, 0.5), shafts, 0.5)):
+        gained = spread[key][cols] ** 2 - spread[None, None][cols] ** 2
+        np.testing.assert_allclose(gained, bias**2 - 0.05**2, rtol=0.5)  # in place of bias_sd's 0.05^2
+        np.testing.assert_allclose(spread[key][~cols], spread[None, None][~cols], rtol=1e-12)
+    assert CriticismConfig().shaft_bias_sd == 0.5
     assert CriticismConfig().band_bias_sd == 0.2
 
 

@@ -292,6 +292,12 @@ def test_shaft_lines_appear_at_1x_and_2x():
     halved = simulate_life(minutes=4, cadence_s=120, n_samples=2560, seed=2, effects=["shaft_modulation=0.2,0.1,0.5"],
                            noise_g=0.05, progress=False)
     assert shaft_lines(halved.h, halved.fs_hz, halved.rpm) == pytest.approx([0.1, 0.05], rel=0.15)
+    # growing at 0.1 per minute: e^0.6 = 1.8x over the six minutes from the first snapshot to the last
+    growing = simulate_life(minutes=6, cadence_s=120, n_samples=2560, seed=2, effects=["shaft_modulation=0.2,0.1,1,0.1"],
+                            noise_g=0.05, progress=False)
+    first, last = (shaft_lines(growing.v[[k]], growing.fs_hz, growing.rpm) for k in (0, -1))
+    assert first == pytest.approx([0.2, 0.1], rel=0.1)
+    assert last / first == pytest.approx(np.exp(0.1 * (growing.t_s[-1] - growing.t_s[0]) / 60), rel=0.1)
     with pytest.raises(ConfigError, match="joins distinct"):
         get_variant("slip+slip")
     with pytest.raises(ConfigError, match="not 'base'"):

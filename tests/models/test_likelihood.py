@@ -173,3 +173,38 @@ def test_an_envelope_order_whose_window_holds_no_bin_is_refused_by_name(monkeypa
     # the checks' set leaves FTF out and works at that speed
     assert np.isfinite(snapshot_summaries(x, x, fs_hz=25600.0, rpm=300.0, geometry=GEOM,
                                           summary_set="criticism_checks")).all()
+
+
+def _shaft_contrast(x: np.ndarray, rpm: float = 1650.0) -> np.ndarray:
+    """(n, 2) shaft_1x_v, shaft_2x_v of vertical snapshots x (n, 2560) at 25.6 kHz."""
+    s = snapshot_summaries(x, x, fs_hz=25600.0, rpm=rpm, geometry=GEOM, summary_set="criticism")
+    names = SUMMARY_SETS["criticism"]
+    return s[:, [names.index("shaft_1x_v"), names.index("shaft_2x_v")]]
+
+
+def test_shaft_lines_stand_out_of_the_half_orders_and_not_of_low_frequency_broadband():
+    """A 1x line (unbalance) lifts shaft_1x_v by its power over the half orders'; a growing
+    low-frequency broadband, which lifts line and half orders alike, does not lift it."""
+    rng = np.random.default_rng(3)
+    t = np.arange(2560) / 25600.0
+    noise = 0.3 * rng.standard_normal((400, 2560))
+    fr = 1650.0 / 60.0  # 2.75 revolutions a snapshot: the orders are not the DFT's bins
+    line = 0.2 * np.sin(2 * np.pi * fr * t + rng.uniform(0, 2 * np.pi, (400, 1)))
+    quiet, loud = _shaft_contrast(noise), _shaft_contrast(noise + line)
+    assert abs(np.median(quiet[:, 0])) < 0.5 and abs(np.median(quiet[:, 1])) < 0.5
+    # white noise of sd s puts 4 s^2 / n of power at each order (two coefficients of variance
+    # 2 s^2 / n): the line's 0.2^2 stands ~280x over it
+    assert np.median(loud[:, 0]) == pytest.approx(np.log(0.04 / (4 * 0.09 / 2560)), abs=0.4)
+    assert abs(np.median(loud[:, 1] - quiet[:, 1])) < 0.5  # a 1x line leaves 2x alone
+    # 0-200 Hz broadband ten times the white noise's level there
+    spec = np.fft.rfft(rng.standard_normal((400, 2560)), axis=-1)
+    spec[:, np.fft.rfftfreq(2560, 1 / 25600.0) > 200.0] = 0.0
+    rumble = np.fft.irfft(spec, n=2560, axis=-1)
+    rumble *= 10 * 0.3 / rumble.std()
+    assert abs(np.median(_shaft_contrast(noise + rumble)[:, 0])) < 0.5
+
+
+def test_shaft_lines_weigh_nothing_where_a_snapshot_is_shorter_than_two_revolutions():
+    x = np.random.default_rng(5).standard_normal((3, 2560))
+    assert np.all(_shaft_contrast(x, rpm=600.0) == 0.0)  # one revolution in 0.1 s
+    assert np.all(_shaft_contrast(x, rpm=1800.0) != 0.0)

@@ -9,15 +9,18 @@ from probrul.bearings import get_bearing
 from probrul.data.record import BearingRecord
 from probrul.errors import DataError
 from probrul.inference.rig import PATH_LEAD_SAMPLES, REFERENCE_WIDTHS_UM, healthy_start, learn_rig, reference_excitation
+from probrul.models.likelihood import SUMMARY_SETS, snapshot_summaries
 from probrul.models.rig import (
     defect_path_taps,
     LearnedRig,
+    RigModel,
     healthy_background,
     healthy_psd,
     identify_rig,
     model_psd,
     path_response,
     refined_defect_path_taps,
+    steady_part,
     transmit,
     without_shaft_lines,
 )
@@ -92,6 +95,34 @@ def test_background_is_the_pool_shifted():
     onto = np.random.default_rng(6).standard_normal((3, 2, 2, 80))[..., 8:72]  # a view, as a calibration passes
     both = healthy_background(pool_h, pool_v, (3, 2), np.random.default_rng(0), onto=onto)
     np.testing.assert_array_equal(both, onto + x)
+    steady = (rng.standard_normal((4, 64)), rng.standard_normal((4, 64)))
+    kept = healthy_background(pool_h, pool_v, (3, 2), np.random.default_rng(0), steady=steady)
+    pick = np.random.default_rng(0).integers(0, 4, size=6)  # the draws' first stream: the snapshots picked
+    np.testing.assert_allclose(kept - x, np.stack([steady[0][pick], steady[1][pick]], axis=1).reshape(3, 2, 2, 64))
+
+
+def test_a_learned_rigs_background_keeps_a_shaft_line_that_does_not_fit_a_snapshot_whole():
+    """At 1650 rpm a 0.1 s snapshot holds 2.75 revolutions: a circular shift splices the 1x line
+    and spreads it over the half orders; the rig's background keeps it (and what is below 1 kHz)
+    in place, and still shifts the rest."""
+    rng = np.random.default_rng(8)
+    rpm = 1650.0
+    pool = _healthy(40, rng, shaft_g=(0.05, 0.0), rpm=rpm)
+    rig = RigModel(path=identify_rig(pool, pool, fs_hz=FS, rpm=rpm), pool_h=pool, pool_v=pool)
+    kept = rig.background((400,), np.random.default_rng(1))[:, 1]
+    spliced = healthy_background(pool, pool, (400,), np.random.default_rng(1))[:, 1]
+
+    def contrast(x):  # 1x power over the half orders', median over snapshots
+        s = snapshot_summaries(x, x, fs_hz=FS, rpm=rpm, geometry=get_bearing("femto"), summary_set="criticism")
+        return np.median(s[:, SUMMARY_SETS["criticism"].index("shaft_1x_v")])
+
+    assert contrast(kept) == pytest.approx(contrast(pool), abs=0.3)
+    assert contrast(spliced) < contrast(pool) - 1.0
+    draws = np.random.default_rng(1)
+    pick, lag = draws.integers(0, 40, size=400), draws.integers(0, N, size=400)
+    low = steady_part(pool, FS)
+    expect = [low[p] + np.roll(pool[p] - low[p], -s) for p, s in zip(pick, lag)]
+    np.testing.assert_allclose(kept, expect, atol=1e-12)
 
 
 def test_dataset_round_trip():
