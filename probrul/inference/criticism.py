@@ -462,7 +462,7 @@ def _located_shaft_priors(record: BearingRecord, variant, config: CriticismConfi
     t_min = np.asarray(record.t_s, dtype=float)[idx] / 60.0
     support = {site: prior_bounds(p) for site, p in variant.priors((float(t_min[0]), float(t_min[-1]))).items()}
 
-    def around(site: str, value: float, factor: float) -> dict:
+    def around(site: str, value: float, factor: float) -> dict | None:
         lo, hi = support[site]
         low, high = max(value / factor, lo), min(value * factor, hi)
         return {"dist": "LogUniform", "low": float(low), "high": float(high)} if low < high else None

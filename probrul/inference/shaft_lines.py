@@ -12,8 +12,8 @@ whole record the lines are plain: this module measures them, and the criticism p
 the slip on the envelope's lines).
 
 Per snapshot, the least-squares power P_k of a sine and a cosine at each order k of
-``SHAFT_ORDERS`` (1x, 1.5x, 2x, 2.5x), each channel, in a running median over ``SMOOTH``
-snapshots. The healthy line is the median of P_1 over the baseline snapshots (the learned
+``probrul.models.likelihood.SHAFT_ORDERS`` (1x, 1.5x, 2x, 2.5x), each channel, in a running
+median over ``SMOOTH`` snapshots. The healthy line is the median of P_1 over the baseline snapshots (the learned
 rig's background draws it), the floor the mean of the half orders. What a model must add is
 the excess E = P_1 - healthy; a snapshot shows it where E stands ``VISIBLE`` times over the
 healthy line and the floor together. With at least ``MIN_VISIBLE`` such snapshots: the
@@ -36,7 +36,7 @@ from scipy.ndimage import median_filter
 from scipy.stats import theilslopes
 
 from probrul.data.record import BearingRecord
-from probrul.models.likelihood import SHAFT_MIN_REVOLUTIONS, SHAFT_ORDERS, shaft_projector
+from probrul.models.likelihood import SHAFT_MIN_REVOLUTIONS, shaft_order_powers
 
 SMOOTH = 5  # snapshots of the running median of each order's power
 VISIBLE = 4.0  # a line 6 dB over what the healthy rig already carries there
@@ -64,12 +64,6 @@ class ShaftLines:
     visible: int
 
 
-def order_powers(x: np.ndarray, fs_hz: float, rpm: float) -> np.ndarray:
-    """(n, K) least-squares power (g^2) at each order of ``SHAFT_ORDERS`` of snapshots x (n, n_samples)."""
-    coef = np.asarray(x, dtype=float) @ shaft_projector(x.shape[-1], float(fs_hz), float(rpm))
-    return coef[..., 1::2] ** 2 + coef[..., 2::2] ** 2
-
-
 def located_shaft_lines(record: BearingRecord, baseline: int, snapshots: np.ndarray | None = None) -> ShaftLines | None:
     """The shaft lines ``record`` adds over its first ``baseline`` snapshots, or None: a
     snapshot shorter than ``SHAFT_MIN_REVOLUTIONS`` revolutions, or a 1x line in fewer than
@@ -85,7 +79,7 @@ def located_shaft_lines(record: BearingRecord, baseline: int, snapshots: np.ndar
     excess, floor, healthy = {}, {}, {}
     for channel in ("h", "v"):
         x = np.asarray(getattr(record, channel)[idx], dtype=float)
-        p = median_filter(order_powers(x, record.fs_hz, record.rpm), size=(SMOOTH, 1), mode="nearest")
+        p = median_filter(shaft_order_powers(x, record.fs_hz, record.rpm), size=(SMOOTH, 1), mode="nearest")
         for k, order in ((0, "1x"), (2, "2x")):
             healthy[channel, order] = float(np.median(p[:baseline, k]))
             excess[channel, order] = p[:, k] - healthy[channel, order]

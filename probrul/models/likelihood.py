@@ -195,11 +195,16 @@ def _shaft_line_summaries(v: np.ndarray, fs_hz: float, rpm: float) -> dict:
     if n / fs_hz * rpm / 60.0 < SHAFT_MIN_REVOLUTIONS:
         zero = np.zeros(v.shape[:-1])
         return {"shaft_1x_v": zero, "shaft_2x_v": zero}
-    coef = v @ shaft_projector(n, float(fs_hz), float(rpm))  # (..., 1 + 2 K)
-    power = coef[..., 1::2] ** 2 + coef[..., 2::2] ** 2  # (..., K) per order of SHAFT_ORDERS
+    power = shaft_order_powers(v, fs_hz, rpm)
     log_half = np.log(0.5 * (power[..., 1] + power[..., 3]) + 1e-30)
     return {"shaft_1x_v": np.log(power[..., 0] + 1e-30) - log_half,
             "shaft_2x_v": np.log(power[..., 2] + 1e-30) - log_half}
+
+
+def shaft_order_powers(x: np.ndarray, fs_hz: float, rpm: float) -> np.ndarray:
+    """(..., K) least-squares power (g^2) at each order of ``SHAFT_ORDERS`` of snapshots x (..., n_samples)."""
+    coef = np.asarray(x) @ shaft_projector(x.shape[-1], float(fs_hz), float(rpm))  # (..., 1 + 2 K)
+    return coef[..., 1::2] ** 2 + coef[..., 2::2] ** 2
 
 
 @functools.lru_cache(maxsize=16)
