@@ -406,7 +406,7 @@ def steady_part(x: np.ndarray, fs_hz: float, below_hz: float = STEADY_BELOW_HZ) 
     """(..., n_samples) the content of snapshots x below ``below_hz`` (an FFT low-pass): what a
     shifted background draws in place. Shaft lines rarely fit a snapshot a whole number of
     times, and a circular shift splices them (and any slow drift) mid-snapshot: on the shared
-    bearings that lifted the half shaft orders 3-6x and took 0.6-1.9 off ``shaft_1x_v``; with
+    bearings (1_1, 1_4, 2_1, 3_1) that took 1.1-1.8 off ``shaft_1x_v``; with
     the content below 1 kHz in place the shifted pool reads within 0.15 of the unshifted one."""
     x = np.asarray(x, dtype=float)
     spec = scipy.fft.rfft(x, axis=-1, workers=fft_workers())
