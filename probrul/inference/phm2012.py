@@ -34,6 +34,16 @@ R_CLIP = (0.01, 0.99)
 RECENT_SNAPSHOTS = 30  # 5 min of PRONOSTIA: long enough that one impulsive snapshot does not move the median
 
 
+def trivial_strategies(t_now_s: np.ndarray, mean_learning_life_s: float) -> dict[str, np.ndarray]:
+    """The trivial predictions (s) of issue 15 for test bearings at ``t_now_s`` (s since their first
+    snapshot): RUL = 0; the learning bearings' mean whole life minus the time so far (0 once past
+    it); and half of that. Scored like any prediction, they are the floor a method must clear: on
+    the challenge's asymmetric accuracy, RUL = 0 alone scores 0.031 (every Er is 100 %)."""
+    t_now_s = np.asarray(t_now_s, dtype=float)
+    rest = np.maximum(float(mean_learning_life_s) - t_now_s, 0.0)
+    return {"RUL = 0": np.zeros_like(t_now_s), "mean learning life minus now": rest, "half of that": 0.5 * rest}
+
+
 def rms_rise(record: BearingRecord, given: int, rule: FptRule) -> float:
     """Median RMS of the last ``RECENT_SNAPSHOTS`` of the ``given`` snapshots over that of the FPT
     rule's healthy baseline (its first B), on the rule's channel."""

@@ -387,8 +387,8 @@ class ShaftModulation(Effect):
 
     def estimate(self, particles, weights):
         out = super().estimate(particles, weights)
-        for site in ("shaft_1x_g", "shaft_2x_g"):  # what the last snapshot carries
-            out[site.replace("_g", "_final_g")] = float(np.sum(weights * particles[site] * particles["shaft_scale"]))
+        for site, final in (("shaft_1x_g", "shaft_1x_final_g"), ("shaft_2x_g", "shaft_2x_final_g")):
+            out[final] = float(np.sum(weights * particles[site] * particles["shaft_scale"]))  # at the last snapshot
         return out
 
     def postprocess(self, x, state, fs_hz, rpm=None):

@@ -13,6 +13,8 @@
     draws ──Bayes action under the challenge's accuracy A──> one prediction per bearing
     beside the mean-life rule (absolute): mean post-FPT life of the same learning bearings minus
         the time since the test FPT (no FPT yet: mean life minus the time so far)
+    and beside the trivial strategies of issue 15 on the same bearings (RUL = 0, the mean whole
+        life of every learning bearing present minus now, half of that)
     ──phm2012_score──> reports/phm2012.md
     beside each prediction, the rise of the RMS (FPT rule's channel) by truncation over its healthy baseline:
         about 1 where the given snapshots show no degradation, so no model can read its RUL there
@@ -45,6 +47,7 @@ import numpy as np
 
 from probrul.config import BearingRef, Task, check_task_data, require_task_data
 from probrul.data.fpt import detect_fpt
+from probrul.data.readers import data_info
 from probrul.inference.decision import Loss
 from probrul.inference.life import LifeModelError
 from probrul.inference.phm2012 import LEARNING_SET, PROTOCOL, rms_rise
@@ -69,6 +72,7 @@ class Prediction:
     mean_life_s: float
     rms_rise: float
     note: str | None = None
+    learning_life_s: float | None = None  # every learning bearing present: mean whole life (the trivial strategies')
 
 
 def predict_protocol(
@@ -97,6 +101,7 @@ def predict_protocol(
         return [n for n in names if not check_task_data(_with(template, [ref(n)], [], [ref(n)]))]
 
     all_learning = present(learning_set)
+    learning_life = _mean_whole_life_s(template, all_learning)
     out = []
     for name in present(protocol):
         given, actual = protocol[name]
@@ -113,7 +118,8 @@ def predict_protocol(
                          f"RUL make {implied}: scored against the protocol's actual RUL")
         rise = rms_rise(record, given, template.fpt.rule)
         del record
-        kw = dict(bearing=name, given=given, t_now_s=t_now, actual_s=actual, learning=tuple(learning), rms_rise=rise)
+        kw = dict(bearing=name, given=given, t_now_s=t_now, actual_s=actual, learning=tuple(learning), rms_rise=rise,
+                  learning_life_s=learning_life)
         if not learning:
             notes.append("no learning bearing of this condition in the data")
             mean_life = _mean_life_rule(template, all_learning, None, t_now)
@@ -149,6 +155,13 @@ def _with(template: Task, source, adaptation, test, name: str | None = None) -> 
     # test bearing is both the unlabelled adaptation data and the bearing scored.
     return dataclasses.replace(template, source=tuple(source), adaptation=tuple(adaptation), test=tuple(test),
                                name=name or template.name)
+
+
+def _mean_whole_life_s(template: Task, learning: Sequence[str]) -> float | None:
+    """The mean whole life (s) of ``learning`` (their metadata only), None if there is none."""
+    lives = [60.0 * data_info(_path(template, BearingRef(template.source[0].dataset, n)), check=False)[0]["life_min"]
+             for n in learning]
+    return float(np.mean(lives)) if lives else None
 
 
 def _mean_life_rule(template: Task, learning: Sequence[str], fpt_s: float | None, t_now: float) -> float:

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from probrul.config import Task
-from probrul.inference.phm2012 import RECENT_SNAPSHOTS, WINNER_SCORE
+from probrul.inference.phm2012 import RECENT_SNAPSHOTS, WINNER_SCORE, trivial_strategies
 from probrul.metrics import phm2012_score
 from probrul.reports._common import write_text
 
@@ -67,11 +67,27 @@ def markdown(preds: Sequence, *, command: str, template: Task) -> str:
         f"**Score** (mean A over {len(preds)} bearings): probrul {model.score:.4f}; mean-life rule {rule.score:.4f}; "
         f"the challenge's reported academic winner {WINNER_SCORE} (on all 11 test bearings).",
         "",
+        *_trivial_lines(preds, actual, model.score),
     ]
     notes = [f"- {p.bearing}: {p.note}" for p in preds if p.note]
     if notes:
         lines += ["Notes:", "", *notes, ""]
     return "\n".join(lines)
+
+
+def _trivial_lines(preds: Sequence, actual: np.ndarray, score: float) -> list[str]:
+    """The trivial strategies of issue 15 scored on the bearings of ``preds``, and whether ``score`` beats them."""
+    lives = {p.learning_life_s for p in preds}
+    if len(lives) != 1 or None in lives:
+        return []
+    life = lives.pop()
+    scores = {name: phm2012_score(actual, guess).score
+              for name, guess in trivial_strategies(np.array([p.t_now_s for p in preds]), life).items()}
+    above = all(score > s for s in scores.values())
+    return [f"Trivial strategies (issue 15) on the same {len(preds)} bearings, every learning bearing present "
+            f"living {life:.0f} s on average: "
+            + "; ".join(f"{name} {s:.4f}" for name, s in scores.items())
+            + f". probrul is {'above every one' if above else 'not above every one'} of them.", ""]
 
 
 def write_report(preds, path: str | Path, *, command: str, template: Task) -> Path:

@@ -50,3 +50,38 @@ def test_protocol_agrees_with_the_metadata_of_the_shared_files(data_root):
         assert (meta["n_snapshots_truncated_test_set"], meta["official_rul_s_at_truncation"]) == (given, actual), name
         checked += 1
     assert checked >= 1
+
+
+def test_trivial_strategies_are_zero_the_mean_life_left_and_half_of_it():
+    """RUL = 0 is 100 % early on every bearing (A = 0.5^5); the mean learning life minus now stops
+    at 0 past it; half is half."""
+    from probrul.inference.phm2012 import trivial_strategies
+    from probrul.metrics import phm2012_score
+
+    guesses = trivial_strategies(np.array([1000.0, 5000.0]), 3000.0)
+    assert list(guesses) == ["RUL = 0", "mean learning life minus now", "half of that"]
+    np.testing.assert_array_equal(guesses["mean learning life minus now"], [2000.0, 0.0])
+    np.testing.assert_array_equal(guesses["half of that"], [1000.0, 0.0])
+    assert phm2012_score(np.array([500.0, 80.0]), guesses["RUL = 0"]).score == pytest.approx(0.5**5)
+
+
+def test_the_report_scores_the_trivial_strategies_on_its_own_bearings(tmp_path):
+    """The report's line scores the trivial strategies on the bearings it has, and says whether
+    probrul is above each: one exact prediction of two is above RUL = 0 but not above a rule
+    that happens to be exact on both."""
+    from probrul.config import load_task
+    from probrul.pipeline.phm2012 import Prediction
+    from probrul.reports.phm2012 import markdown
+
+    kw = dict(given=10, fpt_s=None, learning=("Bearing1_1",), method="life given survival", median_s=None,
+              interval_s=None, mean_life_s=0.0, rms_rise=1.0, learning_life_s=3000.0)
+    # the learning bearings live 3000 s: half of what is left at 1000 s and 2000 s is 1000 s and 500 s
+    preds = [Prediction(bearing="Bearing1_3", t_now_s=1000.0, actual_s=1000.0, predicted_s=1000.0, **kw),
+             Prediction(bearing="Bearing1_4", t_now_s=2000.0, actual_s=500.0, predicted_s=5000.0, **kw)]
+    task = tmp_path / "t.toml"
+    task.write_text('[task]\nname = "t"\ndataset = "pronostia"\nsource = ["Bearing1_1"]\ntest = ["Bearing1_3"]\n')
+    text = markdown(preds, command="probrul phm2012", template=load_task(task))
+    line = next(row for row in text.splitlines() if row.startswith("Trivial strategies"))
+    assert "on the same 2 bearings" in line and "living 3000 s" in line
+    assert "RUL = 0 0.0312" in line and "half of that 1.0000" in line
+    assert line.endswith("probrul is not above every one of them.")
