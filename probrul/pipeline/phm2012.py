@@ -14,7 +14,8 @@
     beside the mean-life rule (absolute): mean post-FPT life of the same learning bearings minus
         the time since the test FPT (no FPT yet: mean life minus the time so far)
     and beside the trivial strategies of issue 15 on the same bearings (RUL = 0, the mean whole
-        life of every learning bearing present minus now, half of that)
+        life of every learning bearing present minus now, half of that), and the life given
+        survival alone (every learning bearing's life, ISO 281 + Weibull, given survival to now)
     ──phm2012_score──> reports/phm2012.md
     beside each prediction, the rise of the RMS (FPT rule's channel) by truncation over its healthy baseline:
         about 1 where the given snapshots show no degradation, so no model can read its RUL there
@@ -73,6 +74,7 @@ class Prediction:
     rms_rise: float
     note: str | None = None
     learning_life_s: float | None = None  # every learning bearing present: mean whole life (the trivial strategies')
+    life_s: float | None = None  # the life given survival to now alone (every learning bearing present), its Bayes action
 
 
 def predict_protocol(
@@ -139,11 +141,26 @@ def predict_protocol(
             continue
         fpt_s = None if p.fpt_min is None else 60.0 * p.fpt_min
         notes += [p.note] if p.note else []
+        # What the learning bearings' lives alone say given survival to now: where the record shows
+        # no rise (RMS rise near 1), all there is to go on, whatever FPT the rule found.
+        life = p if p.method in ("life given survival", "life") else _life_given_survival(
+            task, ref(name), t_now, cache_dir, tuple(map(ref, all_learning)))
         out.append(Prediction(method=p.method, fpt_s=fpt_s, predicted_s=60.0 * p.point_min, median_s=60.0 * p.median_min,
                               interval_s=(60.0 * p.interval_min[0], 60.0 * p.interval_min[1]),
                               mean_life_s=_mean_life_rule(template, learning, fpt_s, t_now),
-                              note="; ".join(notes) or None, **kw))
+                              note="; ".join(notes) or None, life_s=None if life is None else 60.0 * life.point_min,
+                              **kw))
     return out
+
+
+def _life_given_survival(task: Task, bearing: BearingRef, t_now_s: float, cache_dir, life_sources):
+    """``predict_bearing``'s "life" at now under the phm2012 loss, or None where the lives make no
+    life model (fewer than two, or all alike)."""
+    try:
+        return predict_bearing(task, bearing, at_min=t_now_s / 60.0, loss=Loss("phm2012"), num_samples=NUM_SAMPLES,
+                               cache_dir=cache_dir, progress=False, life_sources=life_sources, method="life")
+    except LifeModelError:
+        return None
 
 
 def _path(task: Task, ref: BearingRef) -> Path:

@@ -46,13 +46,17 @@ def markdown(preds: Sequence, *, command: str, template: Task) -> str:
         "*RMS rise*: the median RMS of the last "
         f"{RECENT_SNAPSHOTS} given snapshots over that of the FPT rule's healthy baseline (channel "
         f"{template.fpt.rule.channel}); near 1, the given record shows no degradation, and its RUL can come only "
-        "from the learning bearings' lives.",
+        "from the learning bearings' lives. *Life given survival* (the last two columns): that prediction for "
+        "every bearing, whatever the method and whatever FPT the rule found (every learning bearing's life, "
+        "ISO 281-scaled, given survival to now; its Bayes action).",
         "",
         "| bearing | given | now (s) | FPT (s) | RMS rise | learning | method | predicted (s) | median [90 %] (s) | actual (s) "
-        "| Er % | A | mean-life rule (s) | A rule |",
-        "|---" * 14 + "|",
+        "| Er % | A | mean-life rule (s) | A rule | life given survival (s) | A life |",
+        "|---" * 16 + "|",
     ]
-    for p, a, a_rule in zip(preds, model.accuracy, rule.accuracy):
+    lives = np.array([np.nan if p.life_s is None else p.life_s for p in preds])
+    life = phm2012_score(actual, lives) if np.isfinite(lives).all() else None
+    for i, (p, a, a_rule) in enumerate(zip(preds, model.accuracy, rule.accuracy)):
         er = 100.0 * (p.actual_s - p.predicted_s) / p.actual_s
         band = "" if p.median_s is None else f"{p.median_s:.0f} [{p.interval_s[0]:.0f}, {p.interval_s[1]:.0f}]"
         fpt = "none" if p.fpt_s is None else f"{p.fpt_s:.0f}"
@@ -60,12 +64,14 @@ def markdown(preds: Sequence, *, command: str, template: Task) -> str:
             f"| {p.bearing} | {p.given} | {p.t_now_s:.0f} | {fpt} | {p.rms_rise:.2f} | {', '.join(p.learning) or 'none'} "
             f"| {p.method} "
             f"| {p.predicted_s:.0f} | {band} | {p.actual_s:.0f} | {er:.0f} | {a:.3f} | {p.mean_life_s:.0f} "
-            f"| {a_rule:.3f} |"
+            f"| {a_rule:.3f} | {'-' if p.life_s is None else f'{p.life_s:.0f}'} "
+            f"| {'-' if life is None else f'{life.accuracy[i]:.3f}'} |"
         )
     lines += [
         "",
         f"**Score** (mean A over {len(preds)} bearings): probrul {model.score:.4f}; mean-life rule {rule.score:.4f}; "
-        f"the challenge's reported academic winner {WINNER_SCORE} (on all 11 test bearings).",
+        + ("" if life is None else f"life given survival alone {life.score:.4f}; ")
+        + f"the challenge's reported academic winner {WINNER_SCORE} (on all 11 test bearings).",
         "",
         *_trivial_lines(preds, actual, model.score),
     ]

@@ -307,6 +307,7 @@ def test_phm2012_protocol_reads_nothing_after_truncation(data_dir, tmp_path, cap
     assert a[0].rms_rise == b[0].rms_rise and np.isfinite(a[0].rms_rise)
     assert a[0].mean_life_s == pytest.approx(60.0 * 22.0 - (1200.0 - 480.0))  # lives of 31 min: (23 + 21) / 2 after FPT
     assert a[0].learning_life_s == a[1].learning_life_s == pytest.approx(60.0 * 31.0)  # all three learning bearings
+    assert a[0].life_s is None  # the simulated lives are all alike: no life model to say it
     # nothing to train on (Bearing2_2 never fires the FPT rule) and the simulated lives are all alike, so no
     # life model either: the mean-life rule, said so
     assert a[1].method == "mean-life rule" and "no life model" in a[1].note

@@ -85,3 +85,24 @@ def test_the_report_scores_the_trivial_strategies_on_its_own_bearings(tmp_path):
     assert "on the same 2 bearings" in line and "living 3000 s" in line
     assert "RUL = 0 0.0312" in line and "half of that 1.0000" in line
     assert line.endswith("probrul is not above every one of them.")
+    assert "life given survival alone" not in text  # no life prediction given: no column to score
+
+
+def test_the_report_scores_the_life_given_survival_beside_every_prediction(tmp_path):
+    """With a life-given-survival prediction on each bearing the table shows it and its A, and
+    the score line gives its mean: exact on one bearing (A 1) and 100 % early on the other."""
+    from probrul.config import load_task
+    from probrul.pipeline.phm2012 import Prediction
+    from probrul.reports.phm2012 import markdown
+
+    kw = dict(given=10, fpt_s=None, learning=("Bearing1_1",), method="stack", median_s=None, interval_s=None,
+              mean_life_s=0.0, rms_rise=1.0, learning_life_s=None)
+    preds = [Prediction(bearing="Bearing1_3", t_now_s=1000.0, actual_s=1000.0, predicted_s=1000.0, life_s=1000.0, **kw),
+             Prediction(bearing="Bearing1_4", t_now_s=2000.0, actual_s=500.0, predicted_s=500.0, life_s=0.0, **kw)]
+    task = tmp_path / "t.toml"
+    task.write_text('[task]\nname = "t"\ndataset = "pronostia"\nsource = ["Bearing1_1"]\ntest = ["Bearing1_3"]\n')
+    text = markdown(preds, command="probrul phm2012", template=load_task(task))
+    assert "| life given survival (s) | A life |" in text
+    assert "| 0.031 | 1000 | 1.000 |" in text and "| 0.031 | 0 | 0.031 |" in text  # A rule, life, A life
+    assert f"life given survival alone {(1.0 + 0.5**5) / 2:.4f}" in text
+    assert "Trivial strategies" not in text  # no learning life given
