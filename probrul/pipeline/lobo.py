@@ -64,9 +64,10 @@ LOBO_ENTRY = "probrul.pipeline.lobo"  # the module whose import closure makes a 
 class MethodScores:
     """One method's predictions of one bearing at its scored times (arrays (n,), minutes).
 
-    ``crps`` and ``width`` are on the normalised scale (RUL over the bearing's post-FPT life);
-    ``crps_constant`` and ``crps_mean_life`` score the trivial predictors at the same times;
-    ``checkpoints`` maps each checkpoint fraction to the index of its scored time.
+    ``crps``, ``error`` and ``width`` are on the normalised scale (RUL over the bearing's post-FPT
+    life); ``error`` is the median's less the truth; ``crps_constant`` and ``crps_mean_life``
+    score the trivial predictors at the same times (point predictions: their CRPS is their absolute
+    error); ``checkpoints`` maps each checkpoint fraction to the index of its scored time.
     """
 
     method: str
@@ -81,10 +82,16 @@ class MethodScores:
     lower_min: np.ndarray  # the central 90 % interval
     upper_min: np.ndarray
     checkpoints: dict
+    error: np.ndarray
     note: str | None = None
 
     def mean(self, name: str) -> float:
         return float(np.mean(getattr(self, name)))
+
+    def rms(self, name: str) -> float:
+        """Root mean square of an array field: ``rms("error")`` is the RMSE, ``rms("crps_constant")``
+        the constant 0.5's."""
+        return float(np.sqrt(np.mean(np.square(getattr(self, name)))))
 
     @property
     def relative_error(self) -> np.ndarray:
@@ -278,5 +285,5 @@ def _scores(method: str, now_min: np.ndarray, draws_min: np.ndarray, end_min: fl
         method=method, now_min=now_min, true_min=true, median_min=np.median(draws_min, axis=0),
         crps=crps_from_samples(r, r_true), crps_constant=np.abs(CONSTANT - r_true),
         crps_mean_life=np.abs(mean_life_rul - r_true), covered=covered, width=width, lower_min=lo90, upper_min=hi90,
-        checkpoints=checkpoints, note=note,
+        checkpoints=checkpoints, error=np.median(r, axis=0) - r_true, note=note,
     )

@@ -77,20 +77,22 @@ def _markdown(rows, methods, command, template, levels, figure) -> str:
         "## Per bearing: mean over its scored times",
         "",
         "| bearing | FPT (min) | post-FPT life (min) | method | times | CRPS | CRPS 0.5 | CRPS mean-life | beats both "
-        "| 90 % coverage | 90 % width |",
-        "|---" * 11 + "|",
+        "| RMSE | MAE | RMSE 0.5 | RMSE mean-life | 90 % coverage | 90 % width |",
+        "|---" * 15 + "|",
     ]
     for r in rows:
         if not r.methods:
             lines.append(f"| {r.bearing} | {'none' if r.fpt_min is None else f'{r.fpt_min:.1f}'} | - | - | 0 | - | - "
-                         "| - | - | - | - |")
+                         "| - | - | - | - | - | - | - | - |")
             continue
         for m, s in r.methods.items():
             beats = s.mean("crps") < min(s.mean("crps_constant"), s.mean("crps_mean_life"))
             lines.append(
                 f"| {r.bearing} | {r.fpt_min:.1f} | {r.end_min - r.fpt_min:.1f} | {m} | {s.now_min.size} "
                 f"| {s.mean('crps'):.3f} | {s.mean('crps_constant'):.3f} | {s.mean('crps_mean_life'):.3f} "
-                f"| {'yes' if beats else 'no'} | {np.mean(s.covered[0.9]):.2f} | {np.mean(s.width[0.9]):.2f} |"
+                f"| {'yes' if beats else 'no'} | {s.rms('error'):.3f} | {np.mean(np.abs(s.error)):.3f} "
+                f"| {s.rms('crps_constant'):.3f} | {s.rms('crps_mean_life'):.3f} "
+                f"| {np.mean(s.covered[0.9]):.2f} | {np.mean(s.width[0.9]):.2f} |"
             )
     if not scored:
         return "\n".join(lines + ["", "No bearing could be scored.", ""])
@@ -116,13 +118,21 @@ def _markdown(rows, methods, command, template, levels, figure) -> str:
                     f"| {s.crps_constant[j]:.3f} | {s.crps_mean_life[j]:.3f} |"
                 )
     lines += ["", "## Pooled over bearings and scored times", "",
-              "| method | " + " | ".join(f"coverage {lv:.0%}" for lv in levels) + " | "
+              "| method | RMSE | MAE | " + " | ".join(f"coverage {lv:.0%}" for lv in levels) + " | "
               + " | ".join(f"width {lv:.0%}" for lv in levels) + " |",
-              "|---" * (1 + 2 * len(levels)) + "|"]
+              "|---" * (3 + 2 * len(levels)) + "|"]
     for m in methods:
-        _, coverage, width = _pooled(scored, m, levels)
-        lines.append(f"| {m} | " + " | ".join(f"{coverage[lv]:.2f}" for lv in levels) + " | "
+        scores, coverage, width = _pooled(scored, m, levels)
+        error = np.concatenate([s.error for s in scores])
+        lines.append(f"| {m} | {np.sqrt(np.mean(error**2)):.3f} | {np.mean(np.abs(error)):.3f} | "
+                     + " | ".join(f"{coverage[lv]:.2f}" for lv in levels) + " | "
                      + " | ".join(f"{width[lv]:.2f}" for lv in levels) + " |")
+    constant = np.concatenate([s.crps_constant for s in _pooled(scored, methods[0], levels)[0]])
+    mean_life = np.concatenate([s.crps_mean_life for s in _pooled(scored, methods[0], levels)[0]])
+    lines += ["", f"The trivial predictors at {methods[0]}'s times: the constant 0.5 RMSE "
+              f"{np.sqrt(np.mean(constant**2)):.3f}, MAE {np.mean(constant):.3f}; the mean-life rule RMSE "
+              f"{np.sqrt(np.mean(mean_life**2)):.3f}, MAE {np.mean(mean_life):.3f}. Errors are of the median, on the "
+              "normalised scale, pooled over every scored time (a bearing with more post-FPT snapshots weighs more)."]
     lines += ["", f"![reliability]({figure.name})" if figure else "", "", "## Goals (issue 15)", ""]
     for m in methods:
         scores, coverage, width = _pooled(scored, m, levels)

@@ -132,6 +132,7 @@ def test_leave_one_bearing_out_at_every_snapshot(data_dir, tmp_path, cache, monk
             assert s.now_min.size == pytest.approx(r.end_min - r.fpt_min, abs=1.5)  # a snapshot a minute
             assert np.all((s.now_min > r.fpt_min) & (s.now_min < r.end_min)) and np.all(s.crps >= 0)
             np.testing.assert_allclose(s.true_min, r.end_min - s.now_min)
+            np.testing.assert_allclose(s.error, (s.median_min - s.true_min) / (r.end_min - r.fpt_min))
             assert set(s.checkpoints) == {0.25, 0.5, 0.75} and np.all(s.width[0.5] <= s.width[0.95])
     assert sorted(p.name for p in cache.glob("lobo/*/physics/*")) == [f"{n}.npz" for n in sorted(LIVES)]
 
@@ -145,6 +146,7 @@ def test_leave_one_bearing_out_at_every_snapshot(data_dir, tmp_path, cache, monk
                  "--out", str(out)]) == 0
     text = out.read_text()
     assert "| pronostia:Bearing1_3 |" in text and "**stack**:" in text and "of 3 scored bearings (4 in the root)" in text
+    assert "| RMSE | MAE | RMSE 0.5 | RMSE mean-life |" in text and "| method | RMSE | MAE |" in text
     # each bearing's line says what its held-out bearings chose for the conformal step, and why
     assert "; conformal (held-out CRPS" in text or "; no conformal step (held-out CRPS" in text
     assert (tmp_path / "lobo-reliability.png").is_file()

@@ -96,3 +96,19 @@ def test_each_lobo_stack_line_says_whether_the_conformal_step_was_taken_and_why(
     from probrul.reports.lobo import _conformal_note
 
     assert _conformal_note(SimpleNamespace(conformal_scores=scores, conformal_used=used)) == says
+
+
+def test_lobo_scores_the_median_error_and_the_trivial_predictors_absolute_errors():
+    """A bearing with an FPT at 100 min and its end at 200: at now = 150 (truth 0.5 of the life) draws
+    with median 80 min err by +0.3, the constant 0.5 by 0, the mean-life rule (60 min after FPT,
+    so 10 left) by 0.4; RMSE over two times is the root of the mean square."""
+    import numpy as np
+
+    from probrul.pipeline.lobo import _scores
+
+    draws = np.array([[70.0, 20.0], [80.0, 30.0], [90.0, 40.0]])  # medians 80 and 30 min
+    s = _scores("m", np.array([150.0, 175.0]), draws, 200.0, 100.0, 60.0, {}, None)
+    np.testing.assert_allclose(s.error, [0.3, 0.05])
+    np.testing.assert_allclose(s.crps_constant, [0.0, 0.25])
+    np.testing.assert_allclose(s.crps_mean_life, [0.4, 0.25])
+    assert s.rms("error") == pytest.approx(np.sqrt((0.3**2 + 0.05**2) / 2))
