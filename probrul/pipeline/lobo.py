@@ -64,10 +64,11 @@ LOBO_ENTRY = "probrul.pipeline.lobo"  # the module whose import closure makes a 
 class MethodScores:
     """One method's predictions of one bearing at its scored times (arrays (n,), minutes).
 
-    ``crps``, ``error`` and ``width`` are on the normalised scale (RUL over the bearing's post-FPT
-    life); ``error`` is the median's less the truth; ``crps_constant`` and ``crps_mean_life``
-    score the trivial predictors at the same times (point predictions: their CRPS is their absolute
-    error); ``checkpoints`` maps each checkpoint fraction to the index of its scored time.
+    ``crps``, ``width`` and the ``r_*`` arrays are on the normalised scale (RUL over the bearing's
+    post-FPT life): ``r_true`` the truth, ``r_median`` the median prediction, ``r_mean_life`` the
+    mean-life rule's; ``crps_constant`` and ``crps_mean_life`` score the trivial predictors at the
+    same times (point predictions: their CRPS is their absolute error); ``checkpoints`` maps each
+    checkpoint fraction to the index of its scored time.
     """
 
     method: str
@@ -82,16 +83,13 @@ class MethodScores:
     lower_min: np.ndarray  # the central 90 % interval
     upper_min: np.ndarray
     checkpoints: dict
-    error: np.ndarray
+    r_true: np.ndarray
+    r_median: np.ndarray
+    r_mean_life: np.ndarray
     note: str | None = None
 
     def mean(self, name: str) -> float:
         return float(np.mean(getattr(self, name)))
-
-    def rms(self, name: str) -> float:
-        """Root mean square of an array field: ``rms("error")`` is the RMSE, ``rms("crps_constant")``
-        the constant 0.5's."""
-        return float(np.sqrt(np.mean(np.square(getattr(self, name)))))
 
     @property
     def relative_error(self) -> np.ndarray:
@@ -285,5 +283,5 @@ def _scores(method: str, now_min: np.ndarray, draws_min: np.ndarray, end_min: fl
         method=method, now_min=now_min, true_min=true, median_min=np.median(draws_min, axis=0),
         crps=crps_from_samples(r, r_true), crps_constant=np.abs(CONSTANT - r_true),
         crps_mean_life=np.abs(mean_life_rul - r_true), covered=covered, width=width, lower_min=lo90, upper_min=hi90,
-        checkpoints=checkpoints, error=np.median(r, axis=0) - r_true, note=note,
+        checkpoints=checkpoints, r_true=r_true, r_median=np.median(r, axis=0), r_mean_life=mean_life_rul, note=note,
     )

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from probrul.metrics import mae, rmse
 from probrul.reports._common import save_figure, write_text
 
 GOAL_PICP = (0.85, 0.95)
@@ -90,8 +91,8 @@ def _markdown(rows, methods, command, template, levels, figure) -> str:
             lines.append(
                 f"| {r.bearing} | {r.fpt_min:.1f} | {r.end_min - r.fpt_min:.1f} | {m} | {s.now_min.size} "
                 f"| {s.mean('crps'):.3f} | {s.mean('crps_constant'):.3f} | {s.mean('crps_mean_life'):.3f} "
-                f"| {'yes' if beats else 'no'} | {s.rms('error'):.3f} | {np.mean(np.abs(s.error)):.3f} "
-                f"| {s.rms('crps_constant'):.3f} | {s.rms('crps_mean_life'):.3f} "
+                f"| {'yes' if beats else 'no'} | {rmse(s.r_true, s.r_median):.3f} | {mae(s.r_true, s.r_median):.3f} "
+                f"| {rmse(s.crps_constant, 0.0 * s.crps_constant):.3f} | {rmse(s.r_true, s.r_mean_life):.3f} "
                 f"| {np.mean(s.covered[0.9]):.2f} | {np.mean(s.width[0.9]):.2f} |"
             )
     if not scored:
@@ -123,15 +124,15 @@ def _markdown(rows, methods, command, template, levels, figure) -> str:
               "|---" * (3 + 2 * len(levels)) + "|"]
     for m in methods:
         scores, coverage, width = _pooled(scored, m, levels)
-        error = np.concatenate([s.error for s in scores])
-        lines.append(f"| {m} | {np.sqrt(np.mean(error**2)):.3f} | {np.mean(np.abs(error)):.3f} | "
+        truth, median = (np.concatenate([getattr(s, a) for s in scores]) for a in ("r_true", "r_median"))
+        lines.append(f"| {m} | {rmse(truth, median):.3f} | {mae(truth, median):.3f} | "
                      + " | ".join(f"{coverage[lv]:.2f}" for lv in levels) + " | "
                      + " | ".join(f"{width[lv]:.2f}" for lv in levels) + " |")
-    constant = np.concatenate([s.crps_constant for s in _pooled(scored, methods[0], levels)[0]])
-    mean_life = np.concatenate([s.crps_mean_life for s in _pooled(scored, methods[0], levels)[0]])
+    first = _pooled(scored, methods[0], levels)[0]
+    truth, rule, off = (np.concatenate([getattr(s, a) for s in first]) for a in ("r_true", "r_mean_life", "crps_constant"))
     lines += ["", f"The trivial predictors at {methods[0]}'s times: the constant 0.5 RMSE "
-              f"{np.sqrt(np.mean(constant**2)):.3f}, MAE {np.mean(constant):.3f}; the mean-life rule RMSE "
-              f"{np.sqrt(np.mean(mean_life**2)):.3f}, MAE {np.mean(mean_life):.3f}. Errors are of the median, on the "
+              f"{rmse(off, 0.0 * off):.3f}, MAE {mae(off, 0.0 * off):.3f}; the mean-life rule RMSE "
+              f"{rmse(truth, rule):.3f}, MAE {mae(truth, rule):.3f}. Errors are of the median, on the "
               "normalised scale, pooled over every scored time (a bearing with more post-FPT snapshots weighs more)."]
     lines += ["", f"![reliability]({figure.name})" if figure else "", "", "## Goals (issue 15)", ""]
     for m in methods:

@@ -132,7 +132,7 @@ def test_leave_one_bearing_out_at_every_snapshot(data_dir, tmp_path, cache, monk
             assert s.now_min.size == pytest.approx(r.end_min - r.fpt_min, abs=1.5)  # a snapshot a minute
             assert np.all((s.now_min > r.fpt_min) & (s.now_min < r.end_min)) and np.all(s.crps >= 0)
             np.testing.assert_allclose(s.true_min, r.end_min - s.now_min)
-            np.testing.assert_allclose(s.error, (s.median_min - s.true_min) / (r.end_min - r.fpt_min))
+            np.testing.assert_allclose(s.r_median - s.r_true, (s.median_min - s.true_min) / (r.end_min - r.fpt_min))
             assert set(s.checkpoints) == {0.25, 0.5, 0.75} and np.all(s.width[0.5] <= s.width[0.95])
     assert sorted(p.name for p in cache.glob("lobo/*/physics/*")) == [f"{n}.npz" for n in sorted(LIVES)]
 

@@ -108,7 +108,10 @@ def test_lobo_scores_the_median_error_and_the_trivial_predictors_absolute_errors
 
     draws = np.array([[70.0, 20.0], [80.0, 30.0], [90.0, 40.0]])  # medians 80 and 30 min
     s = _scores("m", np.array([150.0, 175.0]), draws, 200.0, 100.0, 60.0, {}, None)
-    np.testing.assert_allclose(s.error, [0.3, 0.05])
+    from probrul.metrics import rmse
+
+    np.testing.assert_allclose(s.r_median - s.r_true, [0.3, 0.05])
     np.testing.assert_allclose(s.crps_constant, [0.0, 0.25])
     np.testing.assert_allclose(s.crps_mean_life, [0.4, 0.25])
-    assert s.rms("error") == pytest.approx(np.sqrt((0.3**2 + 0.05**2) / 2))
+    np.testing.assert_allclose(s.r_mean_life, [0.1, 0.0])
+    assert rmse(s.r_true, s.r_median) == pytest.approx(np.sqrt((0.3**2 + 0.05**2) / 2))
