@@ -40,6 +40,34 @@ def test_learned_rig_calibration_stores_the_rig(life, tmp_path):
     assert np.all(cal.extra["recorded"][0, ..., 1] > np.log(rig.path.rms_g[1]) - 0.3)
 
 
+def test_learned_rig_calibration_is_the_same_on_one_thread_as_on_two(life):
+    """A LOBO's calibrations run on one-thread workers, ``probrul predict``'s in the user's
+    process: the same seed must give the same posterior to the last bit, or a cached and a
+    recomputed calibration would tell two stories (resampling turns any rounding difference
+    into other paths)."""
+    import numba
+    import torch
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba is limited to one thread here")
+    cfg = criticism_calibration(particles=8, ensemble=2, max_snapshots=14, seed=11)
+    before = numba.get_num_threads(), torch.get_num_threads()
+    runs = []
+    try:
+        for threads in (1, 2):
+            numba.set_num_threads(threads)
+            torch.set_num_threads(threads)
+            runs.append(calibrate(life, cfg, progress=False).result)
+    finally:
+        numba.set_num_threads(before[0])
+        torch.set_num_threads(before[1])
+    one, two = runs
+    assert one.particles.keys() == two.particles.keys()
+    for site in one.particles:
+        assert np.array_equal(np.asarray(one.particles[site]), np.asarray(two.particles[site])), site
+    assert np.array_equal(np.asarray(one.log_weights), np.asarray(two.log_weights))
+
+
 def test_diagnose_json_lists_forward_steps(life):
     cfg = CriticismConfig(calibration=criticism_calibration(particles=8, ensemble=2, max_snapshots=14),
                           extensions=("slip", "inner_race"), replicates=200, max_steps=2)
