@@ -159,9 +159,22 @@ def envelope(x: np.ndarray, spec: np.ndarray | None = None) -> np.ndarray:
         turned[..., n // 2] = 0.0
     # (not overwrite_x: pocketfft's in-place real inverse is 4x slower here)
     quadrature = scipy.fft.irfft(turned, n=n, axis=-1, workers=fft_workers())
-    quadrature *= quadrature
-    quadrature += x * x
-    return np.sqrt(quadrature, out=quadrature)  # np.hypot guards overflow, at twice the cost
+    return _modulus_onto(quadrature, np.ascontiguousarray(x))
+
+
+@njit(parallel=True, cache=True)
+def _modulus_onto(q, x):
+    """sqrt(q^2 + x^2) into q (..., n), one pass a row: numpy's x * x temporary alone cost as much
+    as the inverse FFT (its pages are new each call); the same operations, so the same numbers.
+    (np.hypot guards overflow, at twice the cost.)"""
+    rows = q.reshape(-1, q.shape[-1])
+    xs = x.reshape(-1, x.shape[-1])
+    for i in prange(rows.shape[0]):
+        for j in range(rows.shape[1]):
+            a = rows[i, j]
+            b = xs[i, j]
+            rows[i, j] = np.sqrt(a * a + b * b)
+    return q
 
 
 @functools.lru_cache(maxsize=4)

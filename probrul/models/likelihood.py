@@ -203,8 +203,10 @@ def _shaft_line_summaries(v: np.ndarray, fs_hz: float, rpm: float) -> dict:
 
 def shaft_order_powers(x: np.ndarray, fs_hz: float, rpm: float) -> np.ndarray:
     """(..., K) least-squares power (g^2) at each order of ``SHAFT_ORDERS`` of snapshots x (..., n_samples)."""
-    coef = np.asarray(x) @ shaft_projector(x.shape[-1], float(fs_hz), float(rpm))  # (..., 1 + 2 K)
-    return coef[..., 1::2] ** 2 + coef[..., 2::2] ** 2
+    x = np.asarray(x)
+    # one 2-D product: numpy runs a stacked (3-D) matmul as many small ones, 4x slower here
+    coef = x.reshape(-1, x.shape[-1]) @ shaft_projector(x.shape[-1], float(fs_hz), float(rpm))  # (rows, 1 + 2 K)
+    return (coef[:, 1::2] ** 2 + coef[:, 2::2] ** 2).reshape(*x.shape[:-1], -1)
 
 
 @functools.lru_cache(maxsize=16)

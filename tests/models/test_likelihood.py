@@ -145,7 +145,22 @@ def test_the_envelope_is_that_of_scipys_analytic_signal(n):
     from probrul.signal import envelope
 
     x = np.random.default_rng(4).standard_normal((3, 2, n))
+    kept = x.copy()
     np.testing.assert_allclose(envelope(x), np.abs(hilbert(x, axis=-1)), rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(x, kept)  # the input is left as it is
+    # a strided view gives the numbers of its contiguous copy, to the bit
+    np.testing.assert_array_equal(envelope(np.asfortranarray(x)), envelope(x))
+
+
+def test_shaft_order_powers_of_a_batch_are_those_of_each_snapshot():
+    from probrul.models.likelihood import SHAFT_ORDERS, shaft_order_powers
+
+    x = np.random.default_rng(5).standard_normal((3, 2, 2560))
+    batch = shaft_order_powers(x, 25600.0, 1800.0)
+    assert batch.shape == (3, 2, len(SHAFT_ORDERS))
+    for i in range(3):
+        for j in range(2):
+            np.testing.assert_allclose(batch[i, j], shaft_order_powers(x[i, j], 25600.0, 1800.0), rtol=1e-12)
 
 
 def test_rms_and_kurtosis_are_the_moment_formulas():
