@@ -346,7 +346,11 @@ def test_a_unit_past_its_timeout_on_the_cluster_fails_after_its_tries_and_its_wo
     units = [Unit("sleeps", sleeps, (120.0,), tmp_path / "sleeps.txt"), *text_units(tmp_path, 2)]
     start = time.perf_counter()
     summary = run_units(units, scheduler=cluster, timeout_s=1.0, retries=1, progress=False)
-    assert summary.failed == {"sleeps": "timed out after 1 s, 2 tries"} and sorted(summary.done) == ["u0", "u1"]
+    assert summary.failed == {"sleeps": "timed out after 1 s, 2 tries"}
+    # a text unit whose answer was lost in a restart runs again and finds its output: skipped
+    # (CI once saw both so), never failed or missing
+    assert sorted(summary.done + summary.skipped) == ["u0", "u1"]
+    assert [(tmp_path / f"u{k}.txt").read_text() for k in range(2)] == ["value 0", "value 1"]
     # Two worker restarts took 20-45 s on 2 busy cores; waiting out the sleep would take 120 s.
     assert time.perf_counter() - start < 110
 
