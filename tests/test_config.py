@@ -57,6 +57,20 @@ def test_the_conformal_lobo_template_differs_from_its_base_in_the_stack_alone():
     assert dataclasses.replace(other, name=base.name, path=base.path, stack=base.stack) == base
 
 
+@pytest.mark.parametrize("path", sorted(Path(__file__).resolve().parents[1].glob("tasks/learned/*.toml")),
+                         ids=lambda p: p.stem)
+def test_a_learned_task_calibrates_each_bearing_with_the_model_diagnose_kept_for_it(path):
+    """Issue 14, item 6: tasks/learned/ follow reports/criticism/<bearing>.json (its extended
+    model, "base" where no step was kept), so the RUL results rest on the verdicts reported."""
+    import json
+
+    reports = Path(__file__).resolve().parents[1] / "reports" / "criticism"
+    task = load_task(path)
+    for ref in (*task.source, *task.adaptation, *task.test):
+        verdict = json.loads((reports / f"{ref.bearing}.json").read_text())
+        assert task.calibration_of(ref).model == (verdict["extended_model"] or "base"), ref.bearing
+
+
 def test_table_v_cross_dataset_task():
     task = load_task(TASKS[[p.stem for p in TASKS].index("B6")])
     assert [str(r) for r in task.source] == [f"pronostia:Bearing1_{n}" for n in range(1, 5)]

@@ -67,8 +67,9 @@ class MethodScores:
     ``crps``, ``width`` and the ``r_*`` arrays are on the normalised scale (RUL over the bearing's
     post-FPT life): ``r_true`` the truth, ``r_median`` the median prediction, ``r_mean_life`` the
     mean-life rule's; ``crps_constant`` and ``crps_mean_life`` score the trivial predictors at the
-    same times (point predictions: their CRPS is their absolute error); ``checkpoints`` maps each
-    checkpoint fraction to the index of its scored time.
+    same times (point predictions: their CRPS is their absolute error; ``r_constant`` is the
+    constant's prediction); ``checkpoints`` maps each checkpoint fraction to the index of its
+    scored time.
     """
 
     method: str
@@ -90,6 +91,11 @@ class MethodScores:
 
     def mean(self, name: str) -> float:
         return float(np.mean(getattr(self, name)))
+
+    @property
+    def r_constant(self) -> np.ndarray:
+        """The constant rule's prediction at the scored times, normalised."""
+        return np.full_like(self.r_true, CONSTANT)
 
     @property
     def relative_error(self) -> np.ndarray:

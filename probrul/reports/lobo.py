@@ -92,7 +92,7 @@ def _markdown(rows, methods, command, template, levels, figure) -> str:
                 f"| {r.bearing} | {r.fpt_min:.1f} | {r.end_min - r.fpt_min:.1f} | {m} | {s.now_min.size} "
                 f"| {s.mean('crps'):.3f} | {s.mean('crps_constant'):.3f} | {s.mean('crps_mean_life'):.3f} "
                 f"| {'yes' if beats else 'no'} | {rmse(s.r_true, s.r_median):.3f} | {mae(s.r_true, s.r_median):.3f} "
-                f"| {rmse(s.crps_constant, 0.0 * s.crps_constant):.3f} | {rmse(s.r_true, s.r_mean_life):.3f} "
+                f"| {rmse(s.r_true, s.r_constant):.3f} | {rmse(s.r_true, s.r_mean_life):.3f} "
                 f"| {np.mean(s.covered[0.9]):.2f} | {np.mean(s.width[0.9]):.2f} |"
             )
     if not scored:
@@ -122,21 +122,21 @@ def _markdown(rows, methods, command, template, levels, figure) -> str:
               "| method | RMSE | MAE | " + " | ".join(f"coverage {lv:.0%}" for lv in levels) + " | "
               + " | ".join(f"width {lv:.0%}" for lv in levels) + " |",
               "|---" * (3 + 2 * len(levels)) + "|"]
-    for m in methods:
-        scores, coverage, width = _pooled(scored, m, levels)
+    pooled = {m: _pooled(scored, m, levels) for m in methods}
+    for m, (scores, coverage, width) in pooled.items():
         truth, median = (np.concatenate([getattr(s, a) for s in scores]) for a in ("r_true", "r_median"))
         lines.append(f"| {m} | {rmse(truth, median):.3f} | {mae(truth, median):.3f} | "
                      + " | ".join(f"{coverage[lv]:.2f}" for lv in levels) + " | "
                      + " | ".join(f"{width[lv]:.2f}" for lv in levels) + " |")
-    first = _pooled(scored, methods[0], levels)[0]
-    truth, rule, off = (np.concatenate([getattr(s, a) for s in first]) for a in ("r_true", "r_mean_life", "crps_constant"))
+    first = pooled[methods[0]][0]
+    truth, rule, constant = (np.concatenate([getattr(s, a) for s in first])
+                             for a in ("r_true", "r_mean_life", "r_constant"))
     lines += ["", f"The trivial predictors at {methods[0]}'s times: the constant 0.5 RMSE "
-              f"{rmse(off, 0.0 * off):.3f}, MAE {mae(off, 0.0 * off):.3f}; the mean-life rule RMSE "
+              f"{rmse(truth, constant):.3f}, MAE {mae(truth, constant):.3f}; the mean-life rule RMSE "
               f"{rmse(truth, rule):.3f}, MAE {mae(truth, rule):.3f}. Errors are of the median, on the "
               "normalised scale, pooled over every scored time (a bearing with more post-FPT snapshots weighs more)."]
     lines += ["", f"![reliability]({figure.name})" if figure else "", "", "## Goals (issue 15)", ""]
-    for m in methods:
-        scores, coverage, width = _pooled(scored, m, levels)
+    for m, (scores, coverage, width) in pooled.items():
         beats = sum(s.mean("crps") < min(s.mean("crps_constant"), s.mean("crps_mean_life")) for s in scores)
         half = [s.relative_error[s.checkpoints[0.5]] for s in scores if 0.5 in s.checkpoints]
         half = [h for h in half if np.isfinite(h)]

@@ -114,4 +114,6 @@ def test_lobo_scores_the_median_error_and_the_trivial_predictors_absolute_errors
     np.testing.assert_allclose(s.crps_constant, [0.0, 0.25])
     np.testing.assert_allclose(s.crps_mean_life, [0.4, 0.25])
     np.testing.assert_allclose(s.r_mean_life, [0.1, 0.0])
+    np.testing.assert_allclose(s.r_constant, [0.5, 0.5])
     assert rmse(s.r_true, s.r_median) == pytest.approx(np.sqrt((0.3**2 + 0.05**2) / 2))
+    assert rmse(s.r_true, s.r_constant) == pytest.approx(np.sqrt(0.25**2 / 2))
