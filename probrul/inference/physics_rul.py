@@ -33,6 +33,7 @@ over (log width, log depth) within each stage; states beyond the grid are clippe
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -248,7 +249,7 @@ def passage_times(
         alive[idx[at_caps]] = False
 
     steps = int(np.ceil(horizon_min / dt_min))
-    with torch.random.fork_rng(devices=[]):
+    with torch.random.fork_rng(devices=[]), _one_torch_thread():
         torch.manual_seed(seed)
         judge(0, s)
         for step in range(1, steps + 1):
@@ -257,6 +258,22 @@ def passage_times(
             s = damage.transition(s, dt_min, step)
             judge(step, s)
     return Passage(grid, crossing, caps_at, float(horizon_min))
+
+
+@contextmanager
+def _one_torch_thread():
+    """torch on one intra-op thread for the block, the caller's count restored after it.
+
+    A forward run is thousands of eq. 14 steps on a few hundred paths: each op is microseconds of
+    work, and a second OpenMP thread only adds its hand-off (benchmarks/bench_physics_rul.py:
+    the same run took several times longer at 2 threads on 2 cores, more so on a busy machine).
+    """
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def end_of_life_peak_g(peak_g: np.ndarray, times_min: np.ndarray, *, window_min: float = END_WINDOW_MIN) -> float:

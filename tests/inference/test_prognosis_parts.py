@@ -90,6 +90,25 @@ def test_a_state_already_over_the_criterion_has_failed_and_age_counts_from_now()
     np.testing.assert_allclose(run.aged(30.0).rul(20.0).draws_min, run.rul(20.0).draws_min - 30.0)
 
 
+def test_a_forward_run_is_the_same_at_any_torch_thread_count_and_restores_the_callers():
+    """passage_times runs torch on one thread (benchmarks/bench_physics_rul.py): the caller's
+    count comes back after it, and a noisy run gives the same passages whatever that count was."""
+    import torch
+
+    damage = DamageStateModel(noise_scale=0.5, ball_diameter_um=3500.0, max_width_um=1e5, max_depth_um=1e5)
+    before = torch.get_num_threads()
+    runs = []
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            runs.append(passage_times(_state(16, rate=5.0), damage, _linear_response(), thresholds_g=[3.0, 6.0],
+                                      dt_min=1.0, horizon_min=60, seed=1))
+            assert torch.get_num_threads() == threads
+    finally:
+        torch.set_num_threads(before)
+    np.testing.assert_array_equal(runs[0].crossing_min, runs[1].crossing_min)
+
+
 def test_each_thresholds_first_passage_on_a_noisy_grid_is_what_a_run_for_it_alone_finds():
     """The grid run keeps one count of passed thresholds per path: on noisy paths (same seed,
     same noise) every threshold's first passage equals that of a run with that threshold only."""
