@@ -1,7 +1,7 @@
 """Cost of a physics-RUL forward run (``probrul.inference.physics_rul.passage_times``) against the
 same eq. 14 steps at torch's default thread count, in this process.
 
-    python benchmarks/bench_physics_rul.py [--paths 200] [--steps 400] [--repeat 3] [--write reports/benchmarks.md]
+    python benchmarks/bench_physics_rul.py [--paths 200] [--steps 400] [--repeat 3] [--busy 1] [--write reports/benchmarks.md]
 
 A forward run is many eq. 14 steps (``DamageStateModel.transition``) on a few hundred paths, each
 op a few microseconds of work; `probrul predict --method physics|stack` makes thousands of them.
@@ -14,15 +14,19 @@ Rows, best of ``--repeat`` (ms per step):
   which runs torch on one thread itself, called with torch at N threads.
 
 The ratio baseline / passage_times is what the forward run gains from its one thread even though
-it does more per step. A busy machine widens it (other processes take the second core the second
-thread waits for), so run it alone.
+it does more per step. Each is timed twice: on a quiet machine, then with ``--busy`` processes
+spinning beside it (as when a second job or a Dask worker holds a core): a second thread then waits
+for a core that is not free.
 """
 
 from __future__ import annotations
 
 import argparse
 import platform
+import subprocess
+import sys
 import time
+from contextlib import contextmanager
 
 import numpy as np
 import torch
@@ -53,11 +57,25 @@ def _best_ms_per_step(run, steps: int, repeat: int) -> float:
     return 1e3 * best / steps
 
 
+@contextmanager
+def _busy(n: int):
+    """``n`` processes spinning on the CPU for the block."""
+    spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+    try:
+        time.sleep(0.5)
+        yield
+    finally:
+        for p in spinners:
+            p.kill()
+            p.wait()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--paths", type=int, default=200)
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--busy", type=int, default=1, help="spinning processes of the second timing")
     parser.add_argument("--write", default=None, help="put the section in this markdown file")
     args = parser.parse_args()
 
@@ -74,24 +92,31 @@ def main() -> None:
         passage_times(state, damage, _response(), dt_min=1.0, horizon_min=float(args.steps))
 
     forward()  # first-call costs (the interpolator, torch's lazy init) out of the timings
-    base = _best_ms_per_step(steps_only, args.steps, args.repeat)
-    torch.set_num_threads(1)
-    single = _best_ms_per_step(steps_only, args.steps, args.repeat)
-    torch.set_num_threads(threads)
-    run = _best_ms_per_step(forward, args.steps, args.repeat)
-    assert torch.get_num_threads() == threads, "passage_times must restore the caller's thread count"
 
+    def timings() -> tuple[float, float, float]:
+        base = _best_ms_per_step(steps_only, args.steps, args.repeat)
+        torch.set_num_threads(1)
+        single = _best_ms_per_step(steps_only, args.steps, args.repeat)
+        torch.set_num_threads(threads)
+        run = _best_ms_per_step(forward, args.steps, args.repeat)
+        assert torch.get_num_threads() == threads, "passage_times must restore the caller's thread count"
+        return base, single, run
+
+    quiet = timings()
+    with _busy(args.busy):
+        loaded = timings()
+
+    rows = []
+    for label, (base, single, run) in (("quiet", quiet), (f"{args.busy} busy process(es) beside it", loaded)):
+        rows += [f"| {label} | {base:.3f} | {single:.3f} | {run:.3f} | {base / run:.1f}x | {base / single:.1f}x |"]
     text = "\n".join([
         f"{args.paths} paths, {args.steps} steps of 1 min, best of {args.repeat}; torch {torch.__version__}, "
-        f"{threads} threads by default, {platform.processor() or platform.machine()}",
+        f"{threads} threads by default, {platform.processor() or platform.machine()}; ms per step",
         "",
-        "| run | ms per step |",
-        "|---|---|",
-        f"| eq. 14 steps at {threads} threads (baseline) | {base:.3f} |",
-        "| eq. 14 steps at 1 thread | " + f"{single:.3f} |",
-        f"| passage_times (one thread inside), called at {threads} | {run:.3f} |",
-        "",
-        f"baseline / passage_times: **{base / run:.1f}x**; steps at {threads} threads / at 1: {base / single:.1f}x",
+        f"| machine | eq. 14 steps at {threads} threads (baseline) | at 1 thread | passage_times (one thread inside) "
+        f"| baseline / passage_times | {threads} threads / 1 |",
+        "|---|---|---|---|---|---|",
+        *rows,
     ])
     publish(text, args.write, "Physics RUL forward run: torch threads", "bench_physics_rul.py")
 

@@ -264,9 +264,10 @@ def passage_times(
 def _one_torch_thread():
     """torch on one intra-op thread for the block, the caller's count restored after it.
 
-    A forward run is thousands of eq. 14 steps on a few hundred paths: each op is microseconds of
-    work, and a second OpenMP thread only adds its hand-off (benchmarks/bench_physics_rul.py:
-    the same run took several times longer at 2 threads on 2 cores, more so on a busy machine).
+    A forward run is thousands of eq. 14 steps on a few hundred paths, each op microseconds of
+    work: a second OpenMP thread gains nothing, and where another process holds a core it waits
+    for it (benchmarks/bench_physics_rul.py: on 2 cores the steps took 1.1x as long at 2 threads
+    as at 1 on a quiet machine, 3.8x beside one busy process).
     """
     before = torch.get_num_threads()
     torch.set_num_threads(1)
