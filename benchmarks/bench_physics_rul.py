@@ -13,8 +13,8 @@ Rows, best of ``--repeat`` (ms per step):
 - passage_times: the whole forward run (steps, the response look-up and the threshold bookkeeping),
   which runs torch on one thread itself, called with torch at N threads.
 
-The ratio baseline / passage_times is what the forward run gains from its one thread even though
-it does more per step. Each is timed twice: on a quiet machine, then with ``--busy`` processes
+The ratio baseline / passage_times weighs the one thread against what passage_times does beyond
+the steps (below 1: the look-ups and bookkeeping cost more than the thread saves). Each is timed twice: on a quiet machine, then with ``--busy`` processes
 spinning beside it (as when a second job or a Dask worker holds a core): a second thread then waits
 for a core that is not free.
 """
@@ -88,8 +88,10 @@ def main() -> None:
         for t in range(1, args.steps + 1):
             s = damage.transition(s, 1.0, t)
 
+    response = _response()
+
     def forward():
-        passage_times(state, damage, _response(), dt_min=1.0, horizon_min=float(args.steps))
+        passage_times(state, damage, response, dt_min=1.0, horizon_min=float(args.steps))
 
     forward()  # first-call costs (the interpolator, torch's lazy init) out of the timings
 

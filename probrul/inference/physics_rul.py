@@ -266,7 +266,7 @@ def _one_torch_thread():
 
     A forward run is thousands of eq. 14 steps on a few hundred paths, each op microseconds of
     work: a second OpenMP thread gains nothing, and where another process holds a core it waits
-    for it (benchmarks/bench_physics_rul.py: on 2 cores the steps took 1.1x as long at 2 threads
+    for it (benchmarks/bench_physics_rul.py: on 2 cores the steps took 1.0-1.1x as long at 2 threads
     as at 1 on a quiet machine, 3.8x beside one busy process).
     """
     before = torch.get_num_threads()
