@@ -27,7 +27,10 @@ class CalibrationConfig:
     ``rate_walk`` and ``noise_scale`` go to :class:`DamageStateModel`; ``ensemble_spread`` is
     the relative spread of the T reference models of eq. 16; ``jump_rate`` allows sudden
     damage events (see :class:`DamageStateModel`); ``shrinkage`` is the Liu-West
-    kernel applied to width, depth and rates after each resampling (1 switches it off).
+    kernel applied to width, depth and rates after each resampling (1 switches it off), and
+    ``min_log_sd`` the floor of its spread (log units); ``size_log_sd_floor``, if set, is that
+    floor for the width and depth instead (``probrul.inference.calibrate``). ``held_sites``:
+    extension sites the kernel leaves alone, held where their prior put them.
     ``likelihood_dof``: Student-t errors of that many degrees of freedom on the summaries (None:
     Gaussian), so one impulsive snapshot cannot force a damage jump that monotone growth never
     undoes. ``model``, ``model_variance``, ``summary_sd_method``, ``record_set``, ``noise_g``,
@@ -55,6 +58,8 @@ class CalibrationConfig:
     noise_scale: float = 0.1
     shrinkage: float = 0.9
     min_log_sd: float = 0.05
+    size_log_sd_floor: float | None = None
+    held_sites: tuple[str, ...] = ()
     jump_rate: float = 0.01
     max_snapshots: int | None = None
     model: str = "base"
@@ -84,7 +89,9 @@ class CalibrationConfig:
         from probrul.models.likelihood import summary_names
 
         summary_names(self.summary_set)
-        get_variant(self.model)
+        sites = get_variant(self.model).sites
+        if unknown := sorted(set(self.held_sites) - set(sites)):
+            raise ConfigError(f"held_sites {unknown} are not sites of model {self.model!r}: choose among {list(sites)}")
         if self.model_variance not in MODEL_VARIANCES:
             raise ConfigError(f"model_variance must be one of {MODEL_VARIANCES}, was {self.model_variance!r}")
         if self.summary_sd_method not in SUMMARY_SD_METHODS:
@@ -97,6 +104,10 @@ class CalibrationConfig:
             raise ConfigError(f"response must be one of {RESPONSES}, was {self.response!r}")
         if self.response == "linear" and self.rig != "learned":
             raise ConfigError('response = "linear" scales the defect response alone, which needs rig = "learned"')
+        for name in ("min_log_sd", "size_log_sd_floor"):
+            value = getattr(self, name)
+            if value is not None and not (np.isfinite(value) and value >= 0):
+                raise ConfigError(f"{name} must be a number >= 0, was {value!r}")
         if not 0 < self.warmup_temper <= 1:
             raise ConfigError(f"warmup_temper must lie in (0, 1], was {self.warmup_temper!r}")
         if self.noise_g is not None and not (
@@ -136,6 +147,9 @@ def criticism_calibration(**overrides) -> CalibrationConfig:
         # always a louder one.
         rate_walk=0.05,
         min_log_sd=0.0,
+        # A cloud that narrowed while the defect was invisible must be able to catch its rise
+        # (``probrul.inference.calibrate``); the rates keep no floor.
+        size_log_sd_floor=0.2,
         site_walk=0.03,
         warmup_temper=0.1,
         shrinkage=0.95,
@@ -147,6 +161,10 @@ def criticism_calibration(**overrides) -> CalibrationConfig:
         # Under the 5-DOF response a walked rate is not safe (a faster-grown defect can be a
         # quieter one), and a walk absorbs a change of growth rate that the checks should see.
         settings["rate_walk"] = 0.0
+    if "size_log_sd_floor" not in overrides and settings["response"] != "linear":
+        # Under the 5-DOF response the base's growth law must stay rigid for the same reason, and
+        # a floored size absorbs a changed growth rate (a hidden 2-3-fold change left no misfit).
+        settings["size_log_sd_floor"] = None
     return CalibrationConfig(**settings)
 
 

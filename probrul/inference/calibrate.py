@@ -38,6 +38,16 @@ once per particle; a variant that changes the kinematics (``slip``) plays it at 
 cage speed (``probrul.models.extensions.time_scaled``), through a defect path identified against
 the excitation at the slip the record's own lines show (``probrul.inference.line_spectrum.located_slip``;
 at the kinematic speed, the path would carry the model's comb, not the record's bands).
+``held_sites``: extension sites neither jittered by that kernel nor walked: a prior placed
+outside the filter holds them (``probrul.inference.criticism``'s located slip).
+``size_log_sd_floor``: the floor of the Liu-West kernel's spread for the defect's width and
+depth (``min_log_sd`` keeps the other sites'). Under eq. 14 the size itself carries almost no
+process noise (m scales the step, not the size: 0.3 % a step at 3 %/step growth), so a cloud
+that narrowed while the defect was invisible cannot widen again when the data rise faster than
+its rates allow, and the filter loses the track for good: on independent clear cases at 100
+particles, one or two filters of three ended thousands of nats low, failing 12-17 checks the
+others passed. A floored spread of the size is the artificial process noise of a regularized
+particle filter (Musso, Oudjane & Le Gland 2001), given only where the filter needs it.
 ``noise_g`` gives the measurement noise when it is known (a simulated record's, a sensor's
 datasheet) instead of reading it from a baseline that may already carry defect signal.
 ``record_set`` keeps every particle's and member's summaries of that set at every snapshot, as
@@ -77,6 +87,7 @@ from probrul.models.likelihood import (
 )
 
 REGULARIZED_SITES = ("width_um", "depth_um", "width_rate", "depth_rate")
+SIZE_SITES = ("width_um", "depth_um")
 
 
 @dataclass(frozen=True)
@@ -348,14 +359,14 @@ def calibrate(
         # initial rate: the change-time prior spans the snapshots after it.
         horizon = (float(times_min[config.baseline_snapshots]), float(times_min[-1]))
         states = ExtendedDamageModel(
-            variant, times_min, priors, site_walk=config.site_walk, filtering=True,
+            variant, times_min, priors, site_walk=config.site_walk, held=config.held_sites, filtering=True,
             horizon_min=horizon, **damage_kwargs,
         )
     likelihood = SimulatorLikelihood(record, config, noise_g, summary_sd, raw_v=v, rig=rig)
     # The filter weighs with the model's Pyro observation site, which calls the likelihood.
     model = ObservedDamageModel(states, likelihood)
     bar = _progress_bar(len(idx), record.bearing) if progress else None
-    regularized = REGULARIZED_SITES + variant.regularized
+    regularized = REGULARIZED_SITES + tuple(s for s in variant.regularized if s not in config.held_sites)
 
     def on_step(step: StepSummary) -> None:
         if bar is not None:
@@ -374,7 +385,7 @@ def calibrate(
             callback=on_step,
             regularize=regularized,
             shrinkage=config.shrinkage,
-            min_log_sd=config.min_log_sd,
+            min_log_sd=_log_sd_floors(regularized, config),
         )
     finally:
         if bar is not None:
@@ -451,6 +462,13 @@ def calibration_inference_data(cal: Calibration):
     for group in idata.groups():
         getattr(idata, group).attrs.update(attrs)
     return idata
+
+
+def _log_sd_floors(regularized: tuple[str, ...], config: CalibrationConfig) -> dict[str, float]:
+    """The Liu-West spread floor of each regularized site: ``size_log_sd_floor`` for the defect
+    size if set, ``min_log_sd`` elsewhere."""
+    size = config.min_log_sd if config.size_log_sd_floor is None else config.size_log_sd_floor
+    return {site: size if site in SIZE_SITES else config.min_log_sd for site in regularized}
 
 
 def _progress_bar(total: int, label: str):

@@ -88,7 +88,9 @@ while the defect is still invisible and no particle follows the later rise (on a
 null of 60 snapshots the 5-DOF base ended at the healthy RMS where the data had risen 3.4-fold,
 ESS 1). Scaled, a larger defect is always a louder one, the rates may walk (``rate_walk``
 0.05), the defect keeps one growth law (no crack-to-spall rate jump, whose spall rates the data
-never saw before it), and the base tracks the growth; the 5-DOF runs once per ensemble member instead of once
+never saw before it), the size's spread in the filter's kernel is floored (``size_log_sd_floor``
+0.2: a cloud that narrowed while the defect was invisible must catch its rise, or the checks judge
+a filter that lost the track rather than the model), and the base tracks the growth; the 5-DOF runs once per ensemble member instead of once
 per particle (a variant that changes the kinematics, ``slip``, plays that run at each particle's
 cage speed). On the paper's rig every check a real rig's spectrum
 touches fails before any defect is weighed; ``rig = "paper"`` keeps it, for data the paper's rig
@@ -320,6 +322,7 @@ class Diagnosis:
             "cause": self.cause,
             "estimate": dict(self.selected.estimate) if self.kept else {},
             "gain": _issue_gain(kept_step["gain"]) if kept_step else None,
+            "rivals": list(kept_step.get("rivals", [])) if kept_step else [],
             "base_model": "base",
             "extended_model": "+".join(self.kept) if self.kept else None,
             "selection": (f"forward, a step kept that removes a misfit, breaks no check and gains above "
@@ -363,12 +366,14 @@ def fit_model(record: BearingRecord, model: str, config: CriticismConfig, *, pro
 
     A variant with ``slip_ratio`` takes its prior from the record's own lines where they show it
     (``probrul.inference.line_spectrum.located_slip``: the outer-race comb 0.05 % fine, where one
-    snapshot's envelope peak moves by a 10 Hz bin): LogUniform within 3 ``line_order_bias_sd``
-    of it (at least half of it), charged one nat like a searched site, and not walked where it is
-    the variant's only walked site: the lines hold it, and one snapshot's envelope peak in a
-    measured healthy background cannot (walked, a located 1.45 % slip drifted to 0.9 % over an
-    independent case). Where no outer-race line stands out, or it sits at or above BPFO, the
-    variant keeps its own prior.
+    snapshot's envelope peak moves by a 10 Hz bin): LogUniform within ``line_order_bias_sd`` of
+    it (at least half of it), charged one nat like a searched site, and held (``held_sites``:
+    neither walked nor jittered): the lines hold it, and one snapshot's envelope peak in a
+    measured healthy background cannot. Walked, a located 1.45 % slip drifted to 0.9 % over an
+    independent case; jittered, to 1.04 %; held in a prior three times as wide, the filter's
+    selection, blind to it, ended at the prior's edge (1.16 %) as often as near its centre, where
+    the line check, whose tolerance is that sd, then failed. Where no outer-race line stands out,
+    or it sits at or above BPFO, the variant keeps its own prior.
 
     A variant with ``shaft_modulation`` takes its priors the same way from the record's own 1x
     and 2x lines where they rise over the healthy start's (``_located_shaft_priors``,
@@ -395,8 +400,7 @@ def fit_model(record: BearingRecord, model: str, config: CriticismConfig, *, pro
     if (located := _located_slip_prior(record, variant, config)) is not None:
         priors = {"slip_ratio": located}
         informed.append("slip_ratio")
-        if variant.walked == ("slip_ratio",):
-            cal_config = replace(cal_config, site_walk=0.0)
+        cal_config = replace(cal_config, held_sites=("slip_ratio",))
     if (lines := _located_shaft_priors(record, variant, config)) is not None:
         priors = {**(priors or {}), **lines}
         informed.extend(lines)
@@ -441,7 +445,7 @@ def _located_slip_prior(record: BearingRecord, variant, config: CriticismConfig)
     if "slip_ratio" not in variant.sites or (slip := located_slip(record)) is None:
         return None
     lo, hi = prior_bounds(variant.priors((0.0, 1.0))["slip_ratio"])
-    half = 3.0 * config.line_order_bias_sd
+    half = config.line_order_bias_sd
     low, high = max(slip - half, 0.5 * slip, lo, 1e-5), min(slip + half, hi)
     return {"dist": "LogUniform", "low": float(low), "high": float(high)} if low < high else None
 
@@ -620,6 +624,25 @@ def best_step(gains: dict[str, dict], *, gain_se: float) -> str | None:
     the one that leaves the fewest misfits, then the largest gain; or None."""
     kept = [name for name, g in gains.items() if qualifies(g, gain_se=gain_se)]
     return max(kept, key=lambda name: (-len(gains[name]["checks_unresolved"]), gains[name]["delta_elpd"])) if kept else None
+
+
+def rivals(fits: dict[str, ModelFit], gains: dict[str, dict], chosen: str, *, gain_se: float) -> list[str]:
+    """The other steps of a round the data cannot tell from ``chosen``: each :func:`qualifies`,
+    leaves no more misfits, and ``chosen`` beats it by no more than ``gain_se`` standard errors of
+    their paired ELPD difference. Where a base filter lost the defect's track, every extension
+    that follows it removes the same misfits (on a clear independent growth change the gains of
+    growth change, dormant onset and shaft modulation over the base lay within 34 nats of one
+    another, each with an SE of about 1720), and which is kept is a toss."""
+    out = []
+    for name, g in gains.items():
+        if name == chosen or not qualifies(g, gain_se=gain_se):
+            continue
+        if len(g["checks_unresolved"]) > len(gains[chosen]["checks_unresolved"]):
+            continue
+        paired = gain(fits[name], fits[chosen])
+        if paired["delta_elpd"] <= gain_se * paired["se"]:
+            out.append(name)
+    return sorted(out)
 
 
 def decide(base_failing, kept: list[str], *, selected_failing=(), n_checks: int = 1, adequacy: float = 0.0) -> str:

@@ -344,7 +344,7 @@ def run_filter(
     callback: Callable[[StepSummary], None] | None = None,
     regularize: Sequence[str] = (),
     shrinkage: float = 0.98,
-    min_log_sd: float = 0.0,
+    min_log_sd: float | Mapping[str, float] = 0.0,
 ) -> FilterResult:
     """Filter ``observations`` (one per snapshot) through ``model``; see the module docstring.
 
@@ -368,7 +368,8 @@ def run_filter(
             parameters (growth rates) on a handful of values that nothing moves again.
         shrinkage: a of that kernel, in (0, 1]; 1 switches the jitter off.
         min_log_sd: floor on sd(z) in that kernel, so a cloud that collapsed onto one ancestor
-            (ESS near 1) spreads again instead of staying a single point.
+            (ESS near 1) spreads again instead of staying a single point; one number for
+            every site of ``regularize``, or ``{site: floor}`` (a site not named: 0).
 
     Raises:
         ConfigError: bad arguments, no likelihood (neither given nor ``model.observe``), or
@@ -385,7 +386,7 @@ def run_filter(
     fingerprint = {
         "regularize": sorted(regularize),
         "shrinkage": float(shrinkage),
-        "min_log_sd": float(min_log_sd),
+        "min_log_sd": _site_floors(regularize, min_log_sd) if isinstance(min_log_sd, Mapping) else float(min_log_sd),
         "num_particles": int(num_particles),
         "seed": int(seed),
         "ess_threshold": float(ess_threshold),
@@ -465,14 +466,22 @@ def run_filter(
     )
 
 
-def _liu_west(state: dict, sites: Sequence[str], a: float, min_sd: float = 0.0) -> dict:
+def _site_floors(sites: Sequence[str], min_sd: float | Mapping[str, float]) -> dict[str, float]:
+    """``{site: floor}`` of ``run_filter``'s ``min_log_sd`` over the regularized ``sites``."""
+    if isinstance(min_sd, Mapping):
+        return {site: float(min_sd.get(site, 0.0)) for site in sites}
+    return {site: float(min_sd) for site in sites}
+
+
+def _liu_west(state: dict, sites: Sequence[str], a: float, min_sd: float | Mapping[str, float] = 0.0) -> dict:
     """Kernel-shrinkage jitter of the positive ``sites`` in log space (see ``run_filter``)."""
     out = dict(state)
+    floors = _site_floors(sites, min_sd)
     for site in sites:
         if site not in state:
             raise ConfigError(f"cannot regularize {site!r}: the state has {sorted(state)}")
         z = torch.log(state[site].to(torch.float64))
-        mean, sd = z.mean(0, keepdim=True), z.std(0, keepdim=True).clamp(min=min_sd)
+        mean, sd = z.mean(0, keepdim=True), z.std(0, keepdim=True).clamp(min=floors[site])
         z = a * z + (1.0 - a) * mean + math.sqrt(1.0 - a * a) * sd * torch.randn_like(z)
         out[site] = torch.exp(z).to(state[site].dtype)
     return out

@@ -678,6 +678,8 @@ class ExtendedDamageModel:
             (artificial parameter evolution, Liu & West 2001): a filter whose particles
             collapsed onto wrong values before the data carried the effect can still move them.
             0 (default, and what ``simulate_life`` uses) keeps them static, as the prior says.
+        held: walked sites that do not walk all the same (a prior placed outside the filter
+            holds them).
         filtering: kept for the filter's callers; the effects behave the same either way.
         horizon_min: (first, last) minute of the change-time prior; default the first and last
             of ``times_min``.
@@ -692,6 +694,7 @@ class ExtendedDamageModel:
         priors: Mapping | None = None,
         *,
         site_walk: float = 0.0,
+        held: Sequence[str] = (),
         filtering: bool = False,
         horizon_min: tuple[float, float] | None = None,
         **damage_kwargs,
@@ -701,6 +704,7 @@ class ExtendedDamageModel:
             raise ConfigError(f"'site_walk' must be a number >= 0, was {site_walk!r}")
         self.site_walk = float(site_walk)
         self.variant = get_variant(variant) if isinstance(variant, str) else variant
+        self.walked = tuple(site for site in self.variant.walked if site not in held)
         self.times_min = np.asarray(times_min, dtype=float)
         if self.times_min.ndim != 1 or self.times_min.size == 0:
             raise ConfigError("times_min must be a non-empty 1-D sequence of minutes")
@@ -763,7 +767,7 @@ class ExtendedDamageModel:
             out = self.base.transition(scaled, dt_min, t)
             out = {**out, **{site: out[site] / mult[..., None] for site in RATE_SITES}}
         if self.site_walk > 0:
-            for site in self.variant.walked:
+            for site in self.walked:
                 value = out[site]
                 walk = dist.LogNormal(torch.zeros((), dtype=value.dtype), self.site_walk * math.sqrt(dt_min))
                 out[site] = value * pyro.sample(f"{site}_walk_{t}", walk.expand(value.shape))

@@ -20,7 +20,7 @@ from pathlib import Path
 from probrul.data.readers import DEFAULT_WINDOW, load_bearing
 from probrul.data.record import BearingRecord
 from probrul.errors import ConfigError
-from probrul.inference.criticism import CriticismConfig, Diagnosis, ModelFit, best_step, decide, fit_model, gain
+from probrul.inference.criticism import CriticismConfig, Diagnosis, ModelFit, best_step, decide, fit_model, gain, rivals
 from probrul.models.extensions import get_variant
 from probrul.pipeline.executor import JobSummary, Unit, run_units
 from probrul.reports._common import check_output_dir, check_output_file
@@ -31,8 +31,9 @@ def diagnose(record: BearingRecord, config: CriticismConfig = CriticismConfig(),
     """Learn the rig, calibrate the base model on it, check it, and select extensions forward.
 
     Round k fits every remaining extension on top of the steps kept so far and keeps the best
-    that qualifies (``probrul.inference.criticism.qualifies``); selection stops when no misfit
-    is left, no trial qualifies, or ``max_steps`` steps are kept.
+    that qualifies (``probrul.inference.criticism.qualifies``), listing beside it the ``rivals``
+    the data cannot tell from it; selection stops when no misfit is left, no trial qualifies,
+    or ``max_steps`` steps are kept.
 
     Raises:
         DataError, CalibrationError: from ``calibrate`` (a record with no healthy start among them).
@@ -51,9 +52,10 @@ def diagnose(record: BearingRecord, config: CriticismConfig = CriticismConfig(),
         if round_ == 1:
             candidates, gains = trials, round_gains
         chosen = best_step(round_gains, gain_se=config.gain_se) if base.failing else None
+        tied = rivals(trials, round_gains, chosen, gain_se=config.gain_se) if chosen else []
         steps += [
             {"round": round_, "extension": e, "model": trials[e].model, "gain": round_gains[e],
-             "estimate": trials[e].estimate, "kept": e == chosen}
+             "estimate": trials[e].estimate, "kept": e == chosen, **({"rivals": tied} if e == chosen else {})}
             for e in remaining
         ]
         if chosen is None:

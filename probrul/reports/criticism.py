@@ -190,11 +190,19 @@ def _cause_note(d: Diagnosis) -> str:
             f"{len(g['checks_fixed']) + len(g['checks_reduced'])} of its {len(d.misfits)} misfits "
             f"({len(g['checks_reduced'])} by shrinking the discrepancy at least {REDUCTION:g}-fold rather than "
             f"passing); selected model `{d.selected.model}`, {len(d.selected.failing)} checks still failing; "
-            f"estimate {_estimate(d.selected.estimate)}."
+            f"estimate {_estimate(d.selected.estimate)}." + _rivals_note(d)
         )
     if d.cause == "none":
         return ": the base model passes every check."
     return f": {len(d.misfits)} checks fail and no extension both gains enough and removes one."
+
+
+def _rivals_note(d: Diagnosis) -> str:
+    tied = d.to_json()["rivals"]
+    if not tied:
+        return ""
+    return (f" Not told apart from it by the data (as few misfits left, within {d.config.gain_se:g} SE of "
+            f"its ELPD): {', '.join(f'`{t}`' for t in tied)}; the cause is one of these.")
 
 
 def _gate_note(d: Diagnosis) -> str:

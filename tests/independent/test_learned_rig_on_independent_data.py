@@ -52,11 +52,10 @@ def test_a_clear_independent_slip_is_seen_by_the_lines_and_located_by_the_slip_m
     model fails the comb-fundamental check, and the slip model, its prior located from the
     record's comb, estimates the slip within 20 %. The per-snapshot checks alone missed it
     (growth_change was named on the case of ``reports/criticism-independent.md`` before the line
-    checks). Whether the slip model also removes the base's misfits and wins the ELPD is the
-    filter's on this draw: at these 100 particles, on the code before the defect path was taken
-    from band powers, it removed them and lost 41 +- 10 nats; on the current code it leaves the
-    comb check failing and loses 192 +- 79 (at 300 particles and calibration seeds 0-2: misfits
-    removed on two, 18-49 nats lost on all three; README, issue 14)."""
+    checks). Held where the record's lines put it, the slip model also passes the comb check.
+    Whether it wins the ELPD is the filter's on this draw: at these 100 particles it removes every
+    misfit and loses 34 +- 14 nats (192 +- 79 before the defect size was floored and the slip held,
+    the comb check still failing; README, issue 14)."""
     seed = int(np.random.default_rng([MASTER_SEED, 3]).integers(1000))
     case = write_case(tmp_path, f"slip_{seed}", effect="slip", magnitude="clear", seed=seed, data_root=data_root)
     config = CriticismConfig(calibration=criticism_calibration(particles=100), replicates=1000)
@@ -65,3 +64,27 @@ def test_a_clear_independent_slip_is_seen_by_the_lines_and_located_by_the_slip_m
     assert "line:bpfo_order" in base.failing, (seed, base.failing)
     slip = fit_model(record, "slip", config, progress=False)
     assert slip.estimate["slip_ratio"] == pytest.approx(case.truth["slip_ratio"], rel=0.2)
+    assert "line:bpfo_order" not in slip.failing, slip.failing
+
+
+@pytest.mark.slow
+def test_a_floored_defect_size_keeps_filters_of_any_seed_on_the_track(data_root, tmp_path):
+    """Three filters of 100 particles (calibration seeds 0-2) on each of two clear independent
+    nulls: with the defect size's spread floored in the kernel (``size_log_sd_floor``, the
+    criticism's 0.2) the worst filter of each null scores at least 200 nats better than without
+    the floor, and their ELPDs lie closer together. Without it a cloud that narrowed while the
+    defect was invisible cannot catch the rise (on these nulls: one filter 5500 nats low,
+    another 200). The floor narrows the seed's part; it does not remove it (on the first null
+    one floored filter of three still lags the rise, 650 nats below the others)."""
+    for draw in (4, 5):
+        seed = int(np.random.default_rng([MASTER_SEED, draw]).integers(1000))
+        case = write_case(tmp_path, f"null_{seed}", effect="none", magnitude="clear", seed=seed, data_root=data_root)
+        record = load_bearing(case.path)
+        elpd = {
+            floor: [fit_model(record, "base", CriticismConfig(
+                calibration=criticism_calibration(particles=100, seed=s, size_log_sd_floor=floor), replicates=200,
+                line_replicates=0), progress=False).elpd for s in range(3)]
+            for floor in (None, 0.2)
+        }
+        assert min(elpd[0.2]) > min(elpd[None]) + 200, (seed, elpd)
+        assert np.ptp(elpd[0.2]) < np.ptp(elpd[None]), (seed, elpd)

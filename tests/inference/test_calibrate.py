@@ -141,8 +141,11 @@ def test_collapse_is_reported_with_the_snapshot(life, monkeypatch):
         (dict(location="cage"), "location"),
         (dict(summary_set="all"), "summary set"),
         (dict(cadence_s=0), "cadence"),
+        (dict(size_log_sd_floor=-0.1), "size_log_sd_floor must be a number >= 0"),
+        (dict(min_log_sd=float("nan")), "min_log_sd must be a number >= 0"),
+        (dict(model="slip", held_sites=("slip",)), r"held_sites \['slip'\] are not sites of model 'slip': choose among \['slip_ratio'\]"),
     ],
-    ids=["particles", "likelihood", "location", "summaries", "cadence"],
+    ids=["particles", "likelihood", "location", "summaries", "cadence", "size-floor", "floor", "held"],
 )
 def test_bad_config(kwargs, match):
     with pytest.raises(ConfigError, match=match):

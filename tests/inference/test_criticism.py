@@ -24,6 +24,8 @@ from probrul.inference.criticism import (
     predictive,
     best_step,
     decide,
+    gain,
+    rivals,
     run_checks,
 )
 from probrul.pipeline.diagnose import diagnose
@@ -100,6 +102,29 @@ def _g(delta, se=5.0, fixed=("mean:x",), reduced=(), broken=(), unresolved=()):
 )
 def test_forward_step_rule(gains, step):
     assert best_step(gains, gain_se=2.0) == step
+
+
+def test_steps_the_data_cannot_tell_from_the_kept_one_are_its_rivals():
+    """Three steps remove the base's misfit: two score alike snapshot by snapshot (a rival of the
+    kept one), the third 40 nats lower at every snapshot (no rival, though it gains over the base
+    beyond 2 SE too); a step that leaves a misfit the kept one removes is no rival either."""
+    from types import SimpleNamespace
+
+    def fit(elpd, failing=()):
+        checks = [SimpleNamespace(name=n, discrepancy=9.0 if n in failing else 0.1) for n in ("mean:x", "mean:y")]
+        return SimpleNamespace(elpd_pointwise=np.asarray(elpd, float), failing=tuple(failing), checks=checks, informed=())
+
+    rng = np.random.default_rng(0)
+    base = fit(rng.normal(-100.0, 5.0, 40), failing=("mean:x",))
+    wobble = rng.normal(0.0, 1.0, 40)
+    fits = {"growth_change": fit(base.elpd_pointwise + 100.0 + wobble),
+            "dormant_onset": fit(base.elpd_pointwise + 100.0 - wobble),
+            "shaft_modulation": fit(base.elpd_pointwise + 60.0),
+            "slip": fit(base.elpd_pointwise + 100.0, failing=("mean:x",))}
+    gains = {name: gain(base, f) for name, f in fits.items()}
+    chosen = best_step(gains, gain_se=2.0)
+    assert chosen in ("growth_change", "dormant_onset")
+    assert rivals(fits, gains, chosen, gain_se=2.0) == sorted({"growth_change", "dormant_onset"} - {chosen})
 
 
 def test_decision_names_the_first_kept_step_of_an_adequate_model():

@@ -521,3 +521,24 @@ def test_diagnostics_count_only_particles_with_weight_and_rows_of_vector_sites()
     assert diag.bound_fraction[-1, j] == 1.0 and diag.at_bound[-1]  # any element at a bound counts
     with pytest.raises(ConfigError, match=r"cannot diagnose \['speed'\]"):
         smc.particle_diagnostics(result, {"speed": (0.0, 1.0)})
+
+
+def test_a_floor_per_site_keeps_only_that_site_spread():
+    """``min_log_sd`` as ``{site: floor}``: under a likelihood that collapses both static sites,
+    the floored one keeps a spread after each resampling, the other collapses."""
+
+    class TwoStatic:
+        def init_particles(self, n):
+            return {"a": torch.exp(torch.randn(n, dtype=torch.float64)),
+                    "b": torch.exp(torch.randn(n, dtype=torch.float64))}
+
+        def transition(self, state, dt_min, t):
+            return dict(state)
+
+    def sharp(state, y, t):
+        return -200.0 * (torch.log(state["a"]) ** 2 + torch.log(state["b"]) ** 2)
+
+    result = run_filter(TwoStatic(), [None] * 30, np.arange(30.0), log_likelihood=sharp, num_particles=200,
+                        seed=0, ess_threshold=1.0, regularize=("a", "b"), shrinkage=0.95, min_log_sd={"a": 0.2})
+    sd = {site: np.log(result.particles[site][-1]).std() for site in ("a", "b")}
+    assert sd["a"] > 0.04 and sd["b"] < 0.01, sd

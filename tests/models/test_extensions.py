@@ -174,6 +174,18 @@ def test_site_walk_stays_inside_the_prior():
     assert bool(((f >= 1000 - 1e-9) & (f <= 12000 + 1e-9)).all())
 
 
+def test_a_held_site_does_not_walk():
+    """``held``: a walked site a prior placed outside the filter holds (criticism's located slip)
+    keeps its values under any walk."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        for held, moved in (((), True), (("slip_ratio",), False)):
+            model = ExtendedDamageModel("slip", [0.0, 1.0], site_walk=0.5, held=held)
+            state = model.init_particles(64)
+            later = model.transition(state, 1.0, 1)
+            assert bool((later["slip_ratio"] != state["slip_ratio"]).any()) == moved, held
+
+
 LIFE = dict(minutes=20, fixed={"initial_width_um": 150.0, "initial_depth_um": 13.0, "width_rate": [20.0, 20.0],
                                "depth_rate": [15.0, 15.0]}, seed=4)
 
