@@ -312,6 +312,12 @@ class Diagnosis:
     def selected(self) -> ModelFit:
         return self.final if self.final is not None else self.base
 
+    @property
+    def rivals(self) -> list[str]:
+        """The steps of the first round the data cannot tell from the first kept one (:func:`rivals`)."""
+        step = next((s for s in self.steps if s["kept"] and s["round"] == 1), None)
+        return list(step.get("rivals", [])) if step else []
+
     def to_json(self) -> dict:
         first = self.kept[0] if self.kept else None
         kept_step = next((s for s in self.steps if s["kept"] and s["extension"] == first and s["round"] == 1), None)
@@ -322,7 +328,7 @@ class Diagnosis:
             "cause": self.cause,
             "estimate": dict(self.selected.estimate) if self.kept else {},
             "gain": _issue_gain(kept_step["gain"]) if kept_step else None,
-            "rivals": list(kept_step.get("rivals", [])) if kept_step else [],
+            "rivals": self.rivals,
             "base_model": "base",
             "extended_model": "+".join(self.kept) if self.kept else None,
             "selection": (f"forward, a step kept that removes a misfit, breaks no check and gains above "

@@ -198,7 +198,7 @@ def _cause_note(d: Diagnosis) -> str:
 
 
 def _rivals_note(d: Diagnosis) -> str:
-    tied = d.to_json()["rivals"]
+    tied = d.rivals
     if not tied:
         return ""
     return (f" Not told apart from it by the data (as few misfits left, within {d.config.gain_se:g} SE of "
