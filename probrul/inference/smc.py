@@ -405,6 +405,7 @@ def run_filter(
                            "ancestors": [], "proposal_log_likelihood": []}}
 
     n = int(num_particles)
+    floors = _site_floors(regularize, min_log_sd)
     state, log_w, hist = run["state"], run["log_weights"], run["history"]
     rng_state = run["rng_state"]
     for k in range(run["next_step"], len(times)):
@@ -429,7 +430,7 @@ def run_filter(
             if resampled:
                 idx = systematic_resample(torch.exp(log_w), float(torch.rand((), dtype=torch.float64)))
                 state = {name: value[idx] for name, value in state.items()}
-                state = _liu_west(state, regularize, shrinkage, min_log_sd)
+                state = _liu_west(state, floors, shrinkage)
                 predicted = None if predicted is None else predicted[idx]
                 log_w = torch.full((n,), -math.log(n), dtype=torch.float64)
             rng_state = torch.get_rng_state()
@@ -473,15 +474,15 @@ def _site_floors(sites: Sequence[str], min_sd: float | Mapping[str, float]) -> d
     return {site: float(min_sd) for site in sites}
 
 
-def _liu_west(state: dict, sites: Sequence[str], a: float, min_sd: float | Mapping[str, float] = 0.0) -> dict:
-    """Kernel-shrinkage jitter of the positive ``sites`` in log space (see ``run_filter``)."""
+def _liu_west(state: dict, floors: Mapping[str, float], a: float) -> dict:
+    """Kernel-shrinkage jitter of the positive sites of ``floors`` ({site: floor of sd}) in log
+    space (see ``run_filter``)."""
     out = dict(state)
-    floors = _site_floors(sites, min_sd)
-    for site in sites:
+    for site, floor in floors.items():
         if site not in state:
             raise ConfigError(f"cannot regularize {site!r}: the state has {sorted(state)}")
         z = torch.log(state[site].to(torch.float64))
-        mean, sd = z.mean(0, keepdim=True), z.std(0, keepdim=True).clamp(min=floors[site])
+        mean, sd = z.mean(0, keepdim=True), z.std(0, keepdim=True).clamp(min=floor)
         z = a * z + (1.0 - a) * mean + math.sqrt(1.0 - a * a) * sd * torch.randn_like(z)
         out[site] = torch.exp(z).to(state[site].dtype)
     return out
